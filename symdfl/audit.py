@@ -1,0 +1,338 @@
+"""Derivation audit: the CasADi derivation against the paper's hand forms.
+
+For every machine and every distinct fault-stage network of a case, each
+derived expression is evaluated at many points sampled over the operating
+region and compared with the hand form of ``symdfl.handforms``.  Sampling is
+evidence, not proof; the structural checks (affinity, decentralization) are
+exact statements about the expression graphs.
+
+Residuals: ``max_abs = max_k |d_k - h_k|`` and ``max_rel = max_k |d_k - h_k| /
+max(|h_k|, s)`` with ``s`` the root-mean-square of ``h`` over the sample
+(relative for ordinary values, relative-to-scale where the identity passes
+through zero).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import handforms as hf
+from .case import Case
+from .dfl import DFLDerivation, derive
+from .model import infinite_bus_phasor, machine_params
+from .network import ReducedNetwork
+from .powerflow import OperatingPoint
+from .stages import prepare
+
+#: Tolerance on max_rel for every identity (lossless, no saturation).
+AUDIT_RTOL = 1e-10
+#: Sampled points with some |I_q| below this are resampled (law singular at I_q = 0).
+IQ_EXCLUDE = 0.05
+#: Sampling region around the operating point.
+DELTA_SPAN = np.pi / 2          # rad, +- around delta_i0
+OMEGA_SPAN = 5.0                # rad/s
+EQ_P_RANGE = (0.6, 1.5)         # multiples of E'_qi0
+V_SPAN = 50.0                   # |v_fi| range for the law identities
+
+
+@dataclass
+class Identity:
+    name: str
+    machine: str
+    stage: str
+    max_abs: float
+    max_rel: float
+    passed: bool
+    points: int
+
+
+@dataclass
+class AuditResult:
+    case: str
+    points: int
+    identities: list[Identity] = field(default_factory=list)
+    decentralized: bool = False
+    dependency: list[str] = field(default_factory=list)
+    affine_structural: bool = False
+    affine_sampled_max: float = 0.0
+    input_coupling: list[list[bool]] = field(default_factory=list)
+    singular_set: str = ""
+    resampled: int = 0
+    saturation: list[dict] = field(default_factory=list)
+    stages: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return (all(i.passed for i in self.identities) and self.decentralized
+                and self.affine_structural)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["passed"] = self.passed
+        return d
+
+
+def _sample(case: Case, op: OperatingPoint, net: ReducedNetwork, N: int,
+            rng: np.random.Generator) -> tuple[dict[str, np.ndarray], int]:
+    n, e_inf = case.n, infinite_bus_phasor(case)
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("delta", "omega", "Eq_p", "u", "v")}
+    kept, drawn = 0, 0
+    Ef_min = np.array([m.Ef_min / m.kc for m in case.machines])
+    Ef_max = np.array([m.Ef_max / m.kc for m in case.machines])
+    while kept < N:
+        M = 2 * (N - kept) + 16
+        d = op.delta0 + rng.uniform(-DELTA_SPAN, DELTA_SPAN, (M, n))
+        E = op.Eq_p0 * rng.uniform(*EQ_P_RANGE, (M, n))
+        Iq = hf.currents(d, E, np.asarray(net.B), e_inf)[0]
+        ok = np.all(np.abs(Iq) >= IQ_EXCLUDE, axis=1)
+        drawn += M
+        take = np.flatnonzero(ok)[: N - kept]
+        out["delta"].append(d[take])
+        out["Eq_p"].append(E[take])
+        out["omega"].append(rng.uniform(-OMEGA_SPAN, OMEGA_SPAN, (take.size, n)))
+        out["u"].append(rng.uniform(Ef_min, Ef_max, (take.size, n)))
+        out["v"].append(rng.uniform(-V_SPAN, V_SPAN, (take.size, n)))
+        kept += take.size
+    return {k: np.vstack(v) for k, v in out.items()}, drawn - N
+
+
+def _residual(d: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per machine (axis 1; samples on axis 0, any further axes pooled): max_abs, max_rel.
+
+    The scale floor is the root-mean-square of h pooled over all machines and
+    samples (1 p.u. if the identity is identically zero on this network, e.g. a
+    channel between machines that the stage decouples)."""
+    n = d.shape[1]
+    err = np.abs(d - h).swapaxes(0, 1).reshape(n, -1)
+    ah = np.abs(h).swapaxes(0, 1).reshape(n, -1)
+    s = float(np.sqrt(np.mean(ah ** 2)))
+    scale = np.maximum(ah, s if s > 0 else 1.0)
+    return err.max(axis=1), (err / scale).max(axis=1)
+
+
+#: Up to this many machines the audit evaluates SX-expanded copies of the
+#: derived Functions (the MX virtual machine is ~10x slower per point).
+EXPAND_MAX_N = 40
+
+
+def _mapped(fun, N: int):
+    return (fun.expand() if fun.is_a("MXFunction") and fun.size1_in(0) <= 3 * EXPAND_MAX_N
+            else fun).map(N)
+
+
+def _eval(fun, N: int, **kw) -> dict[str, np.ndarray]:
+    r = _mapped(fun, N)(**kw)
+    return {k: np.asarray(v, dtype=float) for k, v in r.items()}
+
+
+def evaluate_stage(case: Case, deriv: DFLDerivation, op: OperatingPoint, net: ReducedNetwork,
+                   S: dict[str, np.ndarray], K: np.ndarray, *,
+                   hand_B: np.ndarray | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Derived vs hand values of every identity on one network.
+
+    ``hand_B`` lets a test give the hand forms a different network than the
+    derivation (the audit must then fail).  Returns ``{name: (derived, hand)}``
+    with arrays of shape (N, n) or (N, n, n) (machine i on axis 1).
+    """
+    n, N = case.n, S["delta"].shape[0]
+    e_inf = infinite_bus_phasor(case)
+    Bh = np.asarray(net.B) if hand_B is None else hand_B
+    mach = machine_params(case, op.Pm0, saturation=False)
+    p = hf.Params(op.Pm0, *(np.array([getattr(m, f) for m in case.machines])
+                            for f in ("xd", "xd_p", "Td0_p", "kc")))
+    X = np.hstack([S["delta"], S["omega"], S["Eq_p"]]).T        # (3n, N)
+    net_kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": e_inf}
+    res: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    d, w, E, u, v = (S[k] for k in ("delta", "omega", "Eq_p", "u", "v"))
+
+    lie = _eval(deriv.lie, N, x=X, u=u.T, mach=mach, **net_kw)
+    res["Pe_dot (Lie derivative of (6))"] = (lie["Pe_dot"].T, hf.Pe_dot(d, w, E, u, p, Bh, e_inf))
+    Iq = hf.currents(d, E, Bh, e_inf)[0]
+    res["b = dPe_dot/du = k_c I_q / T'd0 (singular set)"] = (lie["b"].T, p.kc * Iq / p.Td0_p)
+
+    v11 = hf.v_of_u(d, w, E, u, p, Bh, e_inf)
+    u_back = _eval(deriv.law, N, x=X, v=v11.T, mach=mach, **net_kw)["u"].T
+    res["(11) inverted by the derived law: u(v(u)) = u"] = (u_back, u)
+
+    u15 = _eval(deriv.law, N, x=X, v=v.T, mach=mach, **net_kw)["u"].T
+    res["(15) DFL law"] = (u15, hf.law(d, w, E, v, p, Bh, e_inf))
+
+    comp = _eval(deriv.compensated, N, x=X, v=v.T, mach_plant=mach, mach_law=mach, **net_kw)
+    dE_h = hf.Eq_p_dot(d, E, hf.law(d, w, E, v, p, Bh, e_inf), p, Bh, e_inf)
+    res["(14) remote terms of the compensated model"] = (
+        comp["remainder"].T, hf.remote_terms(d, w, E, dE_h, Bh, e_inf))
+    g2_h, g1_h = hf.channels(d, E, Bh, e_inf)
+    G2 = comp["Gamma_delta"].T.reshape(N, n, n).transpose(0, 2, 1)
+    G1 = comp["Gamma_E"].T.reshape(N, n, n).transpose(0, 2, 1)
+    res["(16) channel gamma_2ij (coefficient of omega_j)"] = (G2, g2_h)
+    res["(16) channel E'_qi B_ij sin(delta_ij) (coefficient of dE'_qj)"] = (G1, g1_h)
+    rem_from_channels = (np.einsum("kij,kj->ki", G2, w) + np.einsum("kij,kj->ki", G1, comp["dEq_p"].T))
+    res["remainder = Gamma_delta omega + Gamma_E dE'_q"] = (comp["remainder"].T, rem_from_channels)
+
+    u27_h, v27 = hf.law_closed(d, w, E, K, op.delta0, p, Bh, e_inf)
+    z_Pe = lie_Pe(deriv, X, mach, net_kw, N)
+    z = np.stack([d - op.delta0, w, z_Pe - op.Pm0], axis=-1)
+    v_d = -np.einsum("ik,nik->ni", K, z)
+    u27 = _eval(deriv.law, N, x=X, v=v_d.T, mach=mach, **net_kw)["u"].T
+    res["(27)-(28) closed-loop law with v = -K x"] = (u27, u27_h)
+    return res
+
+
+def lie_Pe(deriv: DFLDerivation, X: np.ndarray, mach: np.ndarray, net_kw: dict, N: int) -> np.ndarray:
+    """Pe from the symbolic plant at sampled states, (N, n)."""
+    r = _mapped(deriv.model.plant, N)(x=X, u=np.zeros((deriv.n, N)), mach=mach, **net_kw)
+    return np.asarray(r["Pe"], dtype=float).T
+
+
+def _stage_list(case: Case):
+    """Distinct (operating point, network) pairs over every scenario's stages."""
+    seen: dict[bytes, str] = {}
+    out = []
+    for sc in case.scenarios:
+        prep = prepare(case, sc)
+        for st in prep.stages:
+            key = prep.op.name.encode() + np.asarray(st.G).tobytes() + np.asarray(st.B).tobytes()
+            label = f"{sc.name}/{st.name}"
+            if key in seen:
+                continue
+            seen[key] = label
+            out.append((label, prep.op, st))
+    return out
+
+
+def run_audit(case: Case, *, points: int = 10_000, seed: int = 1997,
+              K: np.ndarray | None = None) -> AuditResult:
+    """Audit the derivation on every distinct stage network of ``case``."""
+    deriv = derive(case.n)
+    rng = np.random.default_rng(seed)
+    if K is None:
+        K = np.array(case.paper_gains) if case.paper_gains else np.tile([-40.0, -13.0, 80.0], (case.n, 1))
+    result = AuditResult(case.name, points)
+    result.decentralized = deriv.decentralized
+    result.dependency = deriv.dependency_report()
+    result.affine_structural = deriv.affine_structural
+    result.input_coupling = deriv.input_coupling.tolist()
+    result.singular_set = ("b_i = dPe_dot_i/du_i = k_ci I_qi / T'd0i (checked below), so the law "
+                           "is singular exactly where I_qi = 0")
+    stages = _stage_list(case)
+    affine_max = 0.0
+    for label, op, net in stages:
+        result.stages.append(label)
+        if not net.lossless:
+            raise NotImplementedError(f"{case.source}: audit of lossy networks (G != 0) against "
+                                      f"the paper's lossless hand forms is not implemented yet")
+        S, extra = _sample(case, op, net, points, rng)
+        result.resampled += extra
+        for name, (dv, hv) in evaluate_stage(case, deriv, op, net, S, K).items():
+            mabs, mrel = _residual(dv, hv)
+            for i, m in enumerate(case.machines):
+                result.identities.append(Identity(name, m.name, label, float(mabs[i]),
+                                                  float(mrel[i]), bool(mrel[i] < AUDIT_RTOL), points))
+        affine_max = max(affine_max, _affinity_sampled(case, deriv, op, net, S))
+        result.saturation.append(_saturation_residual(case, deriv, op, net, S, label))
+    result.affine_sampled_max = affine_max
+    return result
+
+
+def _affinity_sampled(case, deriv, op, net, S) -> float:
+    """Second difference of Pe_dot in u (sampled evidence beside the structural proof)."""
+    N = S["delta"].shape[0]
+    X = np.hstack([S["delta"], S["omega"], S["Eq_p"]]).T
+    mach = machine_params(case, op.Pm0, saturation=False)
+    kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": infinite_bus_phasor(case)}
+    F = _mapped(deriv.lie, N)
+    u = S["u"].T
+    f = [np.asarray(F(x=X, u=u + s, mach=mach, **kw)["Pe_dot"]) for s in (-1.0, 0.0, 1.0)]
+    scale = np.abs(f[1]).max() + 1e-300
+    return float(np.abs(f[0] - 2 * f[1] + f[2]).max() / scale)
+
+
+def _saturation_residual(case, deriv, op, net, S, label) -> dict:
+    """Model error the law leaves when the plant saturates: remainder(sat) - remainder(no sat)."""
+    N = S["delta"].shape[0]
+    X = np.hstack([S["delta"], S["omega"], S["Eq_p"]]).T
+    kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": infinite_bus_phasor(case)}
+    m_law = machine_params(case, op.Pm0, saturation=False)
+    m_sat = machine_params(case, op.Pm0, saturation=True)
+    F = _mapped(deriv.compensated, N)
+    r0 = np.asarray(F(x=X, v=S["v"].T, mach_plant=m_law, mach_law=m_law, **kw)["remainder"])
+    r1 = np.asarray(F(x=X, v=S["v"].T, mach_plant=m_sat, mach_law=m_law, **kw)["remainder"])
+    err = np.abs(r1 - r0)
+    # the same at the operating-region core (|delta - delta0| < 30 deg, E'_q within 10 %)
+    core = (np.all(np.abs(S["delta"] - op.delta0) < np.radians(30), axis=1)
+            & np.all(np.abs(S["Eq_p"] / op.Eq_p0 - 1) < 0.1, axis=1))
+    return {"stage": label,
+            "max_abs": {m.name: float(err[i].max()) for i, m in enumerate(case.machines)},
+            "core_max_abs": {m.name: float(err[i, core].max()) if core.any() else None
+                             for i, m in enumerate(case.machines)},
+            "core_points": int(core.sum())}
+
+
+def write_report(result: AuditResult, out: Path) -> tuple[Path, Path]:
+    """Write ``audit.md`` and ``audit.json`` into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    jp = out / "audit.json"
+    jp.write_text(json.dumps(result.to_json(), indent=1))
+    lines = [f"# Derivation audit: {result.case}", "",
+             f"Verdict: **{'PASSED' if result.passed else 'FAILED'}** "
+             f"(tolerance max_rel < {AUDIT_RTOL:g}).", "",
+             "## What was checked and how", "",
+             f"- Each identity compares the CasADi derivation (`symdfl.dfl`) with the paper's "
+             f"hand-written form (`symdfl.handforms`) at {result.points} points per identity, per "
+             f"machine and per distinct stage network ({len(result.stages)} networks).",
+             f"- Points are drawn uniformly: delta_i0 +- {np.degrees(DELTA_SPAN):.0f} deg, "
+             f"|omega_i| <= {OMEGA_SPAN} rad/s, E'_qi in {EQ_P_RANGE} x E'_qi0, u_fi within the "
+             f"excitation limits, |v_fi| <= {V_SPAN}; points with some |I_q| < {IQ_EXCLUDE} "
+             f"(next to the singular set) were redrawn ({result.resampled} redrawn).",
+             "- Sampling is evidence, not proof. The affinity and decentralization checks are "
+             "structural (sparsity of exact expression graphs) and hold for every point.",
+             "- max_rel = max |derived - hand| / max(|hand|, rms(hand)) over the sample.", "",
+             "## Structural checks", "",
+             f"- Pe_dot affine in u (d2/du2 structurally zero): **{result.affine_structural}**; "
+             f"sampled second difference / scale: {result.affine_sampled_max:.2e}",
+             f"- Input coupling of Pe_dot (d Pe_dot_i / d u_j structurally nonzero): "
+             f"{result.input_coupling} (off-diagonal entries are the remote flux terms of (14))",
+             f"- Decentralized law (Remark 3.1): **{result.decentralized}**"]
+    lines += [f"  - {s}" for s in result.dependency]
+    lines += [f"- Singular set: {result.singular_set}", "",
+              "## Identities", "", "| identity | machine | stage | max_abs | max_rel | passed |",
+              "|---|---|---|---|---|---|"]
+    for i in result.identities:
+        lines.append(f"| {i.name} | {i.machine} | {i.stage} | {i.max_abs:.2e} | {i.max_rel:.2e} | "
+                     f"{'yes' if i.passed else '**NO**'} |")
+    lines += ["", "## Saturation: the model error the robust loop must absorb", "",
+              "The DFL law assumes no saturation. With the case's saturation in the plant, the "
+              "compensated Pe-dynamics gain the extra term below (p.u./s), over the whole sampled "
+              "region and over its core (|delta - delta0| < 30 deg, E'_q within 10 %).", "",
+              "| stage | machine | max over region | max over core |", "|---|---|---|---|"]
+    for s in result.saturation:
+        for m, v in s["max_abs"].items():
+            core = s["core_max_abs"][m]
+            lines.append(f"| {s['stage']} | {m} | {v:.4g} | {'-' if core is None else f'{core:.4g}'} |")
+    mp = out / "audit.md"
+    mp.write_text("\n".join(lines) + "\n")
+    return mp, jp
+
+
+def summary_lines(result: AuditResult) -> list[str]:
+    """One screen: worst residual per identity, structural checks, verdict."""
+    worst: dict[str, Identity] = {}
+    for i in result.identities:
+        if i.name not in worst or i.max_rel > worst[i.name].max_rel:
+            worst[i.name] = i
+    out = [f"Derivation audit of {result.case}: {len(result.stages)} stage networks, "
+           f"{result.points} points per identity and machine"]
+    for name, i in worst.items():
+        out.append(f"  {'ok  ' if i.passed else 'FAIL'} {name:<64s} worst max_rel {i.max_rel:.1e} "
+                   f"({i.machine}, {i.stage})")
+    out.append(f"  {'ok  ' if result.affine_structural else 'FAIL'} Pe_dot affine in u "
+               f"(structural; sampled 2nd difference {result.affine_sampled_max:.1e})")
+    out.append(f"  {'ok  ' if result.decentralized else 'FAIL'} law decentralized (Remark 3.1)")
+    sat = max((v for s in result.saturation for v in s["max_abs"].values()), default=0.0)
+    out.append(f"  info saturation model error in dPe/dt: up to {sat:.3g} p.u./s over the region")
+    out.append(f"Verdict: {'PASSED' if result.passed else 'FAILED'}")
+    return out

@@ -1,0 +1,110 @@
+"""Command-line front end: ``symdfl powerflow|audit|design|simulate|run``.
+
+No logic lives here: each command parses arguments, calls the library and
+prints.  Exit status: 0 success, 1 audit failed, 2 bad input (one line naming
+the file and field), 3 design has a machine without solution, 5 solver failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError, NetworkError, PowerFlowError, RiccatiError, SolverError, SymdflError
+
+
+def _case(arg: str | None):
+    from .case import load_case
+    return load_case(arg)
+
+
+def cmd_powerflow(args) -> int:
+    from .powerflow import solve_power_flow
+    case = _case(args.case)
+    ops = [solve_power_flow(case, spec) for spec in case.operating_points]
+    if args.json:
+        print(json.dumps({"case": case.name, "operating_points": [
+            {"name": op.name, "machines": [
+                {"name": m.name, "delta0_deg": float(np.degrees(op.delta0[i])),
+                 "Eq_p0": float(op.Eq_p0[i]), "Ef0": float(op.Ef0[i]), "Pe0": float(op.Pe0[i]),
+                 "Qe0": float(op.Qe0[i]), "Vt": float(op.Vt[i])}
+                for i, m in enumerate(case.machines)]} for op in ops]}, indent=1))
+        return 0
+    print(f"Operating points of {case.name} (delta in degrees from the infinite bus; p.u.)")
+    print(f"{'point':<10s} {'machine':<8s} {'delta0':>9s} {'Eq_p0':>8s} {'Ef0':>8s} "
+          f"{'Pe0':>8s} {'Qe0':>8s} {'Vt':>7s}")
+    for op in ops:
+        for i, m in enumerate(case.machines):
+            print(f"{op.name:<10s} {m.name:<8s} {np.degrees(op.delta0[i]):9.3f} {op.Eq_p0[i]:8.4f} "
+                  f"{op.Ef0[i]:8.4f} {op.Pe0[i]:8.4f} {op.Qe0[i]:8.4f} {op.Vt[i]:7.4f}")
+    return 0
+
+
+def cmd_audit(args) -> int:
+    from .audit import run_audit, summary_lines, write_report
+    case = _case(args.case)
+    result = run_audit(case, points=args.points, seed=args.seed)
+    paths = write_report(result, Path(args.out)) if args.out else None
+    if args.json:
+        print(json.dumps(result.to_json(), indent=1))
+    else:
+        print("\n".join(summary_lines(result)))
+        if paths:
+            print(f"report: {paths[0]}  data: {paths[1]}")
+    return 0 if result.passed else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="symdfl",
+        description="Derive, certify and simulate the robust decentralized DFL excitation "
+                    "controller of Wang, Guo & Hill (Automatica 1997).")
+    sub = p.add_subparsers(dest="command", required=True)
+    case_help = "case: a built-in name (wang1997, the default) or a TOML file"
+
+    s = sub.add_parser("powerflow", help="operating points of every [[operating_point]]")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_powerflow)
+
+    s = sub.add_parser("audit", help="check the symbolic DFL derivation against the paper")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--json", action="store_true", help="print the full result as JSON")
+    s.add_argument("--out", metavar="DIR", help="write audit.md and audit.json into DIR")
+    s.add_argument("--points", type=int, default=10_000, help="sampled points per identity")
+    s.add_argument("--seed", type=int, default=1997, help="sampling seed")
+    s.set_defaults(func=cmd_audit)
+
+    for extra in _EXTRA_COMMANDS:
+        extra(sub, case_help)
+    return p
+
+
+_EXTRA_COMMANDS: list = []
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except DataError as exc:
+        print(f"symdfl: error: {exc}", file=sys.stderr)
+        return 2
+    except (PowerFlowError, NetworkError, SolverError) as exc:
+        print(f"symdfl: solver failed: {exc}", file=sys.stderr)
+        return 5
+    except RiccatiError as exc:
+        print(f"symdfl: design failed: {exc}", file=sys.stderr)
+        return 3
+    except SymdflError as exc:
+        print(f"symdfl: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
