@@ -277,16 +277,16 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
 
     buses = []
     for t in top.array("bus"):
-        t.unknown({"id", "load_p", "load_q", "name"})
         bid = _named(t, "id")
+        t.unknown({"id", "load_p", "load_q", "name"})
         buses.append(Bus(bid, t.num("load_p", 0.0), t.num("load_q", 0.0)))
     _unique(src, "bus", [b.id for b in buses])
     bus_ids = {b.id for b in buses}
 
     lines: dict[str, Line] = {}
     for t in top.array("line"):
-        t.unknown({"name", "from", "to", "x", "r", "b"})
         lname = _named(t, "name")
+        t.unknown({"name", "from", "to", "x", "r", "b"})
         if lname in lines:
             raise DataError(f"{src}: line: duplicate name {lname!r}")
         a, b = t.str("from"), t.str("to")
@@ -300,9 +300,9 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
 
     machines = []
     for t in top.array("machine"):
+        mname = _named(t, "name")
         t.unknown({"name", "bus", "H", "D", "xd", "xd_p", "Td0_p", "kc", "xad", "Ef_min",
                    "Ef_max", "saturation"})
-        mname = _named(t, "name")
         if "bus" not in t.data:
             raise t.err("bus", "machine has no terminal bus (field 'bus' is missing)")
         bus = t.str("bus")
@@ -342,8 +342,8 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
 
     ops = []
     for t in top.array("operating_point"):
-        t.unknown({"name", "Pm", "Vt", "line_x", "description"})
         oname = _named(t, "name")
+        t.unknown({"name", "Pm", "Vt", "line_x", "description"})
         ops.append(OperatingPointSpec(oname, _per_machine(t, "Pm", mnames, positive=False),
                                       _per_machine(t, "Vt", mnames, positive=True),
                                       _line_x(t, lines)))
@@ -352,9 +352,9 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
 
     scenarios = []
     for t in top.array("scenario", required=False):
+        sname = _named(t, "name")
         t.unknown({"name", "operating_point", "fault", "t_end", "line_x", "lines_out",
                    "description"})
-        sname = _named(t, "name")
         opn = t.str("operating_point")
         if opn not in op_names:
             raise t.err("operating_point", f"no operating point named {opn!r} "

@@ -46,6 +46,8 @@ def cmd_powerflow(args) -> int:
 
 def cmd_audit(args) -> int:
     from .audit import run_audit, summary_lines, write_report
+    if args.points < 1:
+        raise DataError(f"--points: must be at least 1, got {args.points}")
     case = _case(args.case)
     result = run_audit(case, points=args.points, seed=args.seed)
     paths = write_report(result, Path(args.out)) if args.out else None
@@ -56,6 +58,40 @@ def cmd_audit(args) -> int:
         if paths:
             print(f"report: {paths[0]}  data: {paths[1]}")
     return 0 if result.passed else 1
+
+
+def cmd_simulate(args) -> int:
+    from .report import plot_trajectory, write_csv
+    from .simulate import simulate
+    case = _case(args.case)
+    if args.scenario is None:
+        raise DataError(f"{case.source}: --scenario: required (known: "
+                        f"{', '.join(s.name for s in case.scenarios)})")
+    tr = simulate(case, args.scenario, args.controller, t_end=args.t_end)
+    if args.out:
+        write_csv(tr, Path(args.out))
+    if args.plot:
+        plot_trajectory(tr, Path(args.plot))
+    s = tr.summary(case)
+    if args.json:
+        print(json.dumps(s, indent=1))
+    else:
+        print(f"{case.name} / {s['scenario']} / controller {s['controller']}: "
+              f"{'stable' if s['stable'] else 'NOT stable'} ({s['reason']}), t_end {s['t_end']:.3f} s, "
+              f"{s['guard_events']} guard events, {s['wall_time_s'] * 1e3:.1f} ms ({s['backend']})")
+        for m in case.machine_names:
+            st = s["settling_time_s"][m]
+            print(f"  {m}: max |delta - delta0| {s['max_delta_dev_deg'][m]:.2f} deg, settling "
+                  f"{'-' if st is None else f'{st:.2f} s'}, E_f at limit {s['Ef_at_limit_s'][m]:.2f} s")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .mainjob import run
+    case = _case(args.case)
+    path = run(case, Path(args.out), audit_points=args.points)
+    print(f"report: {path}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -79,12 +115,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=1997, help="sampling seed")
     s.set_defaults(func=cmd_audit)
 
-    for extra in _EXTRA_COMMANDS:
-        extra(sub, case_help)
+    from .simulate import CONTROLLERS
+    s = sub.add_parser("simulate", help="simulate a fault scenario with generated C code")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--scenario", help="scenario name (see the case file)")
+    s.add_argument("--controller", choices=CONTROLLERS, default="paper",
+                   help="paper: DFL law + printed gains; none: constant E_f")
+    s.add_argument("--t-end", type=float, dest="t_end", help="override the scenario's end time (s)")
+    s.add_argument("--out", metavar="FILE.csv", help="write the trajectory as CSV")
+    s.add_argument("--plot", metavar="FILE.png", help="write a plot")
+    s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("run", help="the main job: the whole pipeline and a report")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--out", metavar="DIR", default="symdfl-report", help="report directory")
+    s.add_argument("--points", type=int, default=10_000, help="audit points per identity")
+    s.set_defaults(func=cmd_run)
     return p
-
-
-_EXTRA_COMMANDS: list = []
 
 
 def main(argv: list[str] | None = None) -> int:

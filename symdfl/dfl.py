@@ -50,8 +50,9 @@ class DFLDerivation:
     ---------
     ``lie(x, u, mach, G, B, e_inf) -> (Pe_dot, a, b)``
         ``Pe_dot = a + b * u`` elementwise in ``u_i``.
-    ``law_local(delta, omega, Eq_p, I_re, I_im, v, mach) -> (u, b_loc)``
-        the law on machine-local signals; ``b_loc = 0`` is the singular set.
+    ``law_local(delta, omega, Eq_p, I_re, I_im, v, mach) -> (u, b_loc, numer)``
+        the law on machine-local signals, ``u = numer / b_loc``; ``b_loc = 0`` is
+        the singular set (the simulator guards the division).
     ``law(x, v, mach, G, B, e_inf) -> u``
         the law on the full state (network currents computed from x).
     ``compensated(x, v, mach_plant, mach_law, G, B, e_inf) -> (xdot, DPe_dot, linear, remainder, Gamma_delta, Gamma_E, dEq_p)``
@@ -145,10 +146,11 @@ def derive(n: int) -> DFLDerivation:
     a_loc = ca.substitute(local - b_loc * u_m, u_m, ca.SX.zeros(n))
     Pm, Td0 = ml[:, _K["Pm"]], ml[:, _K["Td0_p"]]
     target = (-(Pe_m - Pm) + v_m) / Td0           # right side of (14) without remote terms
-    u_law = (target - a_loc) / b_loc               # (11) solved for u: (15)
+    numer = target - a_loc
+    u_law = numer / b_loc                          # (11) solved for u: (15)
     local_args = [sig[s] for s in LOCAL_SIGNALS] + [v_m, mach_m]
-    law_local = ca.Function("law_local", local_args, [u_law, b_loc],
-                            [*LOCAL_SIGNALS, "v", "mach"], ["u", "b_loc"])
+    law_local = ca.Function("law_local", local_args, [u_law, b_loc, numer],
+                            [*LOCAL_SIGNALS, "v", "mach"], ["u", "b_loc", "numer"])
     dep = {s: _sparsity_pattern(ca.jacobian(u_law, arg))
            for s, arg in zip([*LOCAL_SIGNALS, "v"], local_args[:-1], strict=True)}
 

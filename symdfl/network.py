@@ -169,7 +169,9 @@ def stage_networks(case: Case, scenario: Scenario, V: np.ndarray,
         raise DataError(f"{case.source}: scenario ({scenario.name}).fault.location: a fault at "
                         f"the infinite bus {case.infinite_bus.bus!r} is not defined (its voltage "
                         f"is fixed)")
-    fault = _reduce(case, others, sh, grounded, f"{what}, fault stage")
+    # a bus fault keeps the faulted line: its far end sees the grounded bus through it
+    fault_lines = lines if grounded else others
+    fault = _reduce(case, fault_lines, sh, grounded, f"{what}, fault stage")
     opened = _reduce(case, others, shunts, set(), f"{what}, line-open stage")
     stages = [ReducedNetwork("prefault", 0.0, pre.real.copy(), pre.imag.copy()),
               ReducedNetwork("fault", f.t_fault, fault.real.copy(), fault.imag.copy()),

@@ -1,0 +1,49 @@
+"""Code generation and compilation of the closed-loop RK4 roll-out, against n.
+
+Run: python benchmarks/bench_codegen.py
+Compares the MX matrix-vector formulation (what symdfl uses) with the same
+Function expanded to SX (dense scalar sums) where that is still feasible.
+Compiles into a temporary cache so nothing is reused; -O2.
+"""
+
+import os
+import tempfile
+import time
+
+import numpy as np
+
+
+def main():
+    os.environ["SYMDFL_CACHE"] = tempfile.mkdtemp(prefix="symdfl-bench-")
+    from symdfl.codegen import compile_function
+    from symdfl.simulate import CHUNK, Layout, _closed_loop, rk4_step
+    print(f"{'n':>4s} {'form':>4s} {'codegen+compile (s)':>20s} {'C bytes':>10s} {'us/step':>9s}")
+    for n in (2, 10, 39, 100):
+        for form in ("MX", "SX"):
+            if form == "SX" and n > 39:
+                print(f"{n:4d} {form:>4s} {'skipped (dense SX sums, see BENCHMARKS.md)':>20s}")
+                continue
+            rhs = _closed_loop(n, "dfl")
+            step = rk4_step(rhs if form == "MX" else rhs.expand(), n)
+            if form == "SX":
+                step = step.expand()
+            roll = step.mapaccum(f"bench_{form}_{n}", CHUNK)
+            t = time.perf_counter()
+            c = compile_function(roll)
+            tc = time.perf_counter() - t
+            lay = Layout(n)
+            rng = np.random.default_rng(0)
+            p = rng.uniform(0.1, 1, lay.size)
+            x = np.r_[np.full(n, 0.5), np.zeros(n), np.ones(n)]
+            hv = np.full((1, CHUNK), 1e-3)
+            c.function(x, hv, p)
+            reps = 20
+            t = time.perf_counter()
+            for _ in range(reps):
+                c.function(x, hv, p)
+            us = (time.perf_counter() - t) / reps / CHUNK * 1e6
+            print(f"{n:4d} {form:>4s} {tc:20.2f} {c.code_bytes:10d} {us:9.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,121 @@
+"""The derived DFL law against the paper's hand forms; the audit can fail."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from symdfl import audit, handforms
+from symdfl.audit import AUDIT_RTOL, evaluate_stage, run_audit
+from symdfl.dfl import derive, linear_matrices
+from symdfl.model import machine_params
+from symdfl.stages import prepare
+
+
+@pytest.fixture(scope="module")
+def full_audit(case):
+    return run_audit(case, points=10_000)
+
+
+def test_every_identity_holds_on_every_stage(full_audit):
+    assert full_audit.identities
+    assert all(i.points >= 10_000 for i in full_audit.identities)
+    bad = [i for i in full_audit.identities if not i.max_rel < AUDIT_RTOL]
+    assert not bad, bad[:3]
+    names = {i.name for i in full_audit.identities}
+    for eq in ("(11)", "(14)", "(15)", "(27)"):
+        assert any(eq in nm for nm in names), eq
+    assert full_audit.passed
+
+
+def test_structural_checks(full_audit, case):
+    assert full_audit.affine_structural
+    assert full_audit.affine_sampled_max < 1e-12
+    assert full_audit.decentralized
+    d = derive(case.n)
+    # the input enters Pe_dot_i through machine i and (remote flux) through machine j
+    assert d.input_coupling.tolist() == [[True, True], [True, True]]
+    for sig, dep in d.law_dependency.items():
+        assert np.array_equal(dep, np.eye(case.n, dtype=bool)), sig
+
+
+def test_saturation_residual_is_reported_and_nonzero(full_audit):
+    worst = max(v for s in full_audit.saturation for v in s["max_abs"].values())
+    assert worst > 1e-3                 # saturation is real model error
+    assert all(s["core_points"] > 0 for s in full_audit.saturation)
+
+
+def test_linear_part_matches_printed_A2(case):
+    """Paper, Section 4: A_2 = [[0,1,0],[0,-0.2941,-30.8],[0,0,-0.1256]], B_2 = [0,0,1/T'd02]."""
+    A, B = linear_matrices(derive(case.n), machine_params(case, np.array([1.1, 1.0])))
+    np.testing.assert_allclose(A[1], [[0, 1, 0], [0, -0.2941, -30.8], [0, 0, -0.1256]],
+                               rtol=0, atol=5e-3)   # printed to 4 digits
+    np.testing.assert_allclose(A[1, 1, 1], -3 / (2 * 5.1), rtol=1e-14)
+    np.testing.assert_allclose(A[1, 1, 2], -314.159 / (2 * 5.1), rtol=1e-14)
+    np.testing.assert_allclose(B[1], [0, 0, 1 / 7.96], rtol=1e-14)
+
+
+def _one_stage(case, points=2000):
+    prep = prepare(case, "case1")
+    net = prep.stages[1]
+    S, _ = audit._sample(case, prep.op, net, points, np.random.default_rng(0))
+    return prep, net, S
+
+
+def test_audit_fails_when_network_changes_after_derivation(case):
+    prep, net, S = _one_stage(case)
+    B_changed = np.asarray(net.B).copy()
+    B_changed[0, 1] = B_changed[1, 0] = B_changed[0, 1] * 1.001
+    res = evaluate_stage(case, derive(case.n), prep.op, net, S, np.array(case.paper_gains),
+                         hand_B=B_changed)
+    rel = {k: audit._residual(d, h)[1].max() for k, (d, h) in res.items()}
+    assert rel["(15) DFL law"] > 1e-6
+    assert rel["Pe_dot (Lie derivative of (6))"] > 1e-6
+
+
+def test_audit_fails_with_a_wrong_sign_in_a_hand_form(case, monkeypatch):
+    original = handforms.law
+
+    def wrong(delta, omega, Eq_p, v, p, B, e_inf):   # sign of T'd0 Qe omega flipped
+        Iq, Id, _, Qe = handforms.currents(delta, Eq_p, B, e_inf)
+        return (v + p.Pm - (p.xd - p.xd_p) * Id * Iq - p.Td0_p * Qe * omega) / (p.kc * Iq)
+
+    monkeypatch.setattr(handforms, "law", wrong)
+    result = run_audit(case, points=500)
+    assert not result.passed
+    failed = {i.name for i in result.identities if not i.passed}
+    assert "(15) DFL law" in failed
+    monkeypatch.setattr(handforms, "law", original)
+
+
+def test_law_is_singular_exactly_at_Iq_zero(case):
+    d = derive(case.n)
+    mach = machine_params(case, np.array([1.1, 1.0]), saturation=False)
+    r = d.law_local(delta=[0.3, 0.2], omega=[0.1, 0.0], Eq_p=[1.1, 1.0],
+                    I_re=[np.cos(0.3 + np.pi / 2) * 0.7, 0.5], I_im=[np.sin(0.3 + np.pi / 2) * 0.7, 0.1],
+                    v=[0.0, 0.0], mach=mach)
+    # machine 1's current is at 90 deg to its q-axis: I_q = 0, b_loc = 0
+    assert abs(float(r["b_loc"][0])) < 1e-15
+    assert abs(float(r["b_loc"][1])) > 1e-3
+
+
+def test_cli_audit_json(case, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "symdfl.cli", "audit", "--json", "--points", "300",
+                           "--out", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert data["decentralized"] is True and data["passed"] is True
+    row = data["identities"][0]
+    assert set(row) >= {"name", "machine", "stage", "max_abs", "max_rel", "passed"}
+    md = (tmp_path / "audit.md").read_text()
+    assert "Sampling is evidence, not proof" in md and "300 points" in md
+    assert json.loads((tmp_path / "audit.json").read_text())["points"] == 300
+
+
+def test_cli_audit_bad_points_is_refused():
+    proc = subprocess.run([sys.executable, "-m", "symdfl.cli", "audit", "--points", "0"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "points" in proc.stderr

@@ -1,0 +1,116 @@
+"""Generated-code simulation: events, limits, guard counting, cache, VM fallback, outcomes."""
+
+import numpy as np
+import pytest
+
+from symdfl import codegen
+from symdfl.errors import DataError
+from symdfl.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def case1_paper(case):
+    return simulate(case, "case1", "paper")
+
+
+def test_events_land_exactly_on_steps(case1_paper):
+    t = case1_paper.t
+    for te in (0.1, 0.25, 1.0, 5.0):
+        assert np.min(np.abs(t - te)) == 0.0, te
+    assert np.all(np.diff(t) > 0) and np.diff(t).max() <= 2e-3 + 1e-15
+
+
+def test_limits_hold_and_are_reached(case, case1_paper):
+    Ef = case1_paper.Ef
+    lo = np.array([m.Ef_min for m in case.machines])
+    hi = np.array([m.Ef_max for m in case.machines])
+    assert np.all(Ef >= lo - 1e-12) and np.all(Ef <= hi + 1e-12)
+    assert np.any(np.isclose(Ef, hi)) and np.any(np.isclose(Ef, lo))   # Fig. 6: both limits
+
+
+def test_bumpless_start(case, case1_paper):
+    from symdfl.stages import prepare
+    op = prepare(case, "case1").op
+    np.testing.assert_allclose(case1_paper.Ef[0], op.Ef0, rtol=0, atol=1e-12)
+    # until the fault the state does not move (pre-fault steady state)
+    k = np.searchsorted(case1_paper.t, 0.1)
+    np.testing.assert_allclose(case1_paper.delta[:k + 1],
+                               np.broadcast_to(op.delta0, (k + 1, case.n)), rtol=0, atol=1e-12)
+
+
+def test_paper_outcomes(case, case1_paper):
+    """Paper, Figs. 2 and 7: stable with the controller, loses synchronism without."""
+    assert case1_paper.stable
+    none = simulate(case, "case1", "none", t_end=15.0)
+    assert not none.stable and "loss of synchronism" in none.reason
+    assert none.t[-1] < 15.0
+
+
+def test_guard_counts_when_it_acts(case):
+    """A raised guard threshold makes it act during the fault, and every act is counted."""
+    from symdfl import simulate as sim
+    base = simulate(case, "case3_l005", "paper")
+    assert base.guard_events == 0
+    old = sim.IQ_GUARD
+    try:
+        sim.IQ_GUARD = 0.5                   # |I_q| of G1 drops below 0.5 during the fault
+        sim.integrator.cache_clear()
+        tr = simulate(case, "case3_l005", "paper")
+    finally:
+        sim.IQ_GUARD = old
+        sim.integrator.cache_clear()
+    assert tr.guard_events > 0
+
+
+def test_second_run_compiles_nothing(case, tmp_path, monkeypatch):
+    from symdfl import simulate as sim
+    monkeypatch.setenv("SYMDFL_CACHE", str(tmp_path))
+    sim.integrator.cache_clear()
+    roll, step = sim.integrator(case.n, "const")
+    assert roll.compiled_now and roll.backend == "c"
+    sim.integrator.cache_clear()
+    roll2, _ = sim.integrator(case.n, "const")
+    assert not roll2.compiled_now and roll2.library == roll.library
+    assert len(list(tmp_path.glob("*.so"))) == 2
+    sim.integrator.cache_clear()
+
+
+def test_no_compiler_falls_back_to_vm_with_warning(case, monkeypatch):
+    from symdfl import simulate as sim
+    monkeypatch.setattr(codegen, "compiler", lambda: None)
+    sim.integrator.cache_clear()
+    with pytest.warns(RuntimeWarning, match="no C compiler found"):
+        tr = simulate(case, "case2", "none", t_end=0.5)
+    monkeypatch.undo()
+    sim.integrator.cache_clear()
+    assert tr.backend == "vm"
+    ref = simulate(case, "case2", "none", t_end=0.5)
+    assert ref.backend == "c"
+    np.testing.assert_allclose(tr.delta, ref.delta, rtol=0, atol=1e-12)
+
+
+def test_generated_code_matches_in_memory_function(case):
+    from symdfl import simulate as sim
+    from symdfl.model import machine_params
+    roll, _ = sim.integrator(case.n, "dfl")
+    vm = sim.rk4_step(sim._closed_loop(case.n, "dfl"), case.n).mapaccum("vm", sim.CHUNK)
+    rng = np.random.default_rng(3)
+    lay = sim.Layout(case.n)
+    p = lay.pack(mach=machine_params(case, np.array([1.0, 1.0])),
+                 mach_law=machine_params(case, np.array([1.0, 1.0]), saturation=False),
+                 G=np.zeros((3, 3)), B=-np.eye(3) + 0.4, e_inf=[1, 0], K=rng.normal(size=(2, 3)),
+                 delta_ref=[1.0, 1.0], v0=[0, 0], u0=[2, 2], Ef_min=[-3, -3], Ef_max=[6, 6])
+    x = np.r_[1.0, 1.1, 0.1, -0.2, 1.1, 1.2]
+    hv = np.full((1, sim.CHUNK), 1e-3)
+    a = np.asarray(roll.function(x, hv, p)[0])
+    b = np.asarray(vm(x, hv, p)[0])
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_bad_controller_and_scenario(case):
+    with pytest.raises(DataError, match="controller: unknown controller 'lqr'"):
+        simulate(case, "case1", "lqr")
+    with pytest.raises(DataError, match="no scenario named 'nope'"):
+        simulate(case, "nope", "paper")
+    with pytest.raises(DataError, match="t_end: must be > 0"):
+        simulate(case, "case1", "paper", t_end=-1)
