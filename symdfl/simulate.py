@@ -293,17 +293,16 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
                       case.infinite_bus.angle, tuple(bounds[1:-1]))
 
 
-def _node_angles(X: np.ndarray, n: int, e_inf: np.ndarray) -> np.ndarray:
-    """Angles (rows: time) of the machines and the infinite bus."""
-    d = X[:n].T if X.shape[0] == 3 * n and X.ndim == 2 else X
-    return np.column_stack([d, np.full(d.shape[0], math.atan2(e_inf[1], e_inf[0]))])
+def _spread_deg(delta_rows: np.ndarray, e_inf: np.ndarray) -> np.ndarray:
+    """Largest angle between two internal nodes (machines and infinite bus), per row (deg)."""
+    ang = np.column_stack([delta_rows, np.full(delta_rows.shape[0], math.atan2(e_inf[1], e_inf[0]))])
+    return np.degrees(ang.max(axis=1) - ang.min(axis=1))
 
 
 def _lost(Xcols: np.ndarray, n: int, e_inf: np.ndarray) -> str:
     if not np.all(np.isfinite(Xcols)):
         return "integration produced a non-finite state (run stopped)"
-    ang = _node_angles(Xcols, n, e_inf)
-    spread = np.degrees(ang.max(axis=1) - ang.min(axis=1))
+    spread = _spread_deg(Xcols[:n].T, e_inf)
     if spread.max() > LOS_DEG:
         k = int(np.argmax(spread > LOS_DEG))
         return f"loss of synchronism: angle spread {spread[k]:.0f} deg > {LOS_DEG:.0f} deg"
@@ -311,9 +310,7 @@ def _lost(Xcols: np.ndarray, n: int, e_inf: np.ndarray) -> str:
 
 
 def _first_lost_index(X: np.ndarray, n: int, e_inf: np.ndarray) -> int:
-    d = X[:, :n]
-    ang = np.column_stack([d, np.full(d.shape[0], math.atan2(e_inf[1], e_inf[0]))])
-    spread = np.degrees(ang.max(axis=1) - ang.min(axis=1))
+    spread = _spread_deg(X[:, :n], e_inf)
     bad = ~np.isfinite(spread) | (spread > LOS_DEG)
     return int(np.argmax(bad)) if bad.any() else X.shape[0] - 1
 
