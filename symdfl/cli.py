@@ -1,4 +1,4 @@
-"""Command-line front end: ``symdfl powerflow|audit|design|simulate|run``.
+"""Command-line front end: ``symdfl powerflow|audit|simulate|run``.
 
 No logic lives here: each command parses arguments, calls the library and
 prints.  Exit status: 0 success, 1 audit failed, 2 bad input (one line naming
@@ -97,8 +97,9 @@ def cmd_run(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="symdfl",
-        description="Derive, certify and simulate the robust decentralized DFL excitation "
-                    "controller of Wang, Guo & Hill (Automatica 1997).")
+        description="Derive, audit and simulate the robust decentralized DFL excitation "
+                    "controller of Wang, Guo & Hill (Automatica 1997). The robust design and "
+                    "its LMI certification are not yet commands.")
     sub = p.add_subparsers(dest="command", required=True)
     case_help = "case: a built-in name (wang1997, the default) or a TOML file"
 

@@ -1,0 +1,48 @@
+"""The CLI end to end, as a user runs it."""
+
+import json
+import subprocess
+import sys
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "symdfl.cli", *args], capture_output=True, text=True)
+
+
+def test_powerflow_json_contract():
+    p = run("powerflow", "--json")
+    assert p.returncode == 0, p.stderr
+    data = json.loads(p.stdout)
+    ops = data["operating_points"]
+    assert [o["name"] for o in ops] == ["case1", "case2", "case3", "case4"]
+    m = ops[0]["machines"][0]
+    assert set(m) == {"name", "delta0_deg", "Eq_p0", "Ef0", "Pe0", "Qe0", "Vt"}
+    assert abs(m["delta0_deg"] - 60.873) < 1e-3
+
+
+def test_simulate_outputs(tmp_path):
+    csv, png = tmp_path / "r.csv", tmp_path / "r.png"
+    p = run("simulate", "--scenario", "case2", "--controller", "paper", "--json",
+            "--out", str(csv), "--plot", str(png))
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert s["stable"] is True and s["scenario"] == "case2" and s["controller"] == "paper"
+    assert set(s["max_delta_dev_deg"]) == {"G1", "G2"}
+    header = csv.read_text().splitlines()[0].split(",")
+    assert header[:7] == ["t", "delta_G1_deg", "omega_G1", "Pe_G1", "Vt_G1", "Ef_G1", "Eq_p_G1"]
+    assert png.stat().st_size > 10_000
+
+
+def test_simulate_needs_scenario():
+    p = run("simulate")
+    assert p.returncode == 2 and "--scenario: required" in p.stderr
+
+
+def test_run_writes_report(tmp_path):
+    p = run("run", "--out", str(tmp_path), "--points", "200")
+    assert p.returncode == 0, p.stderr
+    rep = (tmp_path / "report.md").read_text()
+    for section in ("## Operating points", "## Derivation audit", "## Simulations"):
+        assert section in rep
+    assert "| case1 | none | **no**" in rep and "| case1 | paper | yes" in rep
+    assert (tmp_path / "figures" / "case1_paper.png").is_file()
