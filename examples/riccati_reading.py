@@ -1,45 +1,52 @@
-"""SPEC.md's reading of (21)-(23) on the paper's example: which v_i admit a solution, and the gains.
+"""Which reading of (21)-(23) gives the printed gains?  (docs/paper-notes.md)
 
 Run: python examples/riccati_reading.py
-Paper's choices: v_i = 0.2, lambda = 0.99, Q_1 = diag(500, 10, 2000), Q_2 = diag(500, 10, 3000),
-|Pe1|max = 1.4, |Pe2|max = 1.5, T'd0 uncertainty 10 %, E_f ceiling 5 E_q.  Interconnection
-weights on x_i: W_i = diag(2, 2, 0) (W1 from i's own and j's Assumption, W2 from j's and the
-self term).  Printed gains: [-40.19, -13.24, 84.58], [-31.07, -12.71, 77.89].
+At the paper's choices (v_i = 0.2, lambda = 0.99, Q_i as printed, |Pe|max = 1.4 / 1.5,
+T'd0 +- 10 %, E_f up to 5 E_q) it solves every named reading, then searches all 24
+combinations of the reading switches and prints the five closest to the printed gains
+[-40.19, -13.24, 84.58], [-31.07, -12.71, 77.89].
 """
+
+import itertools
 
 import numpy as np
 
 from symdfl.case import load_case
-from symdfl.dfl import derive, linear_matrices
-from symdfl.errors import RiccatiError
-from symdfl.model import machine_params
-from symdfl.robust import bounds, gain, riccati_matrices, solve_are
+from symdfl.robust import with_design_v
+from symdfl.robust import READINGS, Reading, design_case
 
 
 def main():
-    case = load_case("wang1997")
-    A, B = linear_matrices(derive(case.n), machine_params(case, np.array([1.1, 1.0])))
-    Td0 = np.array([m.Td0_p for m in case.machines])
-    bd = bounds(list(case.machine_names), Td0, np.array([1.4, 1.5]), Td0_uncertainty=0.1,
-                Ef_ceiling_factor=5.0)
-    Q = [np.diag([500.0, 10.0, 2000.0]), np.diag([500.0, 10.0, 3000.0])]
-    e3 = np.array([[0.0], [0.0], [1.0]])
-    print(f"{'machine':8s} {'v':>6s}  result")
-    for i, name in enumerate(case.machine_names):
-        b = bd[i]
-        gsum = sum(g * g for g in b.gamma1.values()) + sum(g * g for g in b.gamma2.values())
-        for v in (0.2, 0.1, 0.07, 0.06, 0.05, 0.03):
-            Bbar = e3 @ e3.T * (b.mu ** 2 / v ** 2 + gsum / 0.99)
-            At, S, Qt = riccati_matrices(A[i], B[i], v, Bbar, Q[i], np.diag([2.0, 2.0, 0.0]))
-            try:
-                P = solve_are(At, S, Qt, what=name)
-            except RiccatiError as exc:
-                print(f"{name:8s} {v:6.2f}  {exc}")
-                continue
-            K = gain(B[i], P, v)
-            print(f"{name:8s} {v:6.2f}  K = [{K[0]:.2f}, {K[1]:.2f}, {K[2]:.2f}]  "
-                  f"(v^-2 B^T B = {(B[i] @ B[i]) / v ** 2:.3f} vs B-bar_33 = {Bbar[2, 2]:.3f})")
-    print("printed: G1 [-40.19, -13.24, 84.58], G2 [-31.07, -12.71, 77.89]")
+    case = with_design_v(load_case("wang1997"), 0.2)
+    printed = np.array(case.paper_gains)
+
+    def err(res):
+        if not res.solved:
+            return None
+        return float((np.abs(res.K - printed).max(axis=1) / np.abs(printed).max(axis=1)).max())
+
+    print("named readings at v = 0.2:")
+    for name in READINGS:
+        res = design_case(case, reading=name, search=False)
+        e = err(res)
+        if e is None:
+            print(f"  {name:14s} no stabilizing solution ({res.machines[0].reason[:60]}...)")
+        else:
+            print(f"  {name:14s} K1 = {np.round(res.K[0], 2)}, K2 = {np.round(res.K[1], 2)}, "
+                  f"worst relative gap {e:.3f}")
+    rows = []
+    for w, sign, g1, e2 in itertools.product((0.0, 1.0, 2.0), (1.0, -1.0), (True, False), (True, False)):
+        rd = Reading(f"w{w:g}/s{sign:+g}/g1={int(g1)}/e2={int(e2)}", "", w, sign, g1, e2)
+        e = err(design_case(case, reading=rd, search=False))
+        rows.append((np.inf if e is None else e, rd.name))
+    rows.sort()
+    print("closest switch combinations (w: W factor, s: sign of P B-bar P, g1: flux channel "
+          "in B-bar, e2: E_2 term):")
+    for e, name in rows[:5]:
+        print(f"  {name:24s} worst relative gap {e:.4f}")
+    print(f"  solvable combinations: {sum(np.isfinite(e) for e, _ in rows)} of {len(rows)}; "
+          f"every one with s = +1 (the printed sign) has no solution: "
+          f"{all(not np.isfinite(e) for e, nm in rows if '/s+1/' in nm)}")
 
 
 if __name__ == "__main__":

@@ -121,6 +121,28 @@ class Scenario:
 
 
 @dataclass(frozen=True, slots=True)
+class MachineDesign:
+    """Designer's choices for one machine (Section 4): ``Q_i`` diagonal, ``|Pe_i|max``,
+    ``v_i`` and ``lambda_i`` (for all of machine i's channels)."""
+
+    name: str
+    Q: tuple[float, float, float]
+    Pe_max: float
+    v: float
+    lam: float
+
+
+@dataclass(frozen=True, slots=True)
+class DesignSpec:
+    """The ``[design]`` section: uncertainty data and every machine's choices."""
+
+    Td0_uncertainty: float
+    Ef_ceiling_factor: float
+    machines: tuple[MachineDesign, ...]
+    paper_v: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
 class Case:
     """A whole validated case.  ``raw`` keeps the parsed TOML for later stages."""
 
@@ -135,6 +157,7 @@ class Case:
     source: str
     sha256: str
     paper_gains: tuple[tuple[float, float, float], ...] | None = None
+    design: DesignSpec | None = None
     raw: dict[str, Any] = field(repr=False, compare=False, hash=False, default_factory=dict)
 
     @property
@@ -413,10 +436,45 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
             rows.append(tuple(float(k) for k in row))
         paper_gains = tuple(rows)
 
+    design = _design(top, mnames) if top.has("design") else None
     case = Case(name, omega0, tuple(buses), tuple(lines.values()), tuple(machines), infinite,
-                tuple(ops), tuple(scenarios), src, sha, paper_gains, data)
+                tuple(ops), tuple(scenarios), src, sha, paper_gains, design, data)
     _check_connected(case)
     return case
+
+
+def _design(top: _Table, mnames: list[str]) -> DesignSpec:
+    d = top.sub("design")
+    d.unknown({"v", "lambda", "Td0_uncertainty", "Ef_ceiling_factor", "machine", "paper_v"})
+    v = d.num("v", positive=True)
+    lam = d.num("lambda", positive=True)
+    if not lam < 1:
+        raise d.err("lambda", f"must be < 1 (lambda E^T E < I with E = 1), got {lam}")
+    unc = d.num("Td0_uncertainty", nonneg=True)
+    if not unc < 1:
+        raise d.err("Td0_uncertainty", f"must be < 1 (a fraction of T'd0), got {unc}")
+    ceil = d.num("Ef_ceiling_factor")
+    if not ceil > 1:
+        raise d.err("Ef_ceiling_factor", f"must be > 1 (E_f may reach this multiple of E_q), got {ceil}")
+    mt = d.sub("machine")
+    mt.unknown(set(mnames))
+    rows = []
+    for mn in mnames:
+        if mn not in mt.data:
+            raise mt.err(mn, "required table is missing ([design.machine.NAME] for every machine)")
+        t = mt.sub(mn)
+        t.unknown({"Q", "Pe_max", "v", "lambda"})
+        Q = t.data.get("Q")
+        if (not isinstance(Q, list) or len(Q) != 3
+                or not all(isinstance(q, (int, float)) and not isinstance(q, bool) and q > 0 for q in Q)):
+            raise t.err("Q", f"expected the diagonal of Q_i as 3 positive numbers, got {Q!r}")
+        lam_i = t.num("lambda", lam, positive=True)
+        if not lam_i < 1:
+            raise t.err("lambda", f"must be < 1, got {lam_i}")
+        rows.append(MachineDesign(mn, tuple(float(q) for q in Q), t.num("Pe_max", positive=True),
+                                  t.num("v", v, positive=True), lam_i))
+    paper_v = d.num("paper_v", positive=True) if d.has("paper_v") else None
+    return DesignSpec(unc, ceil, tuple(rows), paper_v)
 
 
 def _check_connected(case: Case) -> None:

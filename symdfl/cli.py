@@ -1,4 +1,4 @@
-"""Command-line front end: ``symdfl powerflow|audit|simulate|run``.
+"""Command-line front end: ``symdfl powerflow|audit|design|simulate|run``.
 
 No logic lives here: each command parses arguments, calls the library and
 prints.  Exit status: 0 success, 1 audit failed, 2 bad input (one line naming
@@ -60,6 +60,44 @@ def cmd_audit(args) -> int:
     return 0 if result.passed else 1
 
 
+def cmd_design(args) -> int:
+    from .robust import design_case
+    case = _case(args.case)
+    if args.v is not None:
+        if not args.v > 0:
+            raise DataError(f"--v: must be > 0, got {args.v}")
+        from .robust import with_design_v
+        case = with_design_v(case, args.v)
+    res = design_case(case, reading=args.reading)
+    printed = case.paper_gains
+    if args.json:
+        out = res.to_json()
+        if printed:
+            for m, k in zip(out["machines"], printed, strict=True):
+                m["paper_K"] = list(k)
+        print(json.dumps(out, indent=1))
+        return 0 if res.solved else 3
+    print(f"Robust design of {case.name}, reading {res.reading!r}")
+    for i, m in enumerate(res.machines):
+        b = m.bounds
+        print(f"\n{m.name}: v = {m.v:g}, lambda = {m.lam:g}, Q = diag({', '.join(f'{q:g}' for q in m.Q.diagonal())})")
+        print(f"  bounds: |mu| <= {b.mu:.4f} [{b.formulas['mu']}]")
+        print("          " + ", ".join(f"|gamma1,{m.name[1:]}{j[1:]}| <= {g:.4f}" for j, g in b.gamma1.items())
+              + f" [{b.formulas['gamma1']}]")
+        print("          " + ", ".join(f"|gamma2,{m.name[1:]}{j[1:]}| <= {g:.4f}" for j, g in b.gamma2.items())
+              + f" [{b.formulas['gamma2']}]")
+        print(f"  quadratic term: v^-2 B_3^2 = {m.BB33:.4g}, B-bar_33 = {m.Bbar33:.4g}")
+        if not m.solvable:
+            print(f"  NO SOLUTION: {m.reason}")
+            continue
+        print(f"  stabilizing solution: yes (Riccati residual {m.residual:.1e}); P eigenvalues "
+              + ", ".join(f"{e:.4g}" for e in np.linalg.eigvalsh(m.P)))
+        print(f"  K = [{', '.join(f'{k:.2f}' for k in m.K)}]"
+              + (f"   printed: [{', '.join(f'{k:.2f}' for k in printed[i])}]" if printed else ""))
+        print("  closed loop A - B K: " + ", ".join(f"{z.real:.3f}{z.imag:+.3f}j" for z in m.closed_loop_eig))
+    return 0 if res.solved else 3
+
+
 def cmd_simulate(args) -> int:
     from .report import plot_trajectory, write_csv
     from .simulate import simulate
@@ -97,9 +135,8 @@ def cmd_run(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="symdfl",
-        description="Derive, audit and simulate the robust decentralized DFL excitation "
-                    "controller of Wang, Guo & Hill (Automatica 1997). The robust design and "
-                    "its LMI certification are not yet commands.")
+        description="Derive, audit, design and simulate the robust decentralized DFL excitation "
+                    "controller of Wang, Guo & Hill (Automatica 1997).")
     sub = p.add_subparsers(dest="command", required=True)
     case_help = "case: a built-in name (wang1997, the default) or a TOML file"
 
@@ -116,12 +153,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=1997, help="sampling seed")
     s.set_defaults(func=cmd_audit)
 
+    from .robust import READINGS
+    s = sub.add_parser("design", help="robust decentralized design: bounds, Riccati, gains")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--reading", choices=list(READINGS), default="spec",
+                   help="reading of (21)-(23): " + "; ".join(f"{k}: {r.description}" for k, r in READINGS.items()))
+    s.add_argument("--v", type=float, help="use this v_i for every machine (e.g. the paper's 0.2)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_design)
+
     from .simulate import CONTROLLERS
     s = sub.add_parser("simulate", help="simulate a fault scenario with generated C code")
     s.add_argument("case", nargs="?", help=case_help)
     s.add_argument("--scenario", help="scenario name (see the case file)")
     s.add_argument("--controller", choices=CONTROLLERS, default="paper",
-                   help="paper: DFL law + printed gains; none: constant E_f")
+                   help="robust: DFL law + designed gains; paper: DFL law + printed gains; "
+                        "none: constant E_f")
     s.add_argument("--t-end", type=float, dest="t_end", help="override the scenario's end time (s)")
     s.add_argument("--out", metavar="FILE.csv", help="write the trajectory as CSV")
     s.add_argument("--plot", metavar="FILE.png", help="write a plot")

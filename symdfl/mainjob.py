@@ -17,6 +17,7 @@ from .audit import run_audit, summary_lines, write_report
 from .case import Case
 from .powerflow import solve_power_flow
 from .report import md_table, plot_trajectory
+from .robust import design_case, with_design_v
 from .simulate import CONTROLLERS, simulate
 
 # Printed operating angles (deg), paper Section 5; case 1's delta_10 printed 60.78.
@@ -28,6 +29,32 @@ def _progress(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def design_section(case: Case) -> list[str]:
+    """The design at the case's choices and, if the case states them, at the source's."""
+    out = ["", "## Robust design", ""]
+    variants = [("case's choices", case)]
+    if case.design.paper_v is not None:
+        variants.append((f"source's choice v = {case.design.paper_v:g}",
+                         with_design_v(case, case.design.paper_v)))
+    rows = []
+    for label, c in variants:
+        res = design_case(c)
+        for i, m in enumerate(res.machines):
+            pk = case.paper_gains[i] if case.paper_gains else None
+            rows.append([label, m.name, f"{m.v:g}", "yes" if m.solvable else "**no**",
+                         "-" if m.K is None else "[" + ", ".join(f"{k:.2f}" for k in m.K) + "]",
+                         "-" if pk is None else "[" + ", ".join(f"{k:.2f}" for k in pk) + "]",
+                         "-" if m.solvable else m.reason.split(";")[-1].strip()])
+    out += md_table(["choices", "machine", "v", "solvable", "K designed", "K printed", "nearest"],
+                    rows)
+    b = design_case(case, search=False).machines
+    out += ["", "Bounds (Remarks 3.3-3.4): " + "; ".join(
+        f"{m.name}: |mu| <= {m.bounds.mu:.4f}, |gamma1| <= "
+        f"{max(m.bounds.gamma1.values(), default=0):.4f}, |gamma2| <= {max(m.bounds.gamma2.values()):.4g}"
+        for m in b) + ". Readings and the printed gains: docs/paper-notes.md."]
+    return out
+
+
 def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
     """Run everything and write ``out/report.md`` (figures beside it)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -36,7 +63,7 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
     rep = [f"# symdfl report: {case.name}", "",
            f"Case file sha256 `{case.sha256}` ({case.source}).", ""]
 
-    _progress("[1/3] operating points")
+    _progress("[1/4] operating points")
     rows = []
     printed = PRINTED_DELTA.get(case.name, {})
     for spec in case.operating_points:
@@ -57,19 +84,32 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
                 "60.87 deg against the printed 60.78 deg (read as a transposition of digits; "
                 "the other seven agree to 0.011 deg)."]
 
-    _progress(f"[2/3] derivation audit ({audit_points} points per identity)")
+    _progress(f"[2/4] derivation audit ({audit_points} points per identity)")
     res = run_audit(case, points=audit_points)
     write_report(res, out)
     rep += ["", "## Derivation audit", "", "```", *summary_lines(res), "```", "",
             "Full tables: [audit.md](audit.md)."]
 
-    _progress(f"[3/3] simulations: {len(case.scenarios)} scenarios x {len(CONTROLLERS)} controllers")
+    controllers = [c for c in CONTROLLERS
+                   if not (c == "paper" and case.paper_gains is None)
+                   and not (c == "robust" and case.design is None)]
+    K_robust = None
+    if case.design is not None:
+        _progress("[3/4] robust design")
+        rep += design_section(case)
+        dres = design_case(case, search=False)
+        if dres.solved:
+            K_robust = dres.K
+        else:
+            controllers.remove("robust")
+            rep += ["", "**The design has no solution for some machine: the `robust` controller "
+                    "is not simulated.**"]
+
+    _progress(f"[4/4] simulations: {len(case.scenarios)} scenarios x {len(controllers)} controllers")
     rows = []
     for k, sc in enumerate(case.scenarios):
-        for ctl in CONTROLLERS:
-            if ctl == "paper" and case.paper_gains is None:
-                continue
-            tr = simulate(case, sc.name, ctl)
+        for ctl in controllers:
+            tr = simulate(case, sc.name, ctl, K=K_robust if ctl == "robust" else None)
             s = tr.summary(case)
             fig = plot_trajectory(tr, out / "figures" / f"{sc.name}_{ctl}.png")
             rows.append([sc.name, ctl, "yes" if tr.stable else f"**no** ({tr.reason})",
@@ -80,9 +120,10 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
                          s["guard_events"], f"[png](figures/{fig.name})"])
         _progress(f"      {k + 1}/{len(case.scenarios)} {sc.name}")
     rep += ["", "## Simulations", "",
-            "Plant: model (1)-(10) with saturation; controller `paper`: derived DFL law (15) with "
-            "the printed gains (23); `none`: constant E_f = E_f0. Per-machine values separated "
-            "by `/`. Settling: |delta - delta(t_end)| < 1 deg from then on.", ""]
+            "Plant: model (1)-(10) with saturation; controllers: `robust`, the derived DFL law (15) "
+            "with the designed gains (23); `paper`, the same law with the printed gains; `none`, "
+            "constant E_f = E_f0. Per-machine values separated by `/`. Settling: "
+            "|delta - delta(t_end)| < 1 deg from then on.", ""]
     rep += md_table(["scenario", "controller", "stable", "t_end (s)", "max |delta - delta0| (deg)",
                      "settling (s)", "E_f at limit (s)", "guard events", "plot"], rows)
     rep += ["", f"Wall time of the whole job: {time.perf_counter() - t0:.1f} s."]

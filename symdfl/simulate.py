@@ -45,10 +45,12 @@ IQ_GUARD = 1e-3
 #: Settling: |delta - delta_final| stays below this (deg) from the settling time on.
 SETTLE_DEG = 1.0
 
-#: Controllers available now.  ``robust`` (the gains symdfl designs) arrives
-#: with the robust design (issue 4); until then ``--gains``-style K can be given
-#: through the API as ``K=``.
-CONTROLLERS = ("paper", "none")
+#: ``robust``: the gains symdfl designs (``symdfl.robust``); ``paper``: the printed
+#: gains; ``none``: constant E_f = E_f0.
+CONTROLLERS = ("robust", "paper", "none")
+#: h * |fastest closed-loop eigenvalue| is kept at or below this (RK4's real-axis
+#: stability limit is 2.785; high-gain designs make the loop stiff).
+RK4_STAB = 1.0
 
 
 @dataclass(frozen=True)
@@ -190,17 +192,32 @@ def settling_time(t: np.ndarray, deg: np.ndarray, band: float = SETTLE_DEG) -> f
     return float(t[k]) if k < t.size else None
 
 
-def controller_gains(case: Case, controller: str, design_K: np.ndarray | None = None) -> np.ndarray:
-    """K (n x 3) for a controller name (``paper`` needs the case's [paper_gains])."""
+def controller_gains(case: Case, controller: str, K: np.ndarray | None = None) -> np.ndarray:
+    """K (n x 3) of a controller: ``K`` if given, else the printed gains (``paper``),
+    the robust design of the case (``robust``), or zeros (``none``, unused)."""
     from .errors import DataError
+    if K is not None:
+        K = np.asarray(K, dtype=float)
+        if K.shape != (case.n, 3) or not np.all(np.isfinite(K)):
+            raise DataError(f"K: expected a finite {case.n} x 3 gain matrix, got shape {K.shape}")
+        return K
     if controller == "paper":
         if case.paper_gains is None:
             raise DataError(f"{case.source}: paper_gains: controller 'paper' needs a "
                             f"[paper_gains] table in the case")
         return np.array(case.paper_gains, dtype=float)
-    if design_K is not None:
-        return np.asarray(design_K, dtype=float)
+    if controller == "robust":
+        from .robust import design_case
+        return design_case(case, search=False).K
     return np.zeros((case.n, 3))
+
+
+def step_bound(case: Case, K: np.ndarray, mach_law: np.ndarray) -> float:
+    """Largest RK4 step for the linear closed loop: h |lambda_max(A_i - B_i K_i)| <= RK4_STAB."""
+    from .dfl import linear_matrices
+    A, B = linear_matrices(derive(case.n), mach_law)
+    rho = max(np.abs(np.linalg.eigvals(A[i] - np.outer(B[i], K[i]))).max() for i in range(case.n))
+    return RK4_STAB / rho
 
 
 def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None = None,
@@ -211,7 +228,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
 
     Parameters
     ----------
-    controller : {"paper", "none"}
+    controller : {"robust", "paper", "none"}
     K : ndarray (n, 3), optional
         Gains that replace the controller's own (the DFL law is kept).
     t_end : float, optional
@@ -245,6 +262,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     v0 = np.zeros(n)
     if kind == "dfl":
         v0 = _bumpless_v0(case, op, stages[0], mach_law, x0)
+        h_max = min(h_max, step_bound(case, Kc, mach_law))
     t0 = time.perf_counter()
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
     ts, xs, ys = [], [], []

@@ -67,3 +67,83 @@ def test_paper_choices_have_no_solution_in_the_spec_reading(case):
     assert np.all(np.linalg.eigvalsh(P) > 0)
     K = gain(B[0], P, 0.05)
     assert np.all(np.linalg.eigvals(A[0] - np.outer(B[0], K)).real < 0)
+
+
+# ---------------------------------------------------------------- the case's design
+
+
+def test_design_of_builtin_case_is_solved_with_small_residual(case):
+    from symdfl.robust import design_case
+    res = design_case(case)
+    assert res.solved
+    for m in res.machines:
+        assert m.residual < 1e-9
+        assert np.all(np.linalg.eigvalsh(m.P) > 0)
+        assert np.all(m.closed_loop_eig.real < 0)
+    # channels derived from the compensated model: flux between the machines, speed everywhere
+    assert res.channels["p1 (flux, g1ij = sin delta_ij)"] == [[0, 1], [1, 0]]
+    assert res.channels["p2 (speed, g2ij = omega_j; diagonal = self)"] == [[1, 1], [1, 1]]
+
+
+def test_paper_v_has_no_solution_and_nearest_is_found(case):
+    from symdfl.robust import with_design_v
+    from symdfl.robust import design_case
+    res = design_case(with_design_v(case, 0.2))
+    assert not res.solved
+    for m, v_near in zip(res.machines, (0.06743, 0.05337), strict=True):
+        assert "imaginary axis" in m.reason and "outweighs" in m.reason
+        np.testing.assert_allclose(m.nearest["v"], v_near, rtol=2e-3)
+    with pytest.raises(RiccatiError, match="G1: no stabilizing solution"):
+        res.K
+
+
+@pytest.mark.parametrize("reading", ["spec", "spec-2W", "flipped-bbar", "fit-printed"])
+def test_readings_at_paper_choices(case, reading):
+    """At the paper's v = 0.2 only the sign-flipped readings solve; fit-printed is within 4 %."""
+    from symdfl.robust import with_design_v
+    from symdfl.robust import design_case
+    res = design_case(with_design_v(case, case.design.paper_v), reading=reading, search=False)
+    assert res.solved == (reading in ("flipped-bbar", "fit-printed"))
+    if reading == "fit-printed":
+        printed = np.array(case.paper_gains)
+        rel = np.abs(res.K - printed).max(axis=1) / np.abs(printed).max(axis=1)
+        assert np.all(rel < 0.04), rel          # within 4 % of the printed gains
+
+
+def test_design_cli_exit_codes_and_json():
+    import json
+    import subprocess
+    import sys
+    ok = subprocess.run([sys.executable, "-m", "symdfl.cli", "design", "--json"],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    d = json.loads(ok.stdout)
+    assert d["reading"] == "spec"
+    m = d["machines"][0]
+    assert {"name", "solvable", "K", "P_eig", "closed_loop_eig", "bounds", "paper_K"} <= set(m)
+    bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "design", "--v", "0.2", "--json"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 3
+    assert json.loads(bad.stdout)["machines"][0]["solvable"] is False
+    wrong = subprocess.run([sys.executable, "-m", "symdfl.cli", "design", "--v", "-1"],
+                           capture_output=True, text=True)
+    assert wrong.returncode == 2 and "--v: must be > 0" in wrong.stderr
+
+
+BAD_DESIGN = [
+    (("\nlambda = 0.99", "\nlambda = 1.0"), r"design\.lambda: must be < 1"),
+    (("Ef_ceiling_factor = 5.0", "Ef_ceiling_factor = 1.0"), r"design\.Ef_ceiling_factor: must be > 1"),
+    (("Q = [500, 10, 2000]", "Q = [500, 10]"), r"design\.machine\.G1\.Q: expected the diagonal"),
+    (("Pe_max = 1.4\n", ""), r"design\.machine\.G1\.Pe_max: required field is missing"),
+    (("[design.machine.G2]", "[design.machine.G7]"), r"design\.machine: unknown field\(s\) G7"),
+    (("v = 0.067 ", "v = -0.067 "), r"design\.machine\.G1\.v: must be > 0"),
+]
+
+
+@pytest.mark.parametrize("old_new, pattern", BAD_DESIGN)
+def test_design_section_errors(old_new, pattern):
+    from symdfl.case import loads_case
+    from symdfl.errors import DataError
+    from tests.test_case import edited
+    with pytest.raises(DataError, match=pattern):
+        loads_case(edited(*old_new), "case.toml")

@@ -114,3 +114,23 @@ def test_bad_controller_and_scenario(case):
         simulate(case, "nope", "paper")
     with pytest.raises(DataError, match="t_end: must be > 0"):
         simulate(case, "case1", "paper", t_end=-1)
+
+
+def test_robust_controller_uses_design_and_step_bound(case):
+    from symdfl.model import machine_params
+    from symdfl.robust import design_case
+    from symdfl.simulate import RK4_STAB, step_bound
+    K = design_case(case, search=False).K
+    tr = simulate(case, "case1", "robust")
+    assert tr.stable
+    h = np.diff(tr.t).max()
+    hb = step_bound(case, K, machine_params(case, np.array([1.1, 1.0]), saturation=False))
+    assert h <= hb + 1e-15 and hb < 2e-3          # the high-gain design is stiff
+    # the printed gains give a different run (the K argument is not ignored)
+    assert not np.allclose(tr.delta[-1], simulate(case, "case1", "paper").delta[-1], atol=1e-9)
+    assert RK4_STAB <= 2.78
+
+
+def test_bad_gain_matrix(case):
+    with pytest.raises(DataError, match=r"K: expected a finite 2 x 3 gain matrix"):
+        simulate(case, "case1", "paper", K=np.ones((2, 2)))
