@@ -1,8 +1,8 @@
-"""Code generation and compilation of the closed-loop RK4 roll-out, against n.
+"""Code generation and compilation of the closed-loop roll-out (switch-locating RK4), against n.
 
 Run: python benchmarks/bench_codegen.py
-Compares the MX matrix-vector formulation (what symdfl uses) with the same
-Function expanded to SX (dense scalar sums) where that is still feasible.
+Compares the right-hand side as MX matrix-vector products with the same right-hand
+side expanded to SX (dense scalar sums; symdfl uses it up to n = SX_MAX_N).
 Compiles into a temporary cache so nothing is reused; -O2.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 def main():
     os.environ["SYMDFL_CACHE"] = tempfile.mkdtemp(prefix="symdfl-bench-")
     from symdfl.codegen import compile_function
-    from symdfl.simulate import CHUNK, Layout, _closed_loop, rk4_step
+    from symdfl.simulate import CHUNK, Layout, _closed_loop, switched_step
     print(f"{'n':>4s} {'form':>4s} {'codegen+compile (s)':>20s} {'C bytes':>10s} {'us/step':>9s}")
     for n in (2, 10, 39, 100):
         for form in ("MX", "SX"):
@@ -24,9 +24,7 @@ def main():
                 print(f"{n:4d} {form:>4s} {'skipped (dense SX sums, see BENCHMARKS.md)':>20s}")
                 continue
             rhs = _closed_loop(n, "dfl")
-            step = rk4_step(rhs if form == "MX" else rhs.expand(), n)
-            if form == "SX":
-                step = step.expand()
+            step = switched_step(rhs if form == "MX" else rhs.expand(), n)
             roll = step.mapaccum(f"bench_{form}_{n}", CHUNK)
             t = time.perf_counter()
             c = compile_function(roll)

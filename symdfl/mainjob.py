@@ -55,6 +55,31 @@ def design_section(case: Case) -> list[str]:
     return out
 
 
+def paper_comparison(case: Case) -> list[str]:
+    """What the paper claims for its figures against what symdfl measures (paper gains)."""
+    rows = []
+    claims = [("Figs. 2-6", "case1", "stable, swings damped within a few seconds"),
+              ("Figs. 8-9", "case2", "stable"), ("Figs. 10-11", "case3_l005", "stable"),
+              ("Figs. 10-11", "case3_l050", "stable"), ("Figs. 10-11", "case3_l095", "stable"),
+              ("Figs. 12-13", "case4", "stable with the unchanged controller")]
+    for fig, sc, claim in claims:
+        tr = simulate(case, sc, "paper")
+        s = tr.summary(case)
+        peak = np.degrees(tr.delta - tr.angle_ref).max(axis=0)
+        rows.append([fig, sc, claim, "stable" if tr.stable else f"**not stable** ({tr.reason})",
+                     " / ".join(f"{p:.1f}" for p in peak),
+                     " / ".join("-" if v is None else f"{v:.2f}" for v in s["settling_time_s"].values())])
+    none = simulate(case, "case1", "none", t_end=15.0)
+    rows.append(["Fig. 7", "case1, no controller, 15 s", "loses synchronism",
+                 "stable" if none.stable else f"loses synchronism at {none.t[-1]:.2f} s", "-", "-"])
+    out = ["", "## Against the paper's figures (printed gains)", "",
+           "The OCR text carries the figures' axes but not their curves, so the comparison is "
+           "of the stated outcomes; the y-axis of Fig. 2 tops at 95 deg and that of Fig. 10 at "
+           "110 deg, against the peaks below.", ""]
+    out += md_table(["figure", "scenario", "paper", "symdfl", "peak delta (deg)", "settling (s)"], rows)
+    return out
+
+
 def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
     """Run everything and write ``out/report.md`` (figures beside it)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -126,6 +151,8 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
             "|delta - delta(t_end)| < 1 deg from then on.", ""]
     rep += md_table(["scenario", "controller", "stable", "t_end (s)", "max |delta - delta0| (deg)",
                      "settling (s)", "E_f at limit (s)", "guard events", "plot"], rows)
+    if case.name == "wang1997":
+        rep += paper_comparison(case)
     rep += ["", f"Wall time of the whole job: {time.perf_counter() - t0:.1f} s."]
     path = out / "report.md"
     path.write_text("\n".join(rep) + "\n")

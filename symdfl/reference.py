@@ -56,7 +56,7 @@ def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np
 
 def reference_run(case: Case, prep: PreparedScenario, controller: str, K: np.ndarray,
                   v0: np.ndarray, t_grid: np.ndarray, *, rtol: float = 1e-10,
-                  atol: float = 1e-10) -> np.ndarray:
+                  atol: float = 1e-10, method: str = "Radau") -> np.ndarray:
     """States (len(t_grid), 3n) at ``t_grid`` (which must include each event time)."""
     n = case.n
     x = np.r_[prep.op.delta0, np.zeros(n), prep.op.Eq_p0]
@@ -67,11 +67,11 @@ def reference_run(case: Case, prep: PreparedScenario, controller: str, K: np.nda
         ta, tb = bounds[k], bounds[k + 1]
         rhs = _rhs_factory(case, prep, prep.stages[k], controller, K, v0)
         sel = (t_grid >= ta - 1e-12) & (t_grid <= tb + 1e-12)
-        sol = solve_ivp(rhs, (ta, tb), x, method="Radau", rtol=rtol, atol=atol,
+        sol = solve_ivp(rhs, (ta, tb), x, method=method, rtol=rtol, atol=atol,
                         t_eval=t_grid[sel], dense_output=False)
         if not sol.success:
             raise SolverError(f"reference Radau failed in stage {prep.stages[k].name}: {sol.message}")
         out[sel] = sol.y.T
         x = sol.y[:, -1] if np.isclose(sol.t[-1], tb) else solve_ivp(
-            rhs, (ta, tb), x, method="Radau", rtol=rtol, atol=atol).y[:, -1]
+            rhs, (ta, tb), x, method=method, rtol=rtol, atol=atol).y[:, -1]
     return out

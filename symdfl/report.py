@@ -62,6 +62,28 @@ def plot_trajectory(tr: Trajectory, path: Path, *, title: str | None = None,
     return path
 
 
+def plot_signal(tr: Trajectory, key: str, path: Path, *, title: str) -> Path:
+    """One signal of one run, every machine on shared axes (the paper's figure style)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    y = _series(tr, key)
+    for i, m in enumerate(tr.machines):
+        ax.plot(tr.t, y[:, i], label=m)
+    for te in tr.events:
+        ax.axvline(te, color="0.6", lw=0.7, ls="--")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(dict(PANELS)[key])
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
 def plot_overlay(trs: list[Trajectory], key: str, path: Path, *, title: str,
                  labels: list[str]) -> Path:
     """One signal of several runs on shared axes (e.g. case 3's fault locations)."""

@@ -34,10 +34,19 @@ from .dfl import derive
 from .model import MACHINE_FIELDS, build_model, infinite_bus_phasor, machine_params
 from .stages import PreparedScenario, prepare
 
-#: RK4 step (s) bound; see BENCHMARKS.md / tests for the accuracy it gives.
-H_MAX = 2.0e-3
-#: Steps per call of the compiled roll-out.
-CHUNK = 250
+#: Step bound (s).  With the limiter switches located, 5 ms keeps the delta error against
+#: Radau (rtol 1e-10) below 2.6e-7 rad on every built-in scenario and controller
+#: (tests/test_accuracy.py); 10 ms gives 4.1e-6 in case 1 without control (the run that
+#: loses synchronism), so 5 ms is the largest round step that meets 1e-6 rad.
+H_MAX = 5.0e-3
+#: Sizes of the compiled roll-outs: a stage of N steps uses N // 400 calls of the
+#: large one and pads the rest with the small one (padding steps have h = 0 and are
+#: short-circuited, but still cost about 1 us each).
+CHUNKS = (400, 40)
+CHUNK = CHUNKS[0]
+#: Up to this many machines the right-hand side is expanded to SX (faster per step,
+#: still small code); above it stays MX matrix-vector (BENCHMARKS.md).
+SX_MAX_N = 12
 #: Loss of synchronism: largest angle between two internal nodes (deg).
 LOS_DEG = 180.0
 #: Guard of the law's singularity: |I_q| is kept at least this (p.u.).
@@ -48,9 +57,10 @@ SETTLE_DEG = 1.0
 #: ``robust``: the gains symdfl designs (``symdfl.robust``); ``paper``: the printed
 #: gains; ``none``: constant E_f = E_f0.
 CONTROLLERS = ("robust", "paper", "none")
-#: h * |fastest closed-loop eigenvalue| is kept at or below this (RK4's real-axis
-#: stability limit is 2.785; high-gain designs make the loop stiff).
-RK4_STAB = 1.0
+#: h * |fastest closed-loop eigenvalue| is kept at or below this.  RK4 is stable up to
+#: 2.785, but accurate to 1e-6 rad only well below it: on case 1 with the robust design
+#: (fast mode -1392 1/s) the delta error is 2.5e-6 at 1.0, 1.8e-7 at 0.5, 1.1e-8 at 0.25.
+RK4_STAB = 0.4
 
 
 @dataclass(frozen=True)
@@ -86,9 +96,14 @@ class Layout:
 
 
 def _closed_loop(n: int, controller: str) -> ca.Function:
-    """rhs(x, p) -> (xdot, Pe, Vt, Ef, guard) for the 'dfl' or 'const' controller."""
+    """rhs(x, p, m) -> (xdot, Pe, Vt, Ef, guard, Ef_raw) for the 'dfl' or 'const' controller.
+
+    ``Ef_raw = k_c u`` before the limiter.  The mode vector ``m`` selects, per machine,
+    ``Ef = Ef_max`` (m = 1), ``Ef = Ef_min`` (m = -1), ``Ef = Ef_raw`` unclipped (m = 0,
+    the smooth extension used inside a step) or the clipped value (m = 2, the physical limiter).
+    """
     model, deriv, lay = build_model(n), derive(n), Layout(n)
-    x, p = ca.MX.sym("x", 3 * n), ca.MX.sym("p", lay.size)
+    x, p, m = ca.MX.sym("x", 3 * n), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
     P = lay.unpack(p)
     delta, omega, Eq_p = x[:n], x[n:2 * n], x[2 * n:]
     I_re, I_im = model.network(delta, Eq_p, P["G"], P["B"], P["e_inf"])
@@ -109,34 +124,170 @@ def _closed_loop(n: int, controller: str) -> ca.Function:
     else:
         u_raw = P["u0"]
         guard_any = ca.MX(0)
-    Ef = ca.fmin(ca.fmax(kc * u_raw, P["Ef_min"]), P["Ef_max"])  # excitation limits
+    Ef_raw = kc * u_raw
+    Ef_clip = ca.fmin(ca.fmax(Ef_raw, P["Ef_min"]), P["Ef_max"])  # excitation limits
+    Ef = ca.if_else(m > 1.5, Ef_clip, ca.if_else(m > 0.5, P["Ef_max"],
+                                                 ca.if_else(m < -0.5, P["Ef_min"], Ef_raw)))
     xdot, Pe, _, _, _, Vt = model.plant(x, Ef / kc, P["mach"], P["G"], P["B"], P["e_inf"])
-    return ca.Function(f"rhs_{controller}_{n}", [x, p], [xdot, Pe, Vt, Ef, guard_any],
-                       ["x", "p"], ["xdot", "Pe", "Vt", "Ef", "guard"])
+    return ca.Function(f"rhs_{controller}_{n}", [x, p, m], [xdot, Pe, Vt, Ef, guard_any, Ef_raw],
+                       ["x", "p", "m"], ["xdot", "Pe", "Vt", "Ef", "guard", "Ef_raw"])
+
+
+def _rk4(rhs: ca.Function, x, h, p, m, first=None):
+    """One RK4 step with modes m: (x_next, guard in any stage, k1, Ef_raw at x).
+    ``first = (k1, g1, e0)`` reuses an evaluation at x already made."""
+    k1, *_, g1, e0 = rhs(x, p, m) if first is None else (first[0], None, None, None, first[1], first[2])
+    k2, *_, g2, _ = rhs(x + h / 2 * k1, p, m)
+    k3, *_, g3, _ = rhs(x + h / 2 * k2, p, m)
+    k4, *_, g4, _ = rhs(x + h * k3, p, m)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), ca.fmax(ca.fmax(g1, g2), ca.fmax(g3, g4)), k1, e0
 
 
 def rk4_step(rhs: ca.Function, n: int) -> ca.Function:
-    """One RK4 step: (x, h, p) -> (x_next, y) with y = [Pe; Vt; Ef; guard] at x
-    (guard: 1 if the singularity guard acted in any of the four stages)."""
+    """One RK4 step with the physical limiter: (x, h, p) -> (x_next, y), y = [Pe; Vt; Ef; guard]
+    at x (guard: 1 if the singularity guard acted in any of the four stages)."""
     x, h, p = ca.MX.sym("x", 3 * n), ca.MX.sym("h"), ca.MX.sym("p", Layout(n).size)
-    k1, Pe, Vt, Ef, g1 = rhs(x, p)
-    k2, *_, g2 = rhs(x + h / 2 * k1, p)
-    k3, *_, g3 = rhs(x + h / 2 * k2, p)
-    k4, *_, g4 = rhs(x + h * k3, p)
-    x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    g = ca.fmax(ca.fmax(g1, g2), ca.fmax(g3, g4)) * (h > 0)
-    return ca.Function(f"{rhs.name()}_rk4", [x, h, p], [x_next, ca.vertcat(Pe, Vt, Ef, g)],
+    clip = ca.DM.ones(n) * 2
+    _, Pe, Vt, Ef, _, _ = rhs(x, p, clip)
+    x_next, g, _, _ = _rk4(rhs, x, h, p, clip)
+    return ca.Function(f"{rhs.name()}_rk4", [x, h, p], [x_next, ca.vertcat(Pe, Vt, Ef, g * (h > 0))],
                        ["x", "h", "p"], ["x_next", "y"])
 
 
+#: Regula falsi iterations (on a cubic Hermite interpolant) locating a limiter switch.
+SWITCH_ITER = 3
+
+
+def _frozen(m):
+    """Mode passed to the right-hand side: at a limit stays at it; inside, the physical
+    (clipped) limiter, so that a switch the endpoint test misses (out and back within one
+    step) is straddled, not integrated with an unclipped E_f."""
+    return ca.if_else(m == 0, 2, m)
+
+
+#: Limiter switches located per step (nested splits): a high-gain loop can cross the
+#: whole linear range, out of one limit and into the other, within one step.
+SWITCH_DEPTH = 2
+
+
+def _located_step(rhs: ca.Function, n: int, depth: int, *, given_k1: bool = False) -> ca.Function:
+    """(x, h, p, m[, k1, g1, e0]) -> [x_next; guard]: RK4 from x with start modes m,
+    splitting at up to ``depth`` limiter switches (regula falsi on the cubic Hermite
+    interpolant of the step).  With ``given_k1`` the evaluation at x is an input (the
+    caller already made it: at the start mode it equals the clipped right-hand side)."""
+    lay = Layout(n)
+    x, h, p, m = ca.MX.sym("x", 3 * n), ca.MX.sym("h"), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
+    extra = [ca.MX.sym("k1", 3 * n), ca.MX.sym("g1"), ca.MX.sym("e0", n)] if given_k1 else []
+    P = lay.unpack(p)
+    lo, hi = P["Ef_min"], P["Ef_max"]
+    r0 = _frozen(m)
+    x1, g1, f0, e0 = _rk4(rhs, x, h, p, r0, extra or None)
+    if depth == 0:
+        return ca.Function(f"located0_{n}", [x, h, p, m, *extra], [ca.vertcat(x1, g1)])
+    f1, *_, e1 = rhs(x1, p, r0)
+    m1 = _mode(e1, lo, hi)
+    changed = m1 != m
+    # the limit being crossed; the earliest switching machine by linear interpolation
+    L = ca.if_else((m > 0.5) + ((m == 0) * (m1 > 0.5)), hi, lo)
+    sa_v, sb_v = e0 - L, e1 - L
+    t_lin = ca.if_else(changed, ca.fmin(ca.fmax(h * sa_v / (sa_v - sb_v + 1e-300), 0), h),
+                       ca.repmat(h, n, 1))
+    first = changed * (t_lin <= ca.mmin(t_lin))
+    k = first / ca.fmax(ca.sum1(first), 1)            # one-hot (ties share equally)
+    sa, sb = ca.dot(k, sa_v), ca.dot(k, sb_v)
+    a, b = ca.MX(0), h
+
+    def hermite(t):                      # cubic Hermite on [0, h]
+        s = t / h
+        h00, h10 = 2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s
+        h01, h11 = -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2
+        return h00 * x + h10 * h * f0 + h01 * x1 + h11 * h * f1
+
+    # regula falsi on that machine's switching function (one evaluation per iteration)
+    for _ in range(SWITCH_ITER):
+        t = ca.fmin(ca.fmax(a - sa * (b - a) / (sb - sa + 1e-300), a), b)
+        st = ca.dot(k, rhs(hermite(t), p, r0)[5] - L)
+        same = (st * sa) > 0
+        a, sa = ca.if_else(same, t, a), ca.if_else(same, st, sa)
+        b, sb = ca.if_else(same, b, t), ca.if_else(same, sb, st)
+    tau = ca.fmin(ca.fmax(a - sa * (b - a) / (sb - sa + 1e-300), 0), h)
+    # just past the crossed limit: from a limit into the range, or from the range onto the
+    # limit in the direction of m1 (not m1 itself: the step may cross the whole range)
+    beyond = ca.if_else(m == 0, ca.sign(m1), 0)
+    m_after = ca.if_else(first, beyond, m)
+
+    # the split: up to the switch with the old modes, then the rest (which may switch again)
+    sx, sh, sp, st_, sm0, sm1 = (ca.MX.sym(nm, sz) for nm, sz in
+                                 (("x", 3 * n), ("h", 1), ("p", lay.size), ("tau", 1), ("m0", n), ("m1", n)))
+    xa, ga, _, _ = _rk4(rhs, sx, st_, sp, _frozen(sm0))
+    rest = _located_step(rhs, n, depth - 1)(xa, sh - st_, sp, sm1)
+    split = ca.Function(f"split{depth}_{n}", [sx, sh, sp, st_, sm0, sm1],
+                        [ca.vertcat(rest[:3 * n], ca.fmax(ga, rest[3 * n]))])
+    out = ca.if_else(ca.mmax(changed), split(x, h, p, tau, m, m_after), ca.vertcat(x1, g1), True)
+    return ca.Function(f"located{depth}_{n}{'k' if given_k1 else ''}", [x, h, p, m, *extra], [out])
+
+
+def _mode(e, lo, hi):
+    return (e > hi) - (e < lo)
+
+
+def switched_step(rhs: ca.Function, n: int) -> ca.Function:
+    """RK4 step that splits at excitation-limiter switches inside it.
+
+    The limiter makes the right-hand side non-smooth; a fixed step that straddles a switch
+    loses RK4's order.  Here each step is integrated with every machine's limiter mode frozen
+    (at the upper limit, at the lower limit, or inside the limits).  If a mode differs at the
+    end, the machine that switches first (by linear interpolation of its switching function)
+    is picked and its switching time located by regula falsi on the cubic Hermite
+    interpolant of the step, and the step is redone in two parts, the second of which
+    may split again (up to :data:`SWITCH_DEPTH` switches per step).  Split branches are
+    short-circuited (evaluated only when a switch happens).
+    """
+    lay = Layout(n)
+    x, h, p = ca.MX.sym("x", 3 * n), ca.MX.sym("h"), ca.MX.sym("p", lay.size)
+    P = lay.unpack(p)
+    k1, Pe, Vt, Ef, g1, e0 = rhs(x, p, ca.DM.ones(n) * 2)
+    m0 = _mode(e0, P["Ef_min"], P["Ef_max"])
+    full = _located_step(rhs, n, SWITCH_DEPTH, given_k1=True)
+    # padding steps (h = 0) of a roll-out cost nothing: short-circuit them
+    out = ca.if_else(h > 0, full(x, h, p, m0, k1, g1, e0), ca.vertcat(x, 0), True)
+    x_next, g = out[:3 * n], out[3 * n]
+    return ca.Function(f"{rhs.name()}_rk4s", [x, h, p],
+                       [x_next, ca.vertcat(Pe, Vt, Ef, g * (h > 0))], ["x", "h", "p"], ["x_next", "y"])
+
+
+@dataclass(frozen=True)
+class Integrator:
+    """Compiled roll-outs (one per size in :data:`CHUNKS`) and the single step."""
+
+    rolls: dict[int, Compiled]
+    step: Compiled
+
+    @property
+    def backend(self) -> str:
+        return self.step.backend
+
+    @property
+    def compiled_now(self) -> bool:
+        return self.step.compiled_now or any(r.compiled_now for r in self.rolls.values())
+
+    @property
+    def libraries(self) -> list:
+        return [self.step.library] + [r.library for r in self.rolls.values()]
+
+
 @lru_cache(maxsize=32)
-def integrator(n: int, controller: str, *, backend: str = "c") -> tuple[Compiled, Compiled]:
-    """(roll-out of CHUNK steps, single step), compiled (or VM with ``backend='vm'``)."""
-    step = rk4_step(_closed_loop(n, controller), n)
-    roll = step.mapaccum(f"{step.name()}_roll{CHUNK}", CHUNK)
+def integrator(n: int, controller: str, *, backend: str = "c") -> Integrator:
+    """The step and its roll-outs for ``n`` machines, compiled (or VM with ``backend='vm'``)."""
+    rhs = _closed_loop(n, controller)
+    if n <= SX_MAX_N:
+        rhs = rhs.expand()
+    step = switched_step(rhs, n) if controller == "dfl" else rk4_step(rhs, n)
+    rolls = {c: step.mapaccum(f"{step.name()}_roll{c}", c) for c in CHUNKS}
     if backend == "vm":
-        return (Compiled(roll, "vm", None, False, 0.0, 0), Compiled(step, "vm", None, False, 0.0, 0))
-    return compile_function(roll), compile_function(step)
+        return Integrator({c: Compiled(r, "vm", None, False, 0.0, 0) for c, r in rolls.items()},
+                          Compiled(step, "vm", None, False, 0.0, 0))
+    return Integrator({c: compile_function(r) for c, r in rolls.items()}, compile_function(step))
 
 
 @dataclass
@@ -250,7 +401,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     n = case.n
     Kc = controller_gains(case, controller, K)
     kind = "const" if controller == "none" else "dfl"
-    roll, step = integrator(n, kind, backend=backend)
+    integ = integrator(n, kind, backend=backend)
     lay = Layout(n)
     mach = machine_params(case, op.Pm0, saturation=saturation, Td0_scale=Td0_scale)
     mach_law = machine_params(case, op.Pm0, saturation=False)
@@ -275,10 +426,11 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
         p = lay.pack(G=st.G, B=st.B, v0=v0, **common)
         done = 0
         while done < N:
-            m = min(CHUNK, N - done)
-            hv = np.zeros((1, CHUNK))
+            size = CHUNKS[0] if N - done >= CHUNKS[0] else CHUNKS[-1]
+            m = min(size, N - done)
+            hv = np.zeros((1, size))
             hv[0, :m] = h
-            X, Y = roll.function(x, hv, p)
+            X, Y = integ.rolls[size].function(x, hv, p)
             X, Y = np.asarray(X)[:, :m], np.asarray(Y)[:, :m]
             ts.append(ta + h * np.arange(done, done + m))
             xs.append(np.column_stack([x, X[:, :-1]]))
@@ -294,7 +446,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
             break
     # the last state reached (t_end, or where the run stopped)
     t_last = ta + h * done
-    y_end = np.asarray(step.function(x, 0.0, p)[1]).ravel()
+    y_end = np.asarray(integ.step.function(x, 0.0, p)[1]).ravel()
     ts.append(np.array([t_last]))
     xs.append(x[:, None])
     ys.append(y_end[:, None])
@@ -307,7 +459,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
         t, X, Y = t[:k + 1], X[:k + 1], Y[:k + 1]
     return Trajectory(case.name, sc.name, controller, t, X[:, :n], X[:, n:2 * n], X[:, 2 * n:],
                       Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:3 * n], case.machine_names, stable,
-                      reason, guard, float(t[-1]), wall, roll.backend, v0,
+                      reason, guard, float(t[-1]), wall, integ.backend, v0,
                       case.infinite_bus.angle, tuple(bounds[1:-1]))
 
 

@@ -17,7 +17,7 @@ def test_events_land_exactly_on_steps(case1_paper):
     t = case1_paper.t
     for te in (0.1, 0.25, 1.0, 5.0):
         assert np.min(np.abs(t - te)) == 0.0, te
-    assert np.all(np.diff(t) > 0) and np.diff(t).max() <= 2e-3 + 1e-15
+    assert np.all(np.diff(t) > 0) and np.diff(t).max() <= 5e-3 + 1e-15
 
 
 def test_limits_hold_and_are_reached(case, case1_paper):
@@ -66,12 +66,12 @@ def test_second_run_compiles_nothing(case, tmp_path, monkeypatch):
     from symdfl import simulate as sim
     monkeypatch.setenv("SYMDFL_CACHE", str(tmp_path))
     sim.integrator.cache_clear()
-    roll, step = sim.integrator(case.n, "const")
-    assert roll.compiled_now and roll.backend == "c"
+    first = sim.integrator(case.n, "const")
+    assert first.compiled_now and first.backend == "c"
     sim.integrator.cache_clear()
-    roll2, _ = sim.integrator(case.n, "const")
-    assert not roll2.compiled_now and roll2.library == roll.library
-    assert len(list(tmp_path.glob("*.so"))) == 2
+    again = sim.integrator(case.n, "const")
+    assert not again.compiled_now and again.libraries == first.libraries
+    assert len(list(tmp_path.glob("*.so"))) == 1 + len(sim.CHUNKS)
     sim.integrator.cache_clear()
 
 
@@ -92,8 +92,8 @@ def test_no_compiler_falls_back_to_vm_with_warning(case, monkeypatch):
 def test_generated_code_matches_in_memory_function(case):
     from symdfl import simulate as sim
     from symdfl.model import machine_params
-    roll, _ = sim.integrator(case.n, "dfl")
-    vm = sim.rk4_step(sim._closed_loop(case.n, "dfl"), case.n).mapaccum("vm", sim.CHUNK)
+    roll = sim.integrator(case.n, "dfl").rolls[sim.CHUNK]
+    vm = sim.switched_step(sim._closed_loop(case.n, "dfl"), case.n).mapaccum("vm", sim.CHUNK)
     rng = np.random.default_rng(3)
     lay = sim.Layout(case.n)
     p = lay.pack(mach=machine_params(case, np.array([1.0, 1.0])),
@@ -101,7 +101,7 @@ def test_generated_code_matches_in_memory_function(case):
                  G=np.zeros((3, 3)), B=-np.eye(3) + 0.4, e_inf=[1, 0], K=rng.normal(size=(2, 3)),
                  delta_ref=[1.0, 1.0], v0=[0, 0], u0=[2, 2], Ef_min=[-3, -3], Ef_max=[6, 6])
     x = np.r_[1.0, 1.1, 0.1, -0.2, 1.1, 1.2]
-    hv = np.full((1, sim.CHUNK), 1e-3)
+    hv = np.full((1, sim.CHUNK), 5e-3)
     a = np.asarray(roll.function(x, hv, p)[0])
     b = np.asarray(vm(x, hv, p)[0])
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)

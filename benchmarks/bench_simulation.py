@@ -1,0 +1,68 @@
+"""The 5 s case-1 run (paper controller): compiled C vs CasADi's VM vs scipy's solve_ivp.
+
+Run: python benchmarks/bench_simulation.py
+All three integrate the same closed loop (plant with saturation, DFL law, printed gains,
+limits).  Accuracy is measured against scipy Radau at rtol = atol = 1e-12 (the reference);
+solve_ivp is timed at the loosest rtol (Radau and RK45 tried) whose delta error is no larger
+than the compiled run's, i.e. at equal or better accuracy.  Ratios are against the compiled
+run, measured in the same process.  Best of 5 repetitions for the fast ones.
+"""
+
+import time
+
+import numpy as np
+
+
+def main():
+    from symdfl.case import load_case
+    from symdfl.reference import reference_run
+    from symdfl.simulate import controller_gains, integrator, simulate
+    from symdfl.stages import prepare
+
+    case = load_case("wang1997")
+    prep = prepare(case, "case1")
+    K = controller_gains(case, "paper")
+
+    def best(fn, reps=5):
+        ts = []
+        for _ in range(reps):
+            t = time.perf_counter()
+            out = fn()
+            ts.append(time.perf_counter() - t)
+        return min(ts), out
+
+    simulate(case, "case1", "paper", prepared=prep)             # compile (or load) first
+    t_c, tr = best(lambda: simulate(case, "case1", "paper", prepared=prep))
+    t_c_inner = min(simulate(case, "case1", "paper", prepared=prep).wall_time_s for _ in range(5))
+    integrator(case.n, "dfl", backend="vm")
+    t_vm, tr_vm = best(lambda: simulate(case, "case1", "paper", prepared=prep, backend="vm"), reps=2)
+    ref = reference_run(case, prep, "paper", K, tr.v0, tr.t, rtol=1e-12, atol=1e-12)
+    err_c = np.abs(ref[:, :case.n] - tr.delta).max()
+    err_vm = np.abs(ref[:, :case.n] - tr_vm.delta).max()
+
+    rows = []
+    for method in ("Radau", "RK45"):
+        for rtol in (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
+            t0 = time.perf_counter()
+            X = reference_run(case, prep, "paper", K, tr.v0, tr.t, rtol=rtol, atol=rtol,
+                              method=method)
+            dt = time.perf_counter() - t0
+            err = np.abs(ref[:, :case.n] - X[:, :case.n]).max()
+            rows.append((method, rtol, dt, err))
+            if err <= err_c:
+                break
+    print(f"case 1, 5 s, paper controller, {len(tr.t) - 1} RK4 steps of "
+          f"{np.diff(tr.t).max() * 1e3:.1f} ms (limiter switches located)")
+    print(f"{'integrator':38s} {'wall (ms)':>10s} {'delta err (rad)':>16s} {'ratio':>8s}")
+    print(f"{'compiled C (simulate(), whole call)':38s} {t_c * 1e3:10.2f} {err_c:16.2e} {1.0:8.1f}")
+    print(f"{'compiled C (integration loop only)':38s} {t_c_inner * 1e3:10.2f} {err_c:16.2e} "
+          f"{t_c_inner / t_c:8.2f}")
+    print(f"{'CasADi virtual machine':38s} {t_vm * 1e3:10.2f} {err_vm:16.2e} {t_vm / t_c:8.1f}")
+    for method, rtol, dt, err in rows:
+        mark = "  <- equal accuracy" if err <= err_c else ""
+        print(f"{f'solve_ivp {method} rtol {rtol:g}':38s} {dt * 1e3:10.2f} {err:16.2e} "
+              f"{dt / t_c:8.1f}{mark}")
+
+
+if __name__ == "__main__":
+    main()
