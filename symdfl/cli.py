@@ -1,8 +1,9 @@
-"""Command-line front end: ``symdfl powerflow|audit|design|simulate|run``.
+"""Command-line front end: ``symdfl powerflow|audit|design|certify|synthesize|check-proof|simulate|run``.
 
 No logic lives here: each command parses arguments, calls the library and
-prints.  Exit status: 0 success, 1 audit failed, 2 bad input (one line naming
-the file and field), 3 design has a machine without solution, 5 solver failure.
+prints.  Exit status: 0 success, 1 audit failed or a certificate rejected, 2 bad
+input (one line naming the file and field), 3 design has a machine without solution,
+4 not certified at the stated bounds, 5 solver failure.
 """
 
 from __future__ import annotations
@@ -98,6 +99,68 @@ def cmd_design(args) -> int:
     return 0 if res.solved else 3
 
 
+def cmd_certify(args) -> int:
+    from .certify import certify
+    case = _case(args.case)
+    res = certify(case, args.gains, full_P=args.full_P, out=Path(args.out) if args.out else None)
+    certified = res.feasible
+    if args.json:
+        d = res.to_json()
+        print(json.dumps(d, indent=1))
+        return 0 if certified else 4
+    print(f"LMI certification of {case.name}, gains {res.gains} (solver Clarabel via cvxpy)")
+    print("  K = " + "; ".join("[" + ", ".join(f"{k:.2f}" for k in row) + "]" for row in res.K))
+    for m in res.machines:
+        line = f"  {m['name']}: per-machine strict Riccati inequality (25) feasible: {m['inequality_feasible']}"
+        if "riccati_P_satisfies" in m:
+            line += f"; satisfied by the Riccati P: {m['riccati_P_satisfies']}"
+        print(line)
+    print(f"  whole system, block-diagonal P: {'CERTIFIED' if certified else 'NOT certified'} at the "
+          f"stated bounds (alpha = 1), margin {res.margin:.3g}; alpha* = {res.alpha_star:.4g}")
+    fp = res.full_P
+    print(f"  full P (not decentralized): {'certified' if fp['feasible'] else 'not certified'}, "
+          f"margin {fp['margin']:.3g}" + (f", alpha* = {fp['alpha_star']:.4g}" if fp["alpha_star"] else ""))
+    print("  hypotheses of the certificate, against the model's true signals:")
+    for a in res.assumptions:
+        print(f"    {'holds   ' if a['holds'] else 'VIOLATED'} {a['name']}: worst ratio "
+              f"{a['worst']:.3g} ({a['where']})")
+    if res.certificate:
+        print(f"  certificate: {res.certificate} (check with: symdfl check-proof {res.certificate})")
+    return 0 if certified else 4
+
+
+def cmd_synthesize(args) -> int:
+    from .certify import synthesize
+    case = _case(args.case)
+    r = synthesize(case, kappa=args.kappa, alpha=args.alpha)
+    if args.out and r["feasible"]:
+        Path(args.out).write_text(json.dumps({"K": r["K"], "alpha": r["alpha"], "kappa": r["kappa"]}, indent=1))
+    if args.json:
+        print(json.dumps(r, indent=1))
+        return 0 if r["feasible"] else 4
+    if not r["feasible"]:
+        print(f"synthesis: {r['reason']}")
+        return 4
+    print(f"Decentralized gains from the synthesis LMI for {case.name}:")
+    for name, k, nk in zip(case.machine_names, r["K"], r["gain_norms"], strict=True):
+        print(f"  {name}: K = [{', '.join(f'{x:.2f}' for x in k)}], ||K|| = {nk:.1f}")
+    print(f"  certified (primal LMI) at alpha = {r['alpha']:.4g}, margin {r['primal_margin']:.3g}; "
+          f"alpha* = {r['alpha_star']:.4g}; gain bound kappa = {r['kappa']:.4g}")
+    rd = r.get("riccati_design", {})
+    if "K" in rd:
+        print(f"  Riccati design for comparison: ||K|| = {', '.join(f'{x:.0f}' for x in rd['gain_norms'])}, "
+              f"alpha* = {rd['alpha_star']:.4g}")
+    if args.out:
+        print(f"  gains written to {args.out} (use: symdfl certify --gains {args.out}, "
+              f"symdfl simulate --gains {args.out})")
+    return 0
+
+
+def cmd_check_proof(args) -> int:
+    from .proofcheck import main as check_main
+    return check_main(args.files)
+
+
 def cmd_simulate(args) -> int:
     from .report import plot_trajectory, write_csv
     from .simulate import simulate
@@ -105,7 +168,15 @@ def cmd_simulate(args) -> int:
     if args.scenario is None:
         raise DataError(f"{case.source}: --scenario: required (known: "
                         f"{', '.join(s.name for s in case.scenarios)})")
-    tr = simulate(case, args.scenario, args.controller, t_end=args.t_end)
+    K = None
+    if args.gains:
+        from .certify import resolve_gains
+        if args.controller == "none":
+            raise DataError("--gains: not with --controller none (it has no gains)")
+        _, K = resolve_gains(case, args.gains)
+    tr = simulate(case, args.scenario, args.controller, t_end=args.t_end, K=K)
+    if args.gains:
+        tr.controller = f"DFL law + gains {args.gains}"
     if args.out:
         write_csv(tr, Path(args.out))
     if args.plot:
@@ -162,6 +233,31 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_design)
 
+    s = sub.add_parser("certify", help="LMI certification of V = sum x_i' P_i x_i (cvxpy + Clarabel)")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--gains", default="designed",
+                   help="designed (symdfl design), paper (the printed gains) or a JSON file {\"K\": [[...]]}")
+    s.add_argument("--full-P", action="store_true", dest="full_P",
+                   help="also bisect alpha* with a full (not block-diagonal) P")
+    s.add_argument("--out", metavar="FILE.json", help="write a certificate (at alpha = 1 if "
+                   "certified, else at the largest certified alpha)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_certify)
+
+    s = sub.add_parser("synthesize", help="decentralized gains from the synthesis LMI")
+    s.add_argument("case", nargs="?", help=case_help)
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--kappa", type=float, help="bound on ||K_i||: find the largest certified alpha")
+    g.add_argument("--alpha", type=float, default=1.0,
+                   help="bound factor to certify with the smallest gains (default 1)")
+    s.add_argument("--out", metavar="GAINS.json", help="write the gains as {\"K\": ...}")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_synthesize)
+
+    s = sub.add_parser("check-proof", help="re-verify certificates in exact arithmetic (no solver)")
+    s.add_argument("files", nargs="+", metavar="FILE.json")
+    s.set_defaults(func=cmd_check_proof)
+
     from .simulate import CONTROLLERS
     s = sub.add_parser("simulate", help="simulate a fault scenario with generated C code")
     s.add_argument("case", nargs="?", help=case_help)
@@ -170,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="robust: DFL law + designed gains; paper: DFL law + printed gains; "
                         "none: constant E_f")
     s.add_argument("--t-end", type=float, dest="t_end", help="override the scenario's end time (s)")
+    s.add_argument("--gains", metavar="GAINS.json", help="use these gains {\"K\": ...} with the DFL law")
     s.add_argument("--out", metavar="FILE.csv", help="write the trajectory as CSV")
     s.add_argument("--plot", metavar="FILE.png", help="write a plot")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -55,6 +55,43 @@ def design_section(case: Case) -> list[str]:
     return out
 
 
+def certification_section(case: Case, out: Path, K_robust) -> list[str]:
+    """Certificates at the stated bounds, alpha*, and the hypotheses' audit."""
+    from .certify import certify
+    from .proofcheck import Rejected, check
+    lines = ["", "## LMI certification (cvxpy + Clarabel; exact rational re-check)", ""]
+    rows, hyp = [], None
+    for gains in (["designed"] if K_robust is not None else []) + (["paper"] if case.paper_gains else []):
+        r = certify(case, gains, full_P=True, out=out / f"certificate_{gains}.json",
+                    assumptions=(gains == "designed"))
+        try:
+            verdict = check(r.certificate).split(": ", 1)[1].split(" (")[0] if r.certificate else "-"
+        except Rejected as exc:
+            verdict = f"REJECTED: {exc}"
+        rows.append([gains, "**yes**" if r.feasible else "**no**", f"{r.margin:.3g}",
+                     f"{r.alpha_star:.4g}", f"{r.full_P['alpha_star']:.4g}",
+                     ", ".join(str(m["inequality_feasible"]) for m in r.machines),
+                     f"[{Path(r.certificate).name}]({Path(r.certificate).name}): {verdict}"
+                     if r.certificate else "-"])
+        if gains == "designed":
+            hyp = r.assumptions
+    lines += md_table(["gains", "certified at the stated bounds", "margin", "alpha*",
+                       "alpha* (full P)", "per-machine (25) feasible", "certificate"], rows)
+    lines += ["", "alpha*: largest factor on every uncertainty and interconnection bound with a "
+              "certificate (bisection). Equal alpha* for block-diagonal and full P means "
+              "decentralization costs nothing here."]
+    if hyp:
+        lines += ["", "### The certificate's hypotheses against the model's true signals", "",
+                  "Along every scenario simulated with the designed gains and at the operating "
+                  "points (worst ratio signal/bound; above 1 is a violation):", ""]
+        lines += md_table(["hypothesis", "holds", "worst ratio", "where"],
+                          [[a["name"], "yes" if a["holds"] else "**no**", f"{a['worst']:.3g}",
+                            a["where"]] for a in hyp])
+        lines += ["", "A certificate is only as good as these hypotheses: where one fails, the "
+                  "LMI proves stability of the model (16) with the stated bounds, not of the plant."]
+    return lines
+
+
 def paper_comparison(case: Case) -> list[str]:
     """What the paper claims for its figures against what symdfl measures (paper gains)."""
     rows = []
@@ -88,7 +125,7 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
     rep = [f"# symdfl report: {case.name}", "",
            f"Case file sha256 `{case.sha256}` ({case.source}).", ""]
 
-    _progress("[1/4] operating points")
+    _progress("[1/5] operating points")
     rows = []
     printed = PRINTED_DELTA.get(case.name, {})
     for spec in case.operating_points:
@@ -109,7 +146,7 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
                 "60.87 deg against the printed 60.78 deg (read as a transposition of digits; "
                 "the other seven agree to 0.011 deg)."]
 
-    _progress(f"[2/4] derivation audit ({audit_points} points per identity)")
+    _progress(f"[2/5] derivation audit ({audit_points} points per identity)")
     res = run_audit(case, points=audit_points)
     write_report(res, out)
     rep += ["", "## Derivation audit", "", "```", *summary_lines(res), "```", "",
@@ -120,7 +157,7 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
                    and not (c == "robust" and case.design is None)]
     K_robust = None
     if case.design is not None:
-        _progress("[3/4] robust design")
+        _progress("[3/5] robust design")
         rep += design_section(case)
         dres = design_case(case, search=False)
         if dres.solved:
@@ -130,7 +167,11 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
             rep += ["", "**The design has no solution for some machine: the `robust` controller "
                     "is not simulated.**"]
 
-    _progress(f"[4/4] simulations: {len(case.scenarios)} scenarios x {len(controllers)} controllers")
+    if case.design is not None:
+        _progress("[4/5] LMI certification (designed and printed gains)")
+        rep += certification_section(case, out, K_robust)
+
+    _progress(f"[5/5] simulations: {len(case.scenarios)} scenarios x {len(controllers)} controllers")
     rows = []
     for k, sc in enumerate(case.scenarios):
         for ctl in controllers:

@@ -108,7 +108,10 @@ def plot_overlay(trs: list[Trajectory], key: str, path: Path, *, title: str,
 
 
 def md_table(header: list[str], rows: list[list]) -> list[str]:
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    """A Markdown table; '|' inside a cell is escaped."""
+    def cell(c) -> str:
+        return str(c).replace("|", "\\|")
+    out = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
     for r in rows:
-        out.append("| " + " | ".join(str(c) for c in r) + " |")
+        out.append("| " + " | ".join(cell(c) for c in r) + " |")
     return out

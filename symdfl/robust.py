@@ -170,6 +170,7 @@ class MachineResult:
     bounds: Bounds
     Bbar33: float
     BB33: float
+    W: np.ndarray | None = None
     P: np.ndarray | None = None
     K: np.ndarray | None = None
     residual: float | None = None
@@ -256,7 +257,7 @@ def design_machine(name: str, A: np.ndarray, B: np.ndarray, bd: Bounds, *, v: fl
         rel = float(np.abs(res).max() / max(np.abs(Q_t).max(), np.abs(A_t.T @ P).max()))
         return P, K, rel
 
-    r = MachineResult(name, False, v, lam, Q, bd, bbar33(v), float(B[2] ** 2 / v ** 2))
+    r = MachineResult(name, False, v, lam, Q, bd, bbar33(v), float(B[2] ** 2 / v ** 2), W)
     try:
         r.P, r.K, r.residual = attempt(v)
         r.solvable = True

@@ -1,0 +1,383 @@
+r"""LMI certification of the decentralized Lyapunov function (Theorem 3.1), cvxpy + Clarabel.
+
+The closed loop of the uncertain interconnected model (16) with v_i = -K_i x_i is written
+with one scalar input per uncertainty or interconnection *channel* c,
+
+.. math::
+    \dot x = A_{cl} x + \sum_c \alpha\, G_c u_c, \qquad u_c^2 \le x^T N_c x,
+
+where ``G_c`` is the channel's L vector (|mu_i|max, |gamma_1ij|max or |gamma_2ij|max along
+ΔPe_i), ``alpha`` scales every bound, and ``N_c`` encodes the Assumption:
+
+* uncertainty of machine i: ``u = F_i (E_1i - E_2i K_i) x_i`` with ``F F^T <= I`` (17):
+  ``N = (E_1 - E_2 K_i)^T (E_1 - E_2 K_i)`` on block i;
+* flux channel (i, j): ``|g_1ij| <= |Δδ_i| + |Δδ_j|``, squared with (a+b)^2 <= 2a^2 + 2b^2:
+  ``N = 2 (e_δi e_δi^T + e_δj e_δj^T)``;
+* speed channel (i, j) (j = i: the self term): ``|g_2ij| = |ω_j|``: ``N = e_ωj e_ωj^T``.
+
+V = x^T P x decreases along every admissible trajectory if, for multipliers tau_c >= 0
+(S-procedure),
+
+.. math::
+    M = \begin{bmatrix} A_{cl}^T P + P A_{cl} + \sum_c \tau_c N_c & \alpha P G \\
+        \alpha G^T P & -\mathrm{diag}(\tau) \end{bmatrix} \prec 0, \qquad P \succ 0.
+
+P is block diagonal (decentralized, V = Σ x_i^T P_i x_i) or, for comparison, full.
+This is definition version :data:`LMI_VERSION`; ``symdfl/proofcheck.py`` rebuilds the same
+blocks from the case file alone and checks them in exact rational arithmetic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from .errors import DataError, SolverError
+
+LMI_VERSION = "wgh97-sproc-v1"
+SOLVER = "CLARABEL"
+#: A solution is a certificate candidate when the recomputed M has
+#: lambda_max(M) < -EIG_MARGIN * max|M| (well above float rounding of M; the exact
+#: rational check in proofcheck.py is the final judge).
+EIG_MARGIN = 1e-12
+#: Clarabel settings: more iterations than the default 200.  (On the unscaled problem it
+#: returned 'optimal_inaccurate' near the feasibility boundary; with the exact scaling of
+#: :func:`scaling` the defaults are accurate, and a smaller static regularization made the
+#: full-P problem fail.)
+SOLVER_OPTS = {"max_iter": 1000}
+
+
+@dataclass(frozen=True)
+class Channel:
+    kind: str           # "unc", "flux" or "speed"
+    i: int              # machine whose ΔPe-equation the channel enters
+    j: int | None       # the other machine (None for "unc")
+    bound: float        # |mu|max, |gamma_1ij|max or |gamma_2ij|max
+
+    def label(self, names) -> str:
+        return (f"{self.kind} {names[self.i]}" if self.j is None
+                else f"{self.kind} {names[self.i]}<-{names[self.j]}")
+
+
+def channels(case, bounds_list) -> list[Channel]:
+    """Every channel of (16) with complete coupling between machines (lossless model)."""
+    names = list(case.machine_names)
+    out = []
+    for i in range(case.n):
+        b = bounds_list[i]
+        out.append(Channel("unc", i, None, b.mu))
+        for j in range(case.n):
+            if j != i:
+                out.append(Channel("flux", i, j, b.gamma1[names[j]]))
+            out.append(Channel("speed", i, j, b.gamma2[names[j]]))
+    return out
+
+
+def blocks(A: np.ndarray, B: np.ndarray, K: np.ndarray, chans: list[Channel]):
+    """(A_cl, G, [N_c]) for n machines: A (n,3,3), B (n,3), K (n,3)."""
+    n = A.shape[0]
+    Acl = np.zeros((3 * n, 3 * n))
+    for i in range(n):
+        Acl[3 * i:3 * i + 3, 3 * i:3 * i + 3] = A[i] - np.outer(B[i], K[i])
+    G = np.zeros((3 * n, len(chans)))
+    Ns = []
+    for c, ch in enumerate(chans):
+        G[3 * ch.i + 2, c] = ch.bound
+        N = np.zeros((3 * n, 3 * n))
+        if ch.kind == "unc":
+            C = np.zeros((3, 3 * n))
+            C[:, 3 * ch.i:3 * ch.i + 3] = np.eye(3) + np.outer([0, 0, 1.0], K[ch.i])  # E1 - E2 K
+            N = C.T @ C
+        elif ch.kind == "flux":
+            N[3 * ch.i, 3 * ch.i] = N[3 * ch.j, 3 * ch.j] = 2.0
+        else:
+            N[3 * ch.j + 1, 3 * ch.j + 1] = 1.0
+        Ns.append(N)
+    return Acl, G, Ns
+
+
+def lmi_matrix(Acl, G, Ns, P, tau, alpha):
+    """The numeric M of the module docstring (numpy)."""
+    M11 = Acl.T @ P + P @ Acl + sum(t * N for t, N in zip(tau, Ns, strict=True))
+    PG = alpha * P @ G
+    return np.block([[M11, PG], [PG.T, -np.diag(tau)]])
+
+
+@dataclass
+class LMIResult:
+    feasible: bool
+    alpha: float
+    margin: float | None         # -lambda_max(M) / max|M| at the solution (scale-free)
+    t: float | None
+    P: np.ndarray | None
+    tau: np.ndarray | None
+    status: str
+
+
+def _pow2(x: np.ndarray) -> np.ndarray:
+    return np.exp2(np.round(np.log2(np.maximum(x, 1e-300))))
+
+
+def scaling(Acl: np.ndarray, Ns: list[np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (power-of-2) scalings that condition the LMI: a state scaling ``d`` (x = d z,
+    from balancing each machine's closed-loop block) and a channel scaling ``s`` (= 4^k,
+    so that sqrt(s) is exact too).  The scaled LMI is congruent to the original one, so
+    definiteness carries over exactly; P = D^-1 P_z D^-1 and tau = tau' / s map back."""
+    import scipy.linalg as sla
+    d = np.ones(3 * n)
+    for i in range(n):
+        blk = Acl[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+        _, (sc, _) = sla.matrix_balance(blk, permute=False, separate=True)
+        d[3 * i:3 * i + 3] = sc
+    d = _pow2(d)
+    s = np.array([np.exp2(2 * np.round(np.log2(max(np.abs(d[:, None] * N * d[None, :]).max(), 1e-300)) / 2))
+                  for N in Ns])
+    return d, s
+
+
+def solve_lmi(Acl, G, Ns, *, alpha: float, n: int, full_P: bool = False) -> LMIResult:
+    """Maximize t: M' <= -t I, P_z >= t I, tr P_z + sum tau' = 1 on the scaled LMI.
+
+    The LMI is homogeneous in (P, tau); the equality normalization excludes the trivial
+    P = 0, tau = 0 (so that an uncertifiable case has a strictly negative optimum rather
+    than a degenerate t = 0) and keeps the problem bounded.  The problem is solved in the
+    exactly scaled coordinates of :func:`scaling` (high-gain designs put 8 orders of
+    magnitude into M otherwise).  A solution counts when the scaled M' is negative definite
+    by more than float rounding (:data:`EIG_MARGIN`); the exact rational check in
+    ``proofcheck.py`` is the final judge.  ``margin`` is -lambda_max(M')/max|M'|.
+
+    Raises
+    ------
+    SolverError
+        Clarabel failed or returned a status other than optimal or infeasible.
+    """
+    m = len(Ns)
+    d, s = scaling(Acl, Ns, n)
+    Az = Acl * d[None, :] / d[:, None]                       # D^-1 A D
+    Gz = (G / d[:, None]) * np.sqrt(s)[None, :]              # D^-1 G sqrt(s)
+    Nz = [d[:, None] * N * d[None, :] / sc for N, sc in zip(Ns, s, strict=True)]
+    if full_P:
+        Pm = cp.Variable((3 * n, 3 * n), symmetric=True)
+    else:
+        Ps = [cp.Variable((3, 3), symmetric=True) for _ in range(n)]
+        Z = np.zeros((3, 3))
+        Pm = cp.bmat([[Ps[i] if i == j else Z for j in range(n)] for i in range(n)])
+    tau = cp.Variable(m, nonneg=True)
+    t = cp.Variable()
+    M11 = Az.T @ Pm + Pm @ Az + sum(tau[k] * Nz[k] for k in range(m))
+    PG = alpha * (Pm @ Gz)
+    M = cp.bmat([[M11, PG], [PG.T, -cp.diag(tau)]])
+    # cvxpy's >> constrains the symmetric part; M is symmetric by construction (checked below)
+    cons = [(M + M.T) / 2 << -t * np.eye(3 * n + m), Pm >> t * np.eye(3 * n),
+            cp.trace(Pm) + cp.sum(tau) == 1]
+    prob = cp.Problem(cp.Maximize(t), cons)
+    try:
+        prob.solve(solver=SOLVER, **SOLVER_OPTS)
+    except cp.error.SolverError as exc:
+        raise SolverError(f"LMI: {SOLVER} failed (alpha = {alpha:g}): {exc}") from None
+    if prob.status in ("infeasible", "unbounded"):
+        return LMIResult(False, alpha, None, None, None, None, prob.status)
+    if prob.status != "optimal":
+        raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} (only 'optimal' is "
+                          f"accepted; alpha = {alpha:g})")
+    Pz = np.asarray(Pm.value, dtype=float)
+    Pz = (Pz + Pz.T) / 2
+    tz = np.asarray(tau.value, dtype=float).clip(min=0)
+    Mz = lmi_matrix(Az, Gz, Nz, Pz, tz, alpha)
+    if not np.allclose(Mz, Mz.T, rtol=0, atol=1e-9 * np.abs(Mz).max()):
+        raise SolverError("LMI: the assembled matrix is not symmetric (a formulation error)")
+    lam = np.linalg.eigvalsh((Mz + Mz.T) / 2).max()
+    margin = float(-lam / np.abs(Mz).max())
+    ok = lam < -EIG_MARGIN * np.abs(Mz).max() and np.linalg.eigvalsh(Pz).min() > 0
+    P = Pz / d[:, None] / d[None, :]                          # exact: powers of 2
+    return LMIResult(bool(ok), alpha, margin, float(t.value), P, tz / s, prob.status)
+
+
+def alpha_star(Acl, G, Ns, *, n: int, full_P: bool = False, rel_tol: float = 1e-3,
+               alpha_max: float = 1e3) -> float:
+    """Largest alpha with a certificate (bisection; 0 if none even for tiny alpha)."""
+    def ok(a):
+        return solve_lmi(Acl, G, Ns, alpha=a, n=n, full_P=full_P).feasible
+    lo, hi = 0.0, 1.0
+    if ok(1.0):
+        lo = 1.0
+        while hi < alpha_max:
+            hi *= 2
+            if not ok(hi):
+                break
+            lo = hi
+        if lo >= alpha_max:
+            return lo
+    else:
+        while hi > 1e-6 and not ok(hi / 2):
+            hi /= 2
+        if hi <= 1e-6:
+            return 0.0
+        lo = hi / 2
+    while hi - lo > rel_tol * max(lo, 1e-12):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def certification_data(case, K: np.ndarray):
+    """(A_cl, G, N_c, channels, A, B) for the case's design bounds and the gains K."""
+    from .dfl import derive, linear_matrices
+    from .model import machine_params
+    from .robust import bounds
+    if case.design is None:
+        raise DataError(f"{case.source}: design: certification needs the [design] bounds")
+    K = np.asarray(K, dtype=float)
+    if K.shape != (case.n, 3) or not np.all(np.isfinite(K)):
+        raise DataError(f"gains: expected a finite {case.n} x 3 matrix, got shape {K.shape}")
+    ds = case.design
+    A, B = linear_matrices(derive(case.n), machine_params(case, np.zeros(case.n), saturation=False))
+    bl = bounds(list(case.machine_names), np.array([m.Td0_p for m in case.machines]),
+                np.array([m.Pe_max for m in ds.machines]), Td0_uncertainty=ds.Td0_uncertainty,
+                Ef_ceiling_factor=ds.Ef_ceiling_factor)
+    chans = channels(case, bl)
+    Acl, G, Ns = blocks(A, B, K, chans)
+    return Acl, G, Ns, chans, A, B
+
+
+def machine_inequality(A: np.ndarray, B: np.ndarray, K: np.ndarray, *, v: float, Bbar33: float,
+                       W: np.ndarray, P: np.ndarray | None = None) -> tuple[bool, float, np.ndarray | None]:
+    r"""The strict Riccati inequality of the proof ((25)-(26)) for one machine and given K_i:
+
+    .. math::
+        (A - BK)^T P + P (A - BK) + P \bar B P + v^2 (E_1 - E_2 K)^T (E_1 - E_2 K) + W \prec 0
+
+    as an LMI by a Schur complement on ``P B̄ P`` (B̄ = B̄_33 e3 e3^T in this model).  With
+    the Riccati solution and K of (23) the left side equals -Q_i.  Given P it is checked
+    (eigenvalues); with ``P=None`` a P >= 1e-6 I is searched for with Clarabel.  Returns
+    (holds, largest eigenvalue of the left side normalized by its largest entry, P).
+    """
+    Acl = A - np.outer(B, K)
+    C = np.eye(3) + np.outer([0, 0, 1.0], K)                  # E_1 - E_2 K
+    base = v ** 2 * C.T @ C + W
+    l_bar = np.sqrt(max(Bbar33, 0.0)) * np.array([0, 0, 1.0])
+
+    def lhs(Pv):
+        return Acl.T @ Pv + Pv @ Acl + np.outer(Pv @ l_bar, Pv @ l_bar) + base
+
+    if P is not None:
+        R = lhs(P)
+        lam = float(np.linalg.eigvalsh((R + R.T) / 2).max())
+        return lam < 0 and np.linalg.eigvalsh(P).min() > 0, lam / np.abs(R).max(), P
+    X = cp.Variable((3, 3), symmetric=True)
+    t = cp.Variable()
+    M = cp.bmat([[Acl.T @ X + X @ Acl + base, cp.reshape(X @ l_bar, (3, 1), order="F")],
+                 [cp.reshape(X @ l_bar, (1, 3), order="F"), -np.ones((1, 1))]])
+    prob = cp.Problem(cp.Maximize(t), [(M + M.T) / 2 << -t * np.eye(4), X >> 1e-6 * np.eye(3),
+                                       t <= 1])
+    prob.solve(solver=SOLVER, **SOLVER_OPTS)
+    if prob.status == "infeasible" or (prob.status == "optimal" and t.value <= 0):
+        return False, float("nan"), None
+    if prob.status != "optimal":
+        raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} for a machine inequality")
+    return machine_inequality(A, B, K, v=v, Bbar33=Bbar33, W=W, P=np.asarray(X.value))
+
+
+# ----------------------------------------------------------------------------
+# Synthesis: P_i and K_i both free (Y_i = P_i^-1, Z_i = K_i Y_i)
+
+
+def _channel_rows(ch: Channel, n: int):
+    """(machine, row vectors on that machine's 3 states) of C_c with N_c = C_c^T C_c
+    (unc: E_1 - E_2 K_i, which depends on K and is built from Z in the LMI)."""
+    if ch.kind == "flux":
+        s2 = np.sqrt(2.0)
+        return [(ch.i, s2 * np.array([1.0, 0, 0])), (ch.j, s2 * np.array([1.0, 0, 0]))]
+    if ch.kind == "speed":
+        return [(ch.j, np.array([0, 1.0, 0]))]
+    return None
+
+
+#: Margin of the synthesis LMI when the gain norm is minimized (Y_i >= I fixes the scale).
+SYN_MARGIN = 1e-6
+
+
+@dataclass
+class SynthesisResult:
+    feasible: bool
+    alpha: float
+    kappa: float
+    K: np.ndarray | None
+    status: str
+
+
+def synthesize_lmi(A: np.ndarray, B: np.ndarray, chans: list[Channel], *, alpha: float,
+                   kappa: float | None) -> SynthesisResult:
+    r"""Decentralized gains from the dual LMI (Y = blockdiag(Y_i) = P^-1, Z_i = K_i Y_i):
+
+    .. math::
+        \begin{bmatrix} AY + YA^T - BZ - Z^TB^T + \alpha^2 \sum_c \sigma_c G_c G_c^T & Y C_c^T \\
+        C_c Y & -\sigma_c I \end{bmatrix} \prec 0,\quad Y_i \succeq I,\quad
+        \begin{bmatrix} \kappa^2 & Z_i \\ Z_i^T & I \end{bmatrix} \succeq 0
+
+    (the Schur form of the primal LMI of this module multiplied by P^-1; sigma_c = 1/tau_c),
+    so ||K_i|| <= ||Z_i|| ||Y_i^-1|| <= kappa.  With ``kappa=None`` the gain bound is
+    minimized instead (kappa^2 a variable).  A is (n,3,3), B (n,3).
+    """
+    n = A.shape[0]
+    Ys = [cp.Variable((3, 3), symmetric=True) for _ in range(n)]
+    Zs = [cp.Variable((1, 3)) for _ in range(n)]
+    m = len(chans)
+    sig = cp.Variable(m, nonneg=True)
+    k2 = cp.Variable(nonneg=True) if kappa is None else kappa ** 2
+    blocks_ = []
+    rows_top = []
+    for i in range(n):
+        blk = A[i] @ Ys[i] + Ys[i] @ A[i].T - B[i].reshape(3, 1) @ Zs[i] - Zs[i].T @ B[i].reshape(1, 3)
+        blocks_.append(blk)
+    N3 = 3 * n
+    top = cp.bmat([[blocks_[i] if i == j else np.zeros((3, 3)) for j in range(n)] for i in range(n)])
+    for c, ch in enumerate(chans):
+        g = np.zeros((N3, 1))
+        g[3 * ch.i + 2, 0] = ch.bound
+        top = top + alpha ** 2 * sig[c] * (g @ g.T)
+    cols, sizes = [], []
+    zero = np.zeros((3, 1))
+    for ch in chans:
+        if ch.kind == "unc":                                  # (E1 - E2 K_i) Y_i = Y_i - E2 Z_i
+            E2 = np.array([[0.0], [0.0], [-1.0]])
+            CY_T = (Ys[ch.i] - E2 @ Zs[ch.i]).T                # 3 x 3, on machine i's block
+            cols.append(cp.vstack([CY_T if j == ch.i else np.zeros((3, 3)) for j in range(n)]))
+            sizes.append(3)
+            continue
+        rows = _channel_rows(ch, n)                           # [(machine, w)], C row = w on it
+        col_parts = []
+        for mj, w in rows:                                    # column for row (mj, w): Y_mj w
+            col_parts.append(cp.vstack([Ys[j] @ w.reshape(3, 1) if j == mj else zero
+                                        for j in range(n)]))
+        cols.append(cp.hstack(col_parts))
+        sizes.append(len(rows))
+    right = cp.hstack(cols)
+    D = cp.bmat([[(-sig[c]) * np.eye(sizes[c]) if c == d else np.zeros((sizes[c], sizes[d]))
+                  for d in range(m)] for c in range(m)])
+    M = cp.bmat([[top, right], [right.T, D]])
+    tot = N3 + sum(sizes)
+    t = cp.Variable() if kappa is not None else SYN_MARGIN
+    cons = [(M + M.T) / 2 << -t * np.eye(tot)] + ([t <= 1e-3] if kappa is not None else [])
+    for i in range(n):
+        cons += [Ys[i] >> np.eye(3), cp.bmat([[cp.reshape(k2, (1, 1), order="F") if kappa is None
+                                                else np.array([[k2]]), Zs[i]],
+                                               [Zs[i].T, np.eye(3)]]) >> 0]
+    prob = cp.Problem(cp.Maximize(t) if kappa is not None else cp.Minimize(k2), cons)
+    try:
+        prob.solve(solver=SOLVER, **SOLVER_OPTS)
+    except cp.error.SolverError as exc:
+        raise SolverError(f"synthesis LMI: {SOLVER} failed: {exc}") from None
+    if prob.status in ("infeasible", "infeasible_inaccurate") and kappa is None:
+        return SynthesisResult(False, alpha, float("nan"), None, prob.status)
+    if prob.status == "infeasible":
+        return SynthesisResult(False, alpha, kappa, None, prob.status)
+    if prob.status != "optimal":
+        raise SolverError(f"synthesis LMI: {SOLVER} returned status {prob.status!r}")
+    if kappa is not None and (t.value is None or t.value <= 0):
+        return SynthesisResult(False, alpha, kappa, None, prob.status)
+    K = np.vstack([np.asarray(Zs[i].value) @ np.linalg.inv(np.asarray(Ys[i].value)) for i in range(n)])
+    kap = kappa if kappa is not None else float(np.sqrt(k2.value))
+    return SynthesisResult(True, alpha, kap, K, prob.status)
