@@ -276,6 +276,16 @@ class Integrator:
         return [self.step.library] + [r.library for r in self.rolls.values()]
 
 
+def _roll(step: ca.Function, c: int, n: int) -> ca.Function:
+    """c steps of ``step`` (mapaccum).  The parameter vector p is the same for every step;
+    mapaccum maps every non-accumulated input, and a Python-side broadcast of p costs about
+    1 us per step, so the repetition is done inside the generated code instead."""
+    acc = step.mapaccum(f"{step.name()}_acc{c}", c)
+    x0, hv, p = ca.MX.sym("x0", 3 * n), ca.MX.sym("h", 1, c), ca.MX.sym("p", Layout(n).size)
+    return ca.Function(f"{step.name()}_roll{c}", [x0, hv, p], acc(x0, hv, ca.repmat(p, 1, c)),
+                       ["x0", "h", "p"], ["x", "y"])
+
+
 @lru_cache(maxsize=32)
 def integrator(n: int, controller: str, *, backend: str = "c") -> Integrator:
     """The step and its roll-outs for ``n`` machines, compiled (or VM with ``backend='vm'``)."""
@@ -283,7 +293,7 @@ def integrator(n: int, controller: str, *, backend: str = "c") -> Integrator:
     if n <= SX_MAX_N:
         rhs = rhs.expand()
     step = switched_step(rhs, n) if controller == "dfl" else rk4_step(rhs, n)
-    rolls = {c: step.mapaccum(f"{step.name()}_roll{c}", c) for c in CHUNKS}
+    rolls = {c: _roll(step, c, n) for c in CHUNKS}
     if backend == "vm":
         return Integrator({c: Compiled(r, "vm", None, False, 0.0, 0) for c, r in rolls.items()},
                           Compiled(step, "vm", None, False, 0.0, 0))
