@@ -40,6 +40,13 @@ class Compiled:
     compiled_now: bool
     compile_seconds: float
     code_bytes: int
+    source: ca.Function | None = None
+
+    def native(self) -> "NativeCall | None":
+        """A direct C call (numpy in, numpy out), or None on the VM backend."""
+        if self.library is None or self.source is None:
+            return None
+        return NativeCall(self.library, self.source)
 
 
 def cache_dir() -> Path:
@@ -82,7 +89,7 @@ def compile_function(fun: ca.Function, *, flags: tuple[str, ...] = DEFAULT_FLAGS
     lib = cache_dir() / f"{fun.name()}_{key}.so"
     if lib.is_file():
         log.debug("codegen cache hit %s", lib)
-        return Compiled(ca.external(fun.name(), str(lib)), "c", lib, False, 0.0, 0)
+        return Compiled(ca.external(fun.name(), str(lib)), "c", lib, False, 0.0, 0, fun)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
         cfile = f"{fun.name()}.c"
@@ -104,4 +111,59 @@ def compile_function(fun: ca.Function, *, flags: tuple[str, ...] = DEFAULT_FLAGS
         loaded = ca.external(fun.name(), str(lib))
     except RuntimeError as exc:
         raise CodegenError(f"generated library {lib} does not load: {exc}") from None
-    return Compiled(loaded, "c", lib, True, dt, size)
+    return Compiled(loaded, "c", lib, True, dt, size, fun)
+
+
+class NativeCall:
+    """Call a compiled Function through its C entry point with numpy buffers (ctypes).
+
+    ``ca.external`` goes through CasADi's DM types: about 35 us per call plus about 35 ns
+    per output number to convert back to numpy, which dominated short simulations.  Here
+    inputs and outputs are dense column-major numpy arrays passed by pointer; the work
+    arrays are allocated once.  Only dense inputs and outputs are supported.
+    """
+
+    def __init__(self, library: Path, fun: ca.Function):
+        import ctypes
+        import numpy as np
+        self._np, self._ct = np, ctypes
+        self.lib = ctypes.CDLL(str(library))
+        name = fun.name()
+        self.f = getattr(self.lib, name)
+        self.f.restype = ctypes.c_int
+        szs = [ctypes.c_longlong() for _ in range(4)]
+        getattr(self.lib, f"{name}_work")(*[ctypes.byref(s) for s in szs])
+        n_arg, n_res, n_iw, n_w = (int(s.value) for s in szs)
+        for k in ("incref",):
+            if hasattr(self.lib, f"{name}_{k}"):
+                getattr(self.lib, f"{name}_{k}")()
+        self.mem = int(getattr(self.lib, f"{name}_checkout")()) if hasattr(self.lib, f"{name}_checkout") else 0
+        self.iw = np.zeros(max(n_iw, 1), dtype=np.int64)
+        self.w = np.zeros(max(n_w, 1))
+        self.arg = (ctypes.c_void_p * max(n_arg, 1))()
+        self.res = (ctypes.c_void_p * max(n_res, 1))()
+        self.shape_in = [fun.size_in(i) for i in range(fun.n_in())]
+        self.shape_out = [fun.size_out(i) for i in range(fun.n_out())]
+        for i in range(fun.n_in()):
+            if not fun.sparsity_in(i).is_dense():
+                raise CodegenError(f"{name}: input {i} is sparse; NativeCall needs dense inputs")
+        for i in range(fun.n_out()):
+            if not fun.sparsity_out(i).is_dense():
+                raise CodegenError(f"{name}: output {i} is sparse; NativeCall needs dense outputs")
+        self.name = name
+
+    def __call__(self, *inputs):
+        np, ct = self._np, self._ct
+        keep = []
+        for i, (a, shp) in enumerate(zip(inputs, self.shape_in, strict=True)):
+            arr = np.asfortranarray(np.broadcast_to(np.asarray(a, dtype=float).reshape(shp, order="F"), shp))
+            keep.append(arr)
+            self.arg[i] = arr.ctypes.data
+        outs = [np.empty(shp, order="F") for shp in self.shape_out]
+        for i, o in enumerate(outs):
+            self.res[i] = o.ctypes.data
+        rc = self.f(self.arg, self.res, self.iw.ctypes.data_as(ct.c_void_p),
+                    self.w.ctypes.data_as(ct.c_void_p), ct.c_int(self.mem))
+        if rc != 0:
+            raise CodegenError(f"{self.name}: generated code returned {rc}")
+        return outs

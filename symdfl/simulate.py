@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
@@ -275,6 +275,25 @@ class Integrator:
     def libraries(self) -> list:
         return [self.step.library] + [r.library for r in self.rolls.values()]
 
+    @cached_property
+    def step_call(self):
+        nat = self.step.native()
+        return nat if nat is not None else (lambda *a: [np.asarray(v) for v in self.step.function(*a)])
+
+    @cached_property
+    def calls(self) -> dict:
+        """Per roll size, a callable (x, h, p) -> (X, Y) as numpy arrays: the C entry point
+        directly (ctypes) for compiled code, the CasADi Function on the VM."""
+        out = {}
+        for c, r in self.rolls.items():
+            nat = r.native()
+            if nat is None:
+                f = r.function
+                out[c] = (lambda f: lambda *a: [np.asarray(v) for v in f(*a)])(f)
+            else:
+                out[c] = nat
+        return out
+
 
 def _roll(step: ca.Function, c: int, n: int) -> ca.Function:
     """c steps of ``step`` (mapaccum).  The parameter vector p is the same for every step;
@@ -412,6 +431,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     Kc = controller_gains(case, controller, K)
     kind = "const" if controller == "none" else "dfl"
     integ = integrator(n, kind, backend=backend)
+    calls = integ.calls
     lay = Layout(n)
     mach = machine_params(case, op.Pm0, saturation=saturation, Td0_scale=Td0_scale)
     mach_law = machine_params(case, op.Pm0, saturation=False)
@@ -440,8 +460,8 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
             m = min(size, N - done)
             hv = np.zeros((1, size))
             hv[0, :m] = h
-            X, Y = integ.rolls[size].function(x, hv, p)
-            X, Y = np.asarray(X)[:, :m], np.asarray(Y)[:, :m]
+            X, Y = calls[size](x, hv, p)
+            X, Y = X[:, :m], Y[:, :m]
             ts.append(ta + h * np.arange(done, done + m))
             xs.append(np.column_stack([x, X[:, :-1]]))
             ys.append(Y)
@@ -456,7 +476,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
             break
     # the last state reached (t_end, or where the run stopped)
     t_last = ta + h * done
-    y_end = np.asarray(integ.step.function(x, 0.0, p)[1]).ravel()
+    y_end = integ.step_call(x, 0.0, p)[1].ravel()
     ts.append(np.array([t_last]))
     xs.append(x[:, None])
     ys.append(y_end[:, None])
@@ -495,11 +515,17 @@ def _first_lost_index(X: np.ndarray, n: int, e_inf: np.ndarray) -> int:
     return int(np.argmax(bad)) if bad.any() else X.shape[0] - 1
 
 
+@lru_cache(maxsize=16)
+def _law_sx(n: int) -> ca.Function:
+    """The derived law expanded to SX: evaluated twice per run for v0, much faster than MX."""
+    return derive(n).law.expand() if n <= SX_MAX_N else derive(n).law
+
+
 def _bumpless_v0(case: Case, op, net, mach_law, x0) -> np.ndarray:
     """v such that the law gives E_f0 at the pre-fault state (the law is affine in v)."""
-    deriv = derive(case.n)
-    kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": infinite_bus_phasor(case)}
-    u_0 = np.asarray(deriv.law(x=x0, v=np.zeros(case.n), mach=mach_law, **kw)["u"]).ravel()
-    u_1 = np.asarray(deriv.law(x=x0, v=np.ones(case.n), mach=mach_law, **kw)["u"]).ravel()
+    law = _law_sx(case.n)
+    args = [x0, None, mach_law, np.asarray(net.G), np.asarray(net.B), infinite_bus_phasor(case)]
+    u_0 = np.asarray(law(args[0], np.zeros(case.n), *args[2:])).ravel()
+    u_1 = np.asarray(law(args[0], np.ones(case.n), *args[2:])).ravel()
     kc = np.array([m.kc for m in case.machines])
     return (op.Ef0 / kc - u_0) / (u_1 - u_0)

@@ -105,6 +105,9 @@ def test_generated_code_matches_in_memory_function(case):
     a = np.asarray(roll.function(x, hv, p)[0])
     b = np.asarray(vm(x, hv, p)[0])
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    # the ctypes entry point returns exactly what ca.external returns
+    c = roll.native()(x, hv, p)[0]
+    np.testing.assert_array_equal(c, a)
 
 
 def test_bad_controller_and_scenario(case):
