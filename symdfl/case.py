@@ -157,6 +157,7 @@ class Case:
     source: str
     sha256: str
     paper_gains: tuple[tuple[float, float, float], ...] | None = None
+    paper_gains_alt: tuple[tuple[float, float, float], ...] | None = None
     design: DesignSpec | None = None
     raw: dict[str, Any] = field(repr=False, compare=False, hash=False, default_factory=dict)
 
@@ -292,7 +293,7 @@ def _line_x(t: _Table, lines: dict[str, Line]) -> tuple[tuple[str, float], ...]:
 def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
     top = _Table(src, "", data)
     top.unknown({"system", "bus", "line", "machine", "infinite_bus", "operating_point",
-                 "scenario", "design", "paper_gains", "source"})
+                 "scenario", "design", "paper_gains", "paper_gains_alt", "source"})
     system = top.sub("system")
     system.unknown({"name", "omega0", "description", "source"})
     name = system.str("name")
@@ -421,26 +422,36 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
                                   str(t.data.get("description", ""))))
     _unique(src, "scenario", [s.name for s in scenarios])
 
-    paper_gains = None
-    if top.has("paper_gains"):
-        pg = top.sub("paper_gains")
-        pg.unknown(set(mnames))
-        rows = []
-        for mn in mnames:
-            if mn not in pg.data:
-                raise pg.err(mn, "required field is missing (a gain row for every machine)")
-            row = pg.data[mn]
-            if (not isinstance(row, list) or len(row) != 3
-                    or not all(isinstance(k, (int, float)) and not isinstance(k, bool) for k in row)):
-                raise pg.err(mn, f"expected [k_delta, k_omega, k_Pe] (3 numbers), got {row!r}")
-            rows.append(tuple(float(k) for k in row))
-        paper_gains = tuple(rows)
-
+    paper_gains = _gain_rows(top, "paper_gains", mnames, partial=False) if top.has("paper_gains") else None
+    paper_gains_alt = None
+    if top.has("paper_gains_alt"):
+        if paper_gains is None:
+            raise top.err("paper_gains_alt", "needs [paper_gains] (it overrides some of its rows)")
+        over = _gain_rows(top, "paper_gains_alt", mnames, partial=True)
+        paper_gains_alt = tuple(over.get(mn, row) for mn, row in zip(mnames, paper_gains, strict=True))
     design = _design(top, mnames) if top.has("design") else None
     case = Case(name, omega0, tuple(buses), tuple(lines.values()), tuple(machines), infinite,
-                tuple(ops), tuple(scenarios), src, sha, paper_gains, design, data)
+                tuple(ops), tuple(scenarios), src, sha, paper_gains, paper_gains_alt, design, data)
     _check_connected(case)
     return case
+
+
+def _gain_rows(top: _Table, key: str, mnames: list[str], *, partial: bool):
+    """[k_delta, k_omega, k_Pe] per machine: every machine, or (``partial``) a dict of some."""
+    pg = top.sub(key)
+    pg.unknown(set(mnames))
+    rows = {}
+    for mn in mnames:
+        if mn not in pg.data:
+            if partial:
+                continue
+            raise pg.err(mn, "required field is missing (a gain row for every machine)")
+        row = pg.data[mn]
+        if (not isinstance(row, list) or len(row) != 3
+                or not all(isinstance(k, (int, float)) and not isinstance(k, bool) for k in row)):
+            raise pg.err(mn, f"expected [k_delta, k_omega, k_Pe] (3 numbers), got {row!r}")
+        rows[mn] = tuple(float(k) for k in row)
+    return rows if partial else tuple(rows[mn] for mn in mnames)
 
 
 def _design(top: _Table, mnames: list[str]) -> DesignSpec:

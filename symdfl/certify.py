@@ -38,15 +38,20 @@ class CertifyResult:
 
 
 def resolve_gains(case: Case, gains: str) -> tuple[str, np.ndarray]:
-    """``designed``, ``paper`` or a JSON file ``{"K": [[...], ...]}``."""
+    """``designed``, ``paper``, ``paper-alt`` (the case's other reading of the printed gains)
+    or a JSON file ``{"K": [[...], ...]}``."""
     from .simulate import controller_gains
     if gains == "designed":
         return "designed", controller_gains(case, "robust")
     if gains == "paper":
         return "paper", controller_gains(case, "paper")
+    if gains == "paper-alt":
+        if case.paper_gains_alt is None:
+            raise DataError(f"{case.source}: paper_gains_alt: the case has no alternative reading")
+        return "paper-alt", np.array(case.paper_gains_alt, dtype=float)
     p = Path(gains)
     if not p.is_file():
-        raise DataError(f"--gains: {gains!r} is neither 'designed', 'paper' nor a JSON file")
+        raise DataError(f"--gains: {gains!r} is neither 'designed', 'paper', 'paper-alt' nor a JSON file")
     try:
         K = np.array(json.loads(p.read_text())["K"], dtype=float)
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:

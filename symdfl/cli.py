@@ -236,7 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("certify", help="LMI certification of V = sum x_i' P_i x_i (cvxpy + Clarabel)")
     s.add_argument("case", nargs="?", help=case_help)
     s.add_argument("--gains", default="designed",
-                   help="designed (symdfl design), paper (the printed gains) or a JSON file {\"K\": [[...]]}")
+                   help="designed (symdfl design), paper (the printed gains), paper-alt (the other OCR "
+                        "reading of k_Pe2) or a JSON file {\"K\": [[...]]}")
     s.add_argument("--full-P", action="store_true", dest="full_P",
                    help="also bisect alpha* with a full (not block-diagonal) P")
     s.add_argument("--out", metavar="FILE.json", help="write a certificate (at alpha = 1 if "

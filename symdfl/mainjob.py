@@ -192,6 +192,15 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
             "|delta - delta(t_end)| < 1 deg from then on.", ""]
     rep += md_table(["scenario", "controller", "stable", "t_end (s)", "max |delta - delta0| (deg)",
                      "settling (s)", "E_f at limit (s)", "guard events", "plot"], rows)
+    stab = {(r[0], r[1]): r[2] == "yes" for r in rows}
+    if "robust" in controllers and "paper" in controllers:
+        worse = [sc.name for sc in case.scenarios if stab[(sc.name, "paper")] and not stab[(sc.name, "robust")]]
+        better = [sc.name for sc in case.scenarios if stab[(sc.name, "robust")] and not stab[(sc.name, "paper")]]
+        rep += ["", "**Robust (designed) against printed gains:** "
+                + (f"the designed gains FAIL where the printed ones do not: {', '.join(worse)}. "
+                   if worse else "the designed gains are stable wherever the printed ones are. ")
+                + (f"They succeed where the printed ones fail: {', '.join(better)}." if better else
+                   "They succeed nowhere the printed ones fail.")]
     if case.name == "wang1997":
         rep += paper_comparison(case)
     rep += ["", f"Wall time of the whole job: {time.perf_counter() - t0:.1f} s."]

@@ -184,6 +184,13 @@ def test_cli_certify_json_and_exit_codes(tmp_path):
     assert wrong.returncode == 2 and "--gains: 'nope' is neither" in wrong.stderr
 
 
+def test_alternative_reading_of_printed_gains(case):
+    from symdfl.certify import certify
+    assert case.paper_gains_alt == ((-40.19, -13.24, 84.58), (-31.07, -12.71, 77.39))
+    r = certify(case, "paper-alt", assumptions=False)
+    assert not r.feasible and 0 < r.alpha_star < 1
+
+
 def test_gains_file(tmp_path, case):
     from symdfl.certify import resolve_gains
     from symdfl.errors import DataError
