@@ -1,4 +1,4 @@
-"""Command-line front end: ``symdfl powerflow|audit|design|certify|synthesize|check-proof|simulate|run``.
+"""Command-line front end: ``symdfl powerflow|audit|design|certify|synthesize|check-proof|cct|simulate|run``.
 
 No logic lives here: each command parses arguments, calls the library and
 prints.  Exit status: 0 success, 1 audit failed or a certificate rejected, 2 bad
@@ -156,6 +156,34 @@ def cmd_synthesize(args) -> int:
     return 0
 
 
+def cmd_cct(args) -> int:
+    from .cct import batch, critical_clearing_time
+    from .simulate import CONTROLLERS
+    case = _case(args.case)
+    if args.all:
+        ctls = args.controllers.split(",") if args.controllers else list(CONTROLLERS)
+        for c in ctls:
+            if c not in CONTROLLERS:
+                raise DataError(f"--controllers: unknown controller {c!r} (choose from {', '.join(CONTROLLERS)})")
+        print(f"CCT of {len(case.scenarios)} scenarios x {len(ctls)} controllers", file=sys.stderr)
+        rows = batch(case, args.case, ctls, Path(args.out) if args.out else None)
+    else:
+        if args.scenario is None:
+            raise DataError(f"{case.source}: --scenario: required unless --all")
+        if args.controller not in CONTROLLERS:
+            raise DataError(f"--controller: unknown controller {args.controller!r}")
+        rows = [critical_clearing_time(case, args.scenario, args.controller)]
+    if args.json:
+        print(json.dumps({"cct": rows}, indent=1))
+    else:
+        for r in rows:
+            cct = "beyond range / none" if r["cct_s"] is None else f"{r['cct_s']:.3f} s"
+            print(f"{r['scenario']:<20s} {r['controller']:<8s} CCT {cct:<20s} ({r['note']})")
+        if args.all and args.out:
+            print(f"tables: {Path(args.out) / 'cct.csv'}, {Path(args.out) / 'cct.md'}")
+    return 0
+
+
 def cmd_check_proof(args) -> int:
     from .proofcheck import main as check_main
     return check_main(args.files)
@@ -254,6 +282,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="GAINS.json", help="write the gains as {\"K\": ...}")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_synthesize)
+
+    s = sub.add_parser("cct", help="critical clearing time by bisection (to 1 ms)")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--scenario", help="scenario name")
+    s.add_argument("--controller", default="paper", help="robust, paper or none")
+    s.add_argument("--all", action="store_true", help="every scenario with every controller, on all cores")
+    s.add_argument("--controllers", help="with --all: comma-separated subset")
+    s.add_argument("--out", metavar="DIR", help="with --all: write cct.csv and cct.md")
+    s.add_argument("--json", action="store_true", help="print {\"cct\": [...]}")
+    s.set_defaults(func=cmd_cct)
 
     s = sub.add_parser("check-proof", help="re-verify certificates in exact arithmetic (no solver)")
     s.add_argument("files", nargs="+", metavar="FILE.json")

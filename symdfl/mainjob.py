@@ -201,6 +201,27 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
                    if worse else "the designed gains are stable wherever the printed ones are. ")
                 + (f"They succeed where the printed ones fail: {', '.join(better)}." if better else
                    "They succeed nowhere the printed ones fail.")]
+    _progress("      critical clearing times (both cores)")
+    from .cct import batch
+    cct_rows = batch(case, case.source if not case.source.startswith("<built-in") else case.name,
+                     controllers, out)
+    rep += ["", "## Critical clearing times (bisection to 1 ms)", "",
+            "Fault duration t_open - t_fault at which each scenario stops being stable (the line "
+            "stays open as long as in the scenario). Also in [cct.csv](cct.csv) and [cct.md](cct.md).", ""]
+    rep += md_table(["scenario"] + controllers,
+                    [[sc.name] + [next(("-" if r["cct_s"] is None else f"{r['cct_s']:.3f}")
+                                       for r in cct_rows if r["scenario"] == sc.name and r["controller"] == c)
+                                  for c in controllers] for sc in case.scenarios])
+    rep += ["", "'-': stable for every duration up to 1 s."]
+    if "robust" in controllers and "paper" in controllers:
+        cc = {(r["scenario"], r["controller"]): r["cct_s"] for r in cct_rows}
+        diff = [f"{sc.name} ({cc[(sc.name, 'robust')]} vs {cc[(sc.name, 'paper')]})"
+                for sc in case.scenarios if cc[(sc.name, "robust")] != cc[(sc.name, "paper")]]
+        rep += [f"Designed and printed gains give the same CCT to the millisecond in "
+                f"{len(case.scenarios) - len(diff)} of {len(case.scenarios)} scenarios"
+                + (f"; they differ in {', '.join(diff)}." if diff else ".")
+                + " A likely reason (not verified here): through the fault both laws ask for more "
+                  "than the excitation ceiling, so E_f is the same and the ceiling sets the first swing."]
     if case.name == "wang1997":
         rep += paper_comparison(case)
     rep += ["", f"Wall time of the whole job: {time.perf_counter() - t0:.1f} s."]
