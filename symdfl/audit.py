@@ -64,6 +64,7 @@ class AuditResult:
     resampled: int = 0
     saturation: list[dict] = field(default_factory=list)
     stages: list[str] = field(default_factory=list)
+    lossy: list[dict] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -182,6 +183,52 @@ def evaluate_stage(case: Case, deriv: DFLDerivation, op: OperatingPoint, net: Re
     return res
 
 
+def evaluate_lossy_stage(case: Case, deriv: DFLDerivation, op: OperatingPoint, net: ReducedNetwork,
+                         S: dict[str, np.ndarray]):
+    """Identities on a lossy network (the paper's hand forms are lossless and do not apply):
+
+    * the remainder of the paper-form law equals its derived channels (all of them, the self
+      flux term E'_qi G_ii dE'_qi included);
+    * with the 'exact' law the remainder equals the remote channels only: the derived law
+      linearizes exactly;
+
+    and the size of the term the paper's law leaves, E'_qi G_ii dE'_qi.
+    """
+    n, N = case.n, S["delta"].shape[0]
+    e_inf = infinite_bus_phasor(case)
+    mach = machine_params(case, op.Pm0, saturation=False)
+    X = np.hstack([S["delta"], S["omega"], S["Eq_p"]]).T
+    kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": e_inf}
+    comp = _eval(deriv.compensated, N, x=X, v=S["v"].T, mach_plant=mach, mach_law=mach, **kw)
+    G2 = comp["Gamma_delta"].T.reshape(N, n, n).transpose(0, 2, 1)
+    G1 = comp["Gamma_E"].T.reshape(N, n, n).transpose(0, 2, 1)
+    w = S["omega"]
+    chans = np.einsum("kij,kj->ki", G2, w) + np.einsum("kij,kj->ki", G1, comp["dEq_p"].T)
+    ex = _eval(deriv.exact_check, N, x=X, v=S["v"].T, mach_plant=mach, mach_law=mach, **kw)
+    res = {"remainder = Gamma_delta omega + Gamma_E dE'_q (lossy)": (comp["remainder"].T, chans),
+           "exact law: remainder = remote channels only (lossy)": (ex["remainder"].T,
+                                                                  ex["remote_channels"].T)}
+    # the self term with the field voltage the exciter can deliver (law output clipped to the
+    # limits): the unclipped law asks for huge E_f near I_q = 0, which no machine sees
+    u = _eval(deriv.law, N, x=X, v=S["v"].T, mach=mach, **kw)["u"]
+    kc = np.array([m.kc for m in case.machines])[:, None]
+    lo = np.array([m.Ef_min for m in case.machines])[:, None]
+    hi = np.array([m.Ef_max for m in case.machines])[:, None]
+    u_c = np.clip(kc * u, lo, hi) / kc
+    dE = _eval(deriv.model.plant, N, x=X, u=u_c, mach=mach, **kw)["xdot"][2 * n:]
+    self_term = np.abs(np.einsum("kii->ki", G1) * dE.T)
+    Td0 = np.array([m.Td0_p for m in case.machines])
+    scale = np.abs(S["v"]).mean(axis=0) / Td0          # typical size of v/T'd0 in (14)
+    info = {"paper_law_error_max": {m.name: float(self_term[:, i].max()) for i, m in enumerate(case.machines)},
+            "paper_law_error_rms_over_v_scale": {
+                m.name: float(np.sqrt(np.mean(self_term[:, i] ** 2)) / scale[i])
+                for i, m in enumerate(case.machines)},
+            "unclipped_max": {m.name: float(np.abs(ex["self_flux_term_paper_law"][i]).max())
+                              for i, m in enumerate(case.machines)},
+            "G_ii": {m.name: float(net.G[i, i]) for i, m in enumerate(case.machines)}}
+    return res, info
+
+
 def lie_Pe(deriv: DFLDerivation, X: np.ndarray, mach: np.ndarray, net_kw: dict, N: int) -> np.ndarray:
     """Pe from the symbolic plant at sampled states, (N, n)."""
     r = _mapped(deriv.model.plant, N)(x=X, u=np.zeros((deriv.n, N)), mach=mach, **net_kw)
@@ -222,12 +269,14 @@ def run_audit(case: Case, *, points: int = 10_000, seed: int = 1997,
     affine_max = 0.0
     for label, op, net in stages:
         result.stages.append(label)
-        if not net.lossless:
-            raise NotImplementedError(f"{case.source}: audit of lossy networks (G != 0) against "
-                                      f"the paper's lossless hand forms is not implemented yet")
         S, extra = _sample(case, op, net, points, rng)
         result.resampled += extra
-        for name, (dv, hv) in evaluate_stage(case, deriv, op, net, S, K).items():
+        if net.lossless:
+            identities = evaluate_stage(case, deriv, op, net, S, K)
+        else:
+            identities, info = evaluate_lossy_stage(case, deriv, op, net, S)
+            result.lossy.append(dict(info, stage=label))
+        for name, (dv, hv) in identities.items():
             mabs, mrel = _residual(dv, hv)
             for i, m in enumerate(case.machines):
                 result.identities.append(Identity(name, m.name, label, float(mabs[i]),
@@ -304,6 +353,20 @@ def write_report(result: AuditResult, out: Path) -> tuple[Path, Path]:
     for i in result.identities:
         lines.append(f"| {i.name} | {i.machine} | {i.stage} | {i.max_abs:.2e} | {i.max_rel:.2e} | "
                      f"{'yes' if i.passed else '**NO**'} |")
+    if result.lossy:
+        lines += ["", "## Lossy stages (G != 0)", "",
+                  "The paper's hand forms are lossless, so on these stages the audit checks the "
+                  "derivation against itself (remainder = its channels) and checks that the 'exact' "
+                  "law, which also cancels E'_qi G_ii dE'_qi, leaves only remote terms. The paper's "
+                  "law leaves that self term (p.u./s), shown with E_f clipped to the excitation "
+                  "limits (and, last column, with the unclipped law output):", "",
+                  "| stage | machine | G_ii | max term | rms term / mean \\|v\\|/T'd0 | max unclipped |",
+                  "|---|---|---|---|---|---|"]
+        for e in result.lossy:
+            for m, v in e["paper_law_error_max"].items():
+                lines.append(f"| {e['stage']} | {m} | {e['G_ii'][m]:.4g} | {v:.4g} | "
+                             f"{e['paper_law_error_rms_over_v_scale'][m]:.3g} | "
+                             f"{e['unclipped_max'][m]:.4g} |")
     lines += ["", "## Saturation: the model error the robust loop must absorb", "",
               "The DFL law assumes no saturation. With the case's saturation in the plant, the "
               "compensated Pe-dynamics gain the extra term below (p.u./s), over the whole sampled "
@@ -334,5 +397,10 @@ def summary_lines(result: AuditResult) -> list[str]:
     out.append(f"  {'ok  ' if result.decentralized else 'FAIL'} law decentralized (Remark 3.1)")
     sat = max((v for s in result.saturation for v in s["max_abs"].values()), default=0.0)
     out.append(f"  info saturation model error in dPe/dt: up to {sat:.3g} p.u./s over the region")
+    if result.lossy:
+        rel = max(v for e in result.lossy for v in e["paper_law_error_rms_over_v_scale"].values())
+        out.append(f"  info lossy stages: {len(result.lossy)}; the paper's (lossless) law leaves "
+                   f"E'_q G_ii dE'_q (E_f within limits): rms up to {rel:.3g} x mean |v|/T'd0; "
+                   f"the exact law leaves none")
     out.append(f"Verdict: {'PASSED' if result.passed else 'FAILED'}")
     return out

@@ -57,6 +57,12 @@ class DFLDerivation:
         the law on the full state (network currents computed from x).
     ``compensated(x, v, mach_plant, mach_law, G, B, e_inf) -> (xdot, DPe_dot, linear, remainder, Gamma_delta, Gamma_E, dEq_p)``
         the plant under the law.
+    ``law_exact(x, v, mach, G, B, e_inf) -> u``
+        for lossy networks: (15) plus the cancellation of the self term
+        ``Gamma_E[i, i] dE'_qi = E'_qi G_ii dE'_qi`` (needs G_ii: not a local measurement).
+    ``exact_check(...) -> (remainder, remote_channels, self_flux_term_paper_law)``
+        the remainder under ``law_exact``, the remote channels it must equal, and the term
+        the paper's law leaves on a lossy network.
     ``linear_part(mach) -> (A, B)``
         A (3n x 3) stacked per machine, B (3n x 1), from the Jacobians of the
         swing equation and of the law's target dynamics.
@@ -72,6 +78,8 @@ class DFLDerivation:
     affine_structural: bool
     input_coupling: np.ndarray
     law_dependency: dict[str, np.ndarray]
+    law_exact: ca.Function | None = None
+    exact_check: ca.Function | None = None
 
     @property
     def decentralized(self) -> bool:
@@ -148,6 +156,11 @@ def derive(n: int) -> DFLDerivation:
     target = (-(Pe_m - Pm) + v_m) / Td0           # right side of (14) without remote terms
     numer = target - a_loc
     u_law = numer / b_loc                          # (11) solved for u: (15)
+    # the flux equation's split dE'_q = dE0 + dEu u (for the lossy 'exact' law below)
+    dE0 = ca.substitute(dEq_p_m, u_m, ca.SX.zeros(n))
+    dEu = ca.diag(ca.jacobian(dEq_p_m, u_m))
+    flux_split = ca.Function("flux_split", [sig["delta"], sig["Eq_p"], sig["I_re"], sig["I_im"], mach_m],
+                             [dE0, dEu], ["delta", "Eq_p", "I_re", "I_im", "mach"], ["dE0", "dEu"])
     local_args = [sig[s] for s in LOCAL_SIGNALS] + [v_m, mach_m]
     law_local = ca.Function("law_local", local_args, [u_law, b_loc, numer],
                             [*LOCAL_SIGNALS, "v", "mach"], ["u", "b_loc", "numer"])
@@ -167,7 +180,7 @@ def derive(n: int) -> DFLDerivation:
     linear = (-(Pe_c - mach_law[:, _K["Pm"]]) + v) / mach_law[:, _K["Td0_p"]]
     remainder = DPe_dot - linear
     Ir_s, Ii_s = ca.MX.sym("I_re", n), ca.MX.sym("I_im", n)
-    Pe_slot = model.machine(delta, omega, Eq_p, Ir_s, Ii_s, ca.MX.zeros(n), mach)[3]
+    Pe_slot = model.machine(delta, omega, Eq_p, Ir_s, Ii_s, ca.MX.zeros(n), mach_law)[3]
     J_I = ca.jacobian(Pe_slot, ca.vertcat(Ir_s, Ii_s))
     J_I = ca.substitute(J_I, ca.vertcat(Ir_s, Ii_s), ca.vertcat(I_re, I_im))
     I_vec = ca.vertcat(I_re, I_im)
@@ -175,6 +188,24 @@ def derive(n: int) -> DFLDerivation:
     Gamma_delta = ca.mtimes(J_I, J_Ix[:, :n])         # gamma_2ij of (16)-(20)
     Gamma_E = ca.mtimes(J_I, J_Ix[:, 2 * n:])         # E'_qi B_ij sin(delta_ij) (+ G terms)
     dEq_p_c = xdot_c[2 * n:]
+
+    # the 'exact' law for lossy networks: also cancel the self term Gamma_E[i, i] dE'_qi
+    # (= E'_qi G_ii dE'_qi; zero when G = 0, where it equals (15))
+    G_ii = ca.diag(Gamma_E)
+    _, b_loc_x, numer_x = law_local(delta, omega, Eq_p, I_re, I_im, v, mach_law)
+    dE0_x, dEu_x = flux_split(delta, Eq_p, I_re, I_im, mach_law)
+    u_exact = (numer_x - G_ii * dE0_x) / (b_loc_x + G_ii * dEu_x)
+    law_exact = ca.Function("law_exact", [x, v, mach_law, *net], [u_exact],
+                            ["x", "v", "mach", "G", "B", "e_inf"], ["u"])
+    xdot_e, Pe_e = model.plant(x, u_exact, mach, *net)[:2]
+    rem_exact = ca.jtimes(Pe_e, x, xdot_e) - (-(Pe_e - mach_law[:, _K["Pm"]]) + v) / mach_law[:, _K["Td0_p"]]
+    off = ca.DM.ones(n, n) - ca.DM.eye(n)
+    channels_exact = ca.mtimes(Gamma_delta, omega) + ca.mtimes(Gamma_E * off, xdot_e[2 * n:])
+    exact_check = ca.Function("exact_check", [x, v, mach, mach_law, *net],
+                              [rem_exact, channels_exact, G_ii * xdot_c[2 * n:]],
+                              ["x", "v", "mach_plant", "mach_law", "G", "B", "e_inf"],
+                              ["remainder", "remote_channels", "self_flux_term_paper_law"])
+
     compensated = ca.Function(
         "compensated", [x, v, mach, mach_law, *net],
         [xdot_c, DPe_dot, linear, remainder, Gamma_delta, Gamma_E, dEq_p_c],
@@ -197,7 +228,7 @@ def derive(n: int) -> DFLDerivation:
                               [ca.vertcat(*[p[0] for p in AB]), ca.vertcat(*[p[1] for p in AB])],
                               ["mach"], ["A", "B"])
     return DFLDerivation(n, model, lie, law_local, law, compensated, linear_part,
-                         bool(affine_structural), input_coupling, dep)
+                         bool(affine_structural), input_coupling, dep, law_exact, exact_check)
 
 
 def linear_matrices(deriv: DFLDerivation, mach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

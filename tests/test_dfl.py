@@ -119,3 +119,20 @@ def test_cli_audit_bad_points_is_refused():
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert "points" in proc.stderr
+
+
+def test_lossy_case_audit(case):
+    """Loads and line resistance: the derived 'exact' law linearizes exactly; the paper's
+    (lossless) law leaves E'_q G_ii dE'_q, reported."""
+    from symdfl.case import loads_case
+    from tests.test_case import edited
+    text = edited('id = "B1"                   # HV bus 1', 'id = "B1"\nload_p = 0.3\nload_q = 0.1')
+    text = text.replace("x = 0.53", "x = 0.53\nr = 0.05")
+    c = loads_case(text, "lossy.toml")
+    r = run_audit(c, points=2000)
+    assert r.passed
+    assert r.lossy and all(e["G_ii"]["G1"] > 0 for e in r.lossy)
+    names = {i.name for i in r.identities}
+    assert "exact law: remainder = remote channels only (lossy)" in names
+    worst = max(v for e in r.lossy for v in e["paper_law_error_max"].values())
+    assert worst > 1e-3
