@@ -37,6 +37,8 @@ DELTA_SPAN = np.pi / 2          # rad, +- around delta_i0
 OMEGA_SPAN = 5.0                # rad/s
 EQ_P_RANGE = (0.6, 1.5)         # multiples of E'_qi0
 V_SPAN = 50.0                   # |v_fi| range for the law identities
+#: Redrawing stops after this many times the sample size has been drawn.
+SAMPLE_ROUNDS = 20
 
 
 @dataclass
@@ -79,26 +81,47 @@ class AuditResult:
 
 def _sample(case: Case, op: OperatingPoint, net: ReducedNetwork, N: int,
             rng: np.random.Generator) -> tuple[dict[str, np.ndarray], int]:
+    """N points of the region; points with some |I_q| < IQ_EXCLUDE are redrawn, at most
+    SAMPLE_ROUNDS times the sample; if a stage keeps I_q small (a fault next to a machine),
+    the sample is completed with the points of largest min |I_q| and the count says so."""
     n, e_inf = case.n, infinite_bus_phasor(case)
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("delta", "omega", "Eq_p", "u", "v")}
-    kept, drawn = 0, 0
     Ef_min = np.array([m.Ef_min / m.kc for m in case.machines])
     Ef_max = np.array([m.Ef_max / m.kc for m in case.machines])
-    while kept < N:
+    good: list[np.ndarray] = []
+    spare_d, spare_E, spare_q = [], [], []
+    kept, drawn = 0, 0
+    while kept < N and drawn < SAMPLE_ROUNDS * N:
         M = 2 * (N - kept) + 16
         d = op.delta0 + rng.uniform(-DELTA_SPAN, DELTA_SPAN, (M, n))
         E = op.Eq_p0 * rng.uniform(*EQ_P_RANGE, (M, n))
-        Iq = hf.currents(d, E, np.asarray(net.B), e_inf)[0]
-        ok = np.all(np.abs(Iq) >= IQ_EXCLUDE, axis=1)
+        q = np.abs(hf.currents(d, E, np.asarray(net.B), e_inf)[0]).min(axis=1) if net.lossless else \
+            _iq_min(case, d, E, net)
         drawn += M
+        ok = q >= IQ_EXCLUDE
         take = np.flatnonzero(ok)[: N - kept]
-        out["delta"].append(d[take])
-        out["Eq_p"].append(E[take])
-        out["omega"].append(rng.uniform(-OMEGA_SPAN, OMEGA_SPAN, (take.size, n)))
-        out["u"].append(rng.uniform(Ef_min, Ef_max, (take.size, n)))
-        out["v"].append(rng.uniform(-V_SPAN, V_SPAN, (take.size, n)))
+        good.append(np.hstack([d[take], E[take]]))
         kept += take.size
-    return {k: np.vstack(v) for k, v in out.items()}, drawn - N
+        spare_d.append(d[~ok]), spare_E.append(E[~ok]), spare_q.append(q[~ok])
+    DE = np.vstack(good) if good else np.zeros((0, 2 * n))
+    short = N - DE.shape[0]
+    if short > 0:                               # complete with the best of the rest
+        sq = np.concatenate(spare_q)
+        order = np.argsort(-sq)[:short]
+        DE = np.vstack([DE, np.hstack([np.vstack(spare_d)[order], np.vstack(spare_E)[order]])])
+    out = {"delta": DE[:, :n], "Eq_p": DE[:, n:],
+           "omega": rng.uniform(-OMEGA_SPAN, OMEGA_SPAN, (N, n)),
+           "u": rng.uniform(Ef_min, Ef_max, (N, n)), "v": rng.uniform(-V_SPAN, V_SPAN, (N, n))}
+    return out, drawn - N + max(short, 0)
+
+
+def _iq_min(case, d, E, net) -> np.ndarray:
+    """min_i |I_qi| on a lossy network (numpy, for sampling only)."""
+    n = case.n
+    e_inf = infinite_bus_phasor(case)
+    Y = np.asarray(net.G) + 1j * np.asarray(net.B)
+    Ec = np.hstack([E * np.exp(1j * d), np.full((d.shape[0], 1), complex(*e_inf))])
+    I = (Ec @ Y.T)[:, :n] * np.exp(-1j * d)
+    return np.abs(I.real).min(axis=1)
 
 
 def _residual(d: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ from typing import Any
 
 from .errors import DataError
 
-BUILTIN_CASES = ("wang1997",)
+BUILTIN_CASES = ("wang1997", "wscc9")
 
 
 @dataclass(frozen=True, slots=True)

@@ -266,18 +266,25 @@ def machine_inequality(A: np.ndarray, B: np.ndarray, K: np.ndarray, *, v: float,
         R = lhs(P)
         lam = float(np.linalg.eigvalsh((R + R.T) / 2).max())
         return lam < 0 and np.linalg.eigvalsh(P).min() > 0, lam / np.abs(R).max(), P
+    # exact power-of-2 state scaling x = D z (as in solve_lmi): high gains otherwise make
+    # Clarabel return 'optimal_inaccurate'
+    d, _ = scaling(Acl, [base], 1)
+    Az = Acl * d[None, :] / d[:, None]
+    bz = d[:, None] * base * d[None, :]
+    lz = l_bar / d
     X = cp.Variable((3, 3), symmetric=True)
     t = cp.Variable()
-    M = cp.bmat([[Acl.T @ X + X @ Acl + base, cp.reshape(X @ l_bar, (3, 1), order="F")],
-                 [cp.reshape(X @ l_bar, (1, 3), order="F"), -np.ones((1, 1))]])
-    prob = cp.Problem(cp.Maximize(t), [(M + M.T) / 2 << -t * np.eye(4), X >> 1e-6 * np.eye(3),
-                                       t <= 1])
+    col = cp.reshape(X @ lz, (3, 1), order="F")
+    M = cp.bmat([[Az.T @ X + X @ Az + bz, col], [col.T, -np.ones((1, 1))]])
+    prob = cp.Problem(cp.Maximize(t), [(M + M.T) / 2 << -t * np.eye(4), X >> t * np.eye(3),
+                                       cp.trace(X) <= 1e6, t <= 1])
     prob.solve(solver=SOLVER, **SOLVER_OPTS)
     if prob.status == "infeasible" or (prob.status == "optimal" and t.value <= 0):
         return False, float("nan"), None
     if prob.status != "optimal":
         raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} for a machine inequality")
-    return machine_inequality(A, B, K, v=v, Bbar33=Bbar33, W=W, P=np.asarray(X.value))
+    P = np.asarray(X.value) / d[:, None] / d[None, :]
+    return machine_inequality(A, B, K, v=v, Bbar33=Bbar33, W=W, P=(P + P.T) / 2)
 
 
 # ----------------------------------------------------------------------------
