@@ -1,4 +1,4 @@
-"""Command-line front end: ``symdfl powerflow|audit|design|certify|synthesize|check-proof|cct|simulate|run``.
+"""Command-line front end: ``symdfl powerflow|audit|design|certify|synthesize|modes|check-proof|cct|simulate|run``.
 
 No logic lives here: each command parses arguments, calls the library and
 prints.  Exit status: 0 success, 1 audit failed or a certificate rejected, 2 bad
@@ -184,6 +184,26 @@ def cmd_cct(args) -> int:
     return 0
 
 
+def cmd_modes(args) -> int:
+    from .modes import modes
+    case = _case(args.case)
+    ms = modes(case, args.controller, operating_point=args.operating_point)
+    if args.json:
+        print(json.dumps({"controller": args.controller,
+                          "operating_point": args.operating_point or case.operating_points[0].name,
+                          "modes": ms}, indent=1))
+        return 0
+    print(f"Closed-loop modes of {case.name}, controller {args.controller}, operating point "
+          f"{args.operating_point or case.operating_points[0].name} (pre-fault network)")
+    print(f"{'real (1/s)':>12s} {'imag (rad/s)':>13s} {'damping':>8s} {'freq (Hz)':>10s}")
+    for m in ms:
+        if m["im"] < 0:
+            continue
+        d = "-" if m["damping"] is None else f"{m['damping']:.3f}"
+        print(f"{m['re']:12.4f} {m['im']:13.4f} {d:>8s} {m['freq_hz']:10.4f}")
+    return 0
+
+
 def cmd_check_proof(args) -> int:
     from .proofcheck import main as check_main
     return check_main(args.files)
@@ -253,6 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_audit)
 
     from .robust import READINGS
+    from .simulate import CONTROLLERS
     s = sub.add_parser("design", help="robust decentralized design: bounds, Riccati, gains")
     s.add_argument("case", nargs="?", help=case_help)
     s.add_argument("--reading", choices=list(READINGS), default="spec",
@@ -292,6 +313,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="DIR", help="with --all: write cct.csv and cct.md")
     s.add_argument("--json", action="store_true", help="print {\"cct\": [...]}")
     s.set_defaults(func=cmd_cct)
+
+    s = sub.add_parser("modes", help="small-signal eigenvalues, damping, frequencies")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--controller", default="paper", choices=CONTROLLERS)
+    s.add_argument("--operating-point", dest="operating_point", help="default: the first")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_modes)
 
     s = sub.add_parser("check-proof", help="re-verify certificates in exact arithmetic (no solver)")
     s.add_argument("files", nargs="+", metavar="FILE.json")

@@ -400,6 +400,24 @@ def step_bound(case: Case, K: np.ndarray, mach_law: np.ndarray) -> float:
     return RK4_STAB / rho
 
 
+def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
+                           saturation: bool = True, Td0_scale=1.0):
+    """(K, the Layout fields but the network, x0, v0) of a closed loop at an operating point.
+
+    ``v0`` makes the start bumpless (the law gives E_f0 at x0 on the pre-fault network)."""
+    n = case.n
+    Kc = controller_gains(case, controller, K)
+    mach = machine_params(case, op.Pm0, saturation=saturation, Td0_scale=Td0_scale)
+    mach_law = machine_params(case, op.Pm0, saturation=False)
+    kc = np.array([m.kc for m in case.machines])
+    common = dict(mach=mach, mach_law=mach_law, e_inf=infinite_bus_phasor(case), K=Kc,
+                  delta_ref=op.delta0, u0=op.Ef0 / kc,
+                  Ef_min=[m.Ef_min for m in case.machines], Ef_max=[m.Ef_max for m in case.machines])
+    x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0]
+    v0 = np.zeros(n) if controller == "none" else _bumpless_v0(case, op, prefault, mach_law, x0)
+    return Kc, common, x0, v0
+
+
 def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None = None,
              t_end: float | None = None, h_max: float = H_MAX, backend: str = "c",
              prepared: PreparedScenario | None = None,
@@ -428,22 +446,14 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     if not t_end > 0:
         raise DataError(f"t_end: must be > 0, got {t_end}")
     n = case.n
-    Kc = controller_gains(case, controller, K)
     kind = "const" if controller == "none" else "dfl"
     integ = integrator(n, kind, backend=backend)
     calls = integ.calls
     lay = Layout(n)
-    mach = machine_params(case, op.Pm0, saturation=saturation, Td0_scale=Td0_scale)
-    mach_law = machine_params(case, op.Pm0, saturation=False)
-    kc = np.array([m.kc for m in case.machines])
-    common = dict(mach=mach, mach_law=mach_law, e_inf=infinite_bus_phasor(case), K=Kc,
-                  delta_ref=op.delta0, u0=op.Ef0 / kc,
-                  Ef_min=[m.Ef_min for m in case.machines], Ef_max=[m.Ef_max for m in case.machines])
-    x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0]
-    v0 = np.zeros(n)
+    Kc, common, x0, v0 = closed_loop_parameters(case, op, stages[0], controller, K=K,
+                                                saturation=saturation, Td0_scale=Td0_scale)
     if kind == "dfl":
-        v0 = _bumpless_v0(case, op, stages[0], mach_law, x0)
-        h_max = min(h_max, step_bound(case, Kc, mach_law))
+        h_max = min(h_max, step_bound(case, Kc, common["mach_law"]))
     t0 = time.perf_counter()
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
     ts, xs, ys = [], [], []
