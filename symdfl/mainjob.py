@@ -154,7 +154,7 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
 
     controllers = [c for c in CONTROLLERS
                    if not (c == "paper" and case.paper_gains is None)
-                   and not (c == "robust" and case.design is None)]
+                   and not (c in ("robust", "lqr") and case.design is None)]
     K_robust = None
     if case.design is not None:
         _progress("[3/5] robust design")
@@ -188,7 +188,8 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
     rep += ["", "## Simulations", "",
             "Plant: model (1)-(10) with saturation; controllers: `robust`, the derived DFL law (15) "
             "with the designed gains (23); `paper`, the same law with the printed gains; `none`, "
-            "constant E_f = E_f0. Per-machine values separated by `/`. Settling: "
+            "constant E_f = E_f0; `lqr`, the linear baseline E_f = E_f0 - K z (no DFL law; "
+            "symdfl/baselines.py). Per-machine values separated by `/`. Settling: "
             "|delta - delta(t_end)| < 1 deg from then on.", ""]
     rep += md_table(["scenario", "controller", "stable", "t_end (s)", "max |delta - delta0| (deg)",
                      "settling (s)", "E_f at limit (s)", "guard events", "plot"], rows)

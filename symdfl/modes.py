@@ -14,7 +14,7 @@ from .case import Case
 from .errors import DataError
 from .network import prefault_network
 from .powerflow import solve_power_flow
-from .simulate import CONTROLLERS, Layout, _closed_loop, closed_loop_parameters
+from .simulate import _KIND, CONTROLLERS, Layout, _closed_loop, closed_loop_parameters
 
 
 def linearize(case: Case, controller: str, *, operating_point: str | None = None, K=None):
@@ -28,7 +28,7 @@ def linearize(case: Case, controller: str, *, operating_point: str | None = None
     n = case.n
     Kc, common, x0, v0 = closed_loop_parameters(case, op, net, controller, K=K)
     p = Layout(n).pack(G=net.G, B=net.B, v0=v0, **common)
-    rhs = _closed_loop(n, "const" if controller == "none" else "dfl")
+    rhs = _closed_loop(n, _KIND[controller])
     x = ca.MX.sym("x", 3 * n)
     J = ca.Function("J", [x], [ca.jacobian(rhs(x, p, ca.DM.ones(n) * 2)[0], x)])
     f0 = np.asarray(rhs(x0, p, ca.DM.ones(n) * 2)[0]).ravel()

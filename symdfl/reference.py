@@ -41,6 +41,8 @@ def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np
         Pe, Qe = E * Iq, -E * Id
         if controller == "none":
             Ef = op.Ef0.copy()
+        elif controller == "lqr":                     # linear baseline: E_f = E_f0 - K z
+            Ef = op.Ef0 - (K[:, 0] * (d - op.delta0) + K[:, 1] * w + K[:, 2] * (Pe - Pm))
         else:
             v = v0 - (K[:, 0] * (d - op.delta0) + K[:, 1] * w + K[:, 2] * (Pe - Pm))
             Iqg = np.where(np.abs(Iq) < IQ_GUARD, np.where(Iq >= 0, IQ_GUARD, -IQ_GUARD), Iq)

@@ -55,8 +55,9 @@ IQ_GUARD = 1e-3
 SETTLE_DEG = 1.0
 
 #: ``robust``: the gains symdfl designs (``symdfl.robust``); ``paper``: the printed
-#: gains; ``none``: constant E_f = E_f0.
-CONTROLLERS = ("robust", "paper", "none")
+#: gains; ``none``: constant E_f = E_f0; ``lqr``: the linear baseline of
+#: ``symdfl.baselines`` (no DFL law, E_f = E_f0 - K z).
+CONTROLLERS = ("robust", "paper", "none", "lqr")
 #: h * |fastest closed-loop eigenvalue| is kept at or below this.  RK4 is stable up to
 #: 2.785, but accurate to 1e-6 rad only well below it: on case 1 with the robust design
 #: (fast mode -1392 1/s) the delta error is 2.5e-6 at 1.0, 1.8e-7 at 0.5, 1.1e-8 at 0.25.
@@ -121,6 +122,12 @@ def _closed_loop(n: int, controller: str) -> ca.Function:
         b_g = ca.if_else(guard, ca.if_else(b_loc >= 0, b_min, -b_min), b_loc)
         u_raw = numer / b_g                                       # (15), guarded
         guard_any = ca.mmax(guard)
+    elif controller == "lin":                                     # E_f = E_f0 - K z
+        Pe = Eq_p * (I_re * ca.cos(delta) + I_im * ca.sin(delta))
+        Pm = P["mach_law"][:, MACHINE_FIELDS.index("Pm")]
+        z = ca.horzcat(delta - P["delta_ref"], omega, Pe - Pm)
+        u_raw = P["u0"] - ca.sum2(P["K"] * z) / kc
+        guard_any = ca.MX(0)
     else:
         u_raw = P["u0"]
         guard_any = ca.MX(0)
@@ -141,6 +148,10 @@ def _rk4(rhs: ca.Function, x, h, p, m, first=None):
     k3, *_, g3, _ = rhs(x + h / 2 * k2, p, m)
     k4, *_, g4, _ = rhs(x + h * k3, p, m)
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), ca.fmax(ca.fmax(g1, g2), ca.fmax(g3, g4)), k1, e0
+
+
+#: The compiled closed-loop kind of each controller.
+_KIND = {"robust": "dfl", "paper": "dfl", "none": "const", "lqr": "lin"}
 
 
 def rk4_step(rhs: ca.Function, n: int) -> ca.Function:
@@ -311,7 +322,7 @@ def integrator(n: int, controller: str, *, backend: str = "c") -> Integrator:
     rhs = _closed_loop(n, controller)
     if n <= SX_MAX_N:
         rhs = rhs.expand()
-    step = switched_step(rhs, n) if controller == "dfl" else rk4_step(rhs, n)
+    step = switched_step(rhs, n) if controller in ("dfl", "lin") else rk4_step(rhs, n)
     rolls = {c: _roll(step, c, n) for c in CHUNKS}
     if backend == "vm":
         return Integrator({c: Compiled(r, "vm", None, False, 0.0, 0) for c, r in rolls.items()},
@@ -389,6 +400,9 @@ def controller_gains(case: Case, controller: str, K: np.ndarray | None = None) -
     if controller == "robust":
         from .robust import design_case
         return design_case(case, search=False).K
+    if controller == "lqr":
+        from .baselines import lqr_gains
+        return lqr_gains(case)
     return np.zeros((case.n, 3))
 
 
@@ -414,7 +428,8 @@ def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
                   delta_ref=op.delta0, u0=op.Ef0 / kc,
                   Ef_min=[m.Ef_min for m in case.machines], Ef_max=[m.Ef_max for m in case.machines])
     x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0]
-    v0 = np.zeros(n) if controller == "none" else _bumpless_v0(case, op, prefault, mach_law, x0)
+    v0 = (np.zeros(n) if controller in ("none", "lqr")
+          else _bumpless_v0(case, op, prefault, mach_law, x0))
     return Kc, common, x0, v0
 
 
@@ -446,7 +461,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     if not t_end > 0:
         raise DataError(f"t_end: must be > 0, got {t_end}")
     n = case.n
-    kind = "const" if controller == "none" else "dfl"
+    kind = _KIND[controller]
     integ = integrator(n, kind, backend=backend)
     calls = integ.calls
     lay = Layout(n)
@@ -454,6 +469,10 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
                                                 saturation=saturation, Td0_scale=Td0_scale)
     if kind == "dfl":
         h_max = min(h_max, step_bound(case, Kc, common["mach_law"]))
+    elif kind == "lin":
+        from .modes import linearize
+        A, _, _ = linearize(case, controller, K=Kc)
+        h_max = min(h_max, RK4_STAB / max(np.abs(np.linalg.eigvals(A)).max(), 1e-9))
     t0 = time.perf_counter()
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
     ts, xs, ys = [], [], []

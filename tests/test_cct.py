@@ -54,6 +54,6 @@ def test_batch_table_and_cli(case, tmp_path):
     d = json.loads(p.stdout)["cct"][0]
     assert set(d) >= {"scenario", "controller", "cct_s", "stable_at_scenario"}
     assert d["cct_s"] == rows[0]["cct_s"]
-    bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", "--all", "--controllers", "lqr"],
+    bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", "--all", "--controllers", "avr"],
                          capture_output=True, text=True)
-    assert bad.returncode == 2 and "unknown controller 'lqr'" in bad.stderr
+    assert bad.returncode == 2 and "unknown controller 'avr'" in bad.stderr

@@ -11,14 +11,15 @@ from symdfl.modes import linearize, modes
 from symdfl.simulate import integrator
 
 
-@pytest.mark.parametrize("controller", ["none", "paper", "robust"])
+@pytest.mark.parametrize("controller", ["none", "paper", "robust", "lqr"])
 def test_eigenvalues_match_finite_differences_of_compiled_step(case, controller):
     """The compiled RK4 step map is R(hA) near the equilibrium, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24:
     its finite-difference Jacobian's eigenvalues must be R(h lambda_i)."""
     A, x0, p = linearize(case, controller)
     lam = np.linalg.eigvals(A)
     h = 0.2 / max(np.abs(lam).max(), 1.0)
-    step = integrator(case.n, "const" if controller == "none" else "dfl").step.function
+    from symdfl.simulate import _KIND
+    step = integrator(case.n, _KIND[controller]).step.function
     eps = 1e-6
     J = np.zeros((len(x0), len(x0)))
     for k in range(len(x0)):
