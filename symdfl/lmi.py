@@ -166,7 +166,9 @@ def solve_lmi(Acl, G, Ns, *, alpha: float, n: int, full_P: bool = False) -> LMIR
         Pm = cp.bmat([[Ps[i] if i == j else Z for j in range(n)] for i in range(n)])
     tau = cp.Variable(m, nonneg=True)
     t = cp.Variable()
-    M11 = Az.T @ Pm + Pm @ Az + sum(tau[k] * Nz[k] for k in range(m))
+    N3 = 3 * n
+    Nflat = np.stack([N.ravel(order="F") for N in Nz], axis=1)        # vectorized sum tau_c N_c
+    M11 = Az.T @ Pm + Pm @ Az + cp.reshape(Nflat @ tau, (N3, N3), order="F")
     PG = alpha * (Pm @ Gz)
     M = cp.bmat([[M11, PG], [PG.T, -cp.diag(tau)]])
     # cvxpy's >> constrains the symmetric part; M is symmetric by construction (checked below)

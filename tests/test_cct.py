@@ -57,3 +57,14 @@ def test_batch_table_and_cli(case, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", "--all", "--controllers", "avr"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "unknown controller 'avr'" in bad.stderr
+
+
+def test_synthetic_cases_solve_their_power_flow():
+    """The scaling benchmark's synthetic networks are solvable at any size it uses."""
+    import numpy as np
+    from symdfl.powerflow import solve_power_flow
+    from symdfl.synthetic import synthetic_case
+    for n in (2, 5, 12):
+        c = synthetic_case(n)
+        op = solve_power_flow(c, c.operating_points[0])
+        np.testing.assert_allclose(op.Pe0, 0.8, atol=1e-10)
