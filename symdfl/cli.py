@@ -1,4 +1,4 @@
-"""Command-line front end: ``symdfl powerflow|audit|design|certify|synthesize|modes|check-proof|cct|simulate|run``.
+"""Command-line front end: ``symdfl powerflow|audit|design|certify|synthesize|modes|check-proof|cct|study|simulate|run``.
 
 No logic lives here: each command parses arguments, calls the library and
 prints.  Exit status: 0 success, 1 audit failed or a certificate rejected, 2 bad
@@ -204,6 +204,28 @@ def cmd_modes(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    from .study import study, write
+    if args.samples < 1:
+        raise DataError(f"--samples: must be at least 1, got {args.samples}")
+    case = _case(args.case)
+    res = study(case, args.case, samples=args.samples, seed=args.seed)
+    paths = write(res, Path(args.out)) if args.out else []
+    if args.json:
+        print(json.dumps(res["summary"], indent=1))
+        return 0
+    s = res["summary"]
+    print(f"Robustness study of {case.name}: {s['samples']} samples (seed {s['seed']}), "
+          f"{s['simulated']} simulated, {s['skipped']} skipped")
+    for c, v in s["controllers"].items():
+        pk = v["peak_swing_deg_percentiles"]
+        print(f"  {c:<8s} stable {v['stable_fraction']:.3f}" + ("" if pk is None else
+              f"; peak swing median {pk[50]:.1f} deg (90 %: {pk[90]:.1f})"))
+    for p in paths:
+        print(f"  wrote {p}")
+    return 0
+
+
 def cmd_check_proof(args) -> int:
     from .proofcheck import main as check_main
     return check_main(args.files)
@@ -320,6 +342,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--operating-point", dest="operating_point", help="default: the first")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_modes)
+
+    s = sub.add_parser("study", help="robustness study over random conditions, every controller")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--samples", type=int, default=200)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", metavar="DIR", help="write study.json, study.md, study.png")
+    s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.set_defaults(func=cmd_study)
 
     s = sub.add_parser("check-proof", help="re-verify certificates in exact arithmetic (no solver)")
     s.add_argument("files", nargs="+", metavar="FILE.json")

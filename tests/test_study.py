@@ -1,0 +1,42 @@
+"""Robustness study: reproducible with a seed, every controller, honest counts."""
+
+import json
+import subprocess
+import sys
+
+from symdfl.study import draw, sample_case, study
+
+
+def test_same_seed_same_study(case):
+    a = study(case, None, samples=12, seed=5, controllers=["none", "paper"], workers=2)
+    b = study(case, None, samples=12, seed=5, controllers=["none", "paper"], workers=1)
+    key = lambda r: json.dumps({k: r[k] for k in ("scenario", "load", "location", "line_change")})
+    assert sorted(map(key, a["rows"])) == sorted(map(key, b["rows"]))
+    assert a["summary"]["controllers"] == b["summary"]["controllers"]
+    s = a["summary"]
+    assert s["simulated"] + s["skipped"] == 12
+    assert 0.0 <= s["controllers"]["paper"]["stable_fraction"] <= 1.0
+
+
+def test_sample_changes_what_it_says(case):
+    import numpy as np
+    s = draw(case, np.random.default_rng(3))
+    s["line_change"] = ["L13", 1.2]
+    c, name = sample_case(case, s)
+    sc = c.scenario(name)
+    base = case.scenario(s["scenario"])
+    assert sc.fault.location == s["location"]
+    assert dict(sc.line_x)["L13"] == 1.2 * 0.53 or dict(sc.line_x)["L13"] == 1.2 * 0.7
+    spec = c.operating_point(sc.operating_point)
+    np.testing.assert_allclose(spec.Pm, np.array(case.operating_point(base.operating_point).Pm) * s["load"])
+
+
+def test_cli_study(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "symdfl.cli", "study", "--samples", "8", "--out",
+                        str(tmp_path), "--json"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["samples"] == 8
+    assert (tmp_path / "study.png").stat().st_size > 10_000
+    bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "study", "--samples", "0"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "--samples: must be at least 1" in bad.stderr
