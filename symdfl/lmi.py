@@ -337,7 +337,6 @@ def synthesize_lmi(A: np.ndarray, B: np.ndarray, chans: list[Channel], *, alpha:
     sig = cp.Variable(m, nonneg=True)
     k2 = cp.Variable(nonneg=True) if kappa is None else kappa ** 2
     blocks_ = []
-    rows_top = []
     for i in range(n):
         blk = A[i] @ Ys[i] + Ys[i] @ A[i].T - B[i].reshape(3, 1) @ Zs[i] - Zs[i].T @ B[i].reshape(1, 3)
         blocks_.append(blk)

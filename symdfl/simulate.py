@@ -267,6 +267,13 @@ def switched_step(rhs: ca.Function, n: int) -> ca.Function:
                        [x_next, ca.vertcat(Pe, Vt, Ef, g * (h > 0))], ["x", "h", "p"], ["x_next", "y"])
 
 
+def _numpy_call(f: ca.Function):
+    """f called with numpy arguments, returning numpy arrays (the VM backend)."""
+    def call(*args):
+        return [np.asarray(v) for v in f(*args)]
+    return call
+
+
 @dataclass(frozen=True)
 class Integrator:
     """Compiled roll-outs (one per size in :data:`CHUNKS`) and the single step."""
@@ -288,22 +295,13 @@ class Integrator:
 
     @cached_property
     def step_call(self):
-        nat = self.step.native()
-        return nat if nat is not None else (lambda *a: [np.asarray(v) for v in self.step.function(*a)])
+        return self.step.native() or _numpy_call(self.step.function)
 
     @cached_property
     def calls(self) -> dict:
         """Per roll size, a callable (x, h, p) -> (X, Y) as numpy arrays: the C entry point
         directly (ctypes) for compiled code, the CasADi Function on the VM."""
-        out = {}
-        for c, r in self.rolls.items():
-            nat = r.native()
-            if nat is None:
-                f = r.function
-                out[c] = (lambda f: lambda *a: [np.asarray(v) for v in f(*a)])(f)
-            else:
-                out[c] = nat
-        return out
+        return {c: r.native() or _numpy_call(r.function) for c, r in self.rolls.items()}
 
 
 def _roll(step: ca.Function, c: int, n: int) -> ca.Function:

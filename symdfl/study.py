@@ -104,11 +104,14 @@ def study(case: Case, case_arg: str | None, *, samples: int, seed: int = 0,
         peaks = np.array([r["results"][c]["peak_swing_deg"] for r in ok if r["results"][c]["stable"]])
         sett = np.array([r["results"][c]["settling_s"] for r in ok
                          if r["results"][c]["settling_s"] is not None])
-        pct = (lambda a: {p: float(np.percentile(a, p)) for p in (10, 50, 90)} if a.size else None)
         summary["controllers"][c] = {"stable_fraction": float(st.mean()) if st.size else None,
-                                     "peak_swing_deg_percentiles": pct(peaks),
-                                     "settling_s_percentiles": pct(sett)}
+                                     "peak_swing_deg_percentiles": _percentiles(peaks),
+                                     "settling_s_percentiles": _percentiles(sett)}
     return {"summary": summary, "rows": rows}
+
+
+def _percentiles(a: np.ndarray) -> dict | None:
+    return {p: float(np.percentile(a, p)) for p in (10, 50, 90)} if a.size else None
 
 
 def write(result: dict, out: Path) -> list[Path]:

@@ -11,7 +11,7 @@ import pytest
 
 from symdfl import lmi
 from symdfl.errors import SolverError
-from symdfl.lmi import Channel, alpha_star, blocks, solve_lmi
+from symdfl.lmi import Channel, alpha_star, solve_lmi
 from symdfl.proofcheck import Rejected, check, payload_digest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -209,7 +209,7 @@ def test_channels_are_complete(case):
     kinds = [(c.kind, c.i, c.j) for c in chans]
     assert kinds == [("unc", 0, None), ("speed", 0, 0), ("flux", 0, 1), ("speed", 0, 1),
                      ("unc", 1, None), ("flux", 1, 0), ("speed", 1, 0), ("speed", 1, 1)]
-    assert isinstance(chans[0], Channel) and blocks
+    assert isinstance(chans[0], Channel)
 
 
 def test_synthesis_certifies_with_small_gains(case):

@@ -94,7 +94,7 @@ def test_paper_v_has_no_solution_and_nearest_is_found(case):
         assert "imaginary axis" in m.reason and "outweighs" in m.reason
         np.testing.assert_allclose(m.nearest["v"], v_near, rtol=2e-3)
     with pytest.raises(RiccatiError, match="G1: no stabilizing solution"):
-        res.K
+        _ = res.K
 
 
 @pytest.mark.parametrize("reading", ["spec", "spec-2W", "flipped-bbar", "fit-printed"])

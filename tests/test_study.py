@@ -10,7 +10,8 @@ from symdfl.study import draw, sample_case, study
 def test_same_seed_same_study(case):
     a = study(case, None, samples=12, seed=5, controllers=["none", "paper"], workers=2)
     b = study(case, None, samples=12, seed=5, controllers=["none", "paper"], workers=1)
-    key = lambda r: json.dumps({k: r[k] for k in ("scenario", "load", "location", "line_change")})
+    def key(r):
+        return json.dumps({k: r[k] for k in ("scenario", "load", "location", "line_change")})
     assert sorted(map(key, a["rows"])) == sorted(map(key, b["rows"]))
     assert a["summary"]["controllers"] == b["summary"]["controllers"]
     s = a["summary"]
