@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def run(*args):
     return subprocess.run([sys.executable, "-m", "symdfl.cli", *args], capture_output=True, text=True)
@@ -46,3 +48,21 @@ def test_run_writes_report(tmp_path):
         assert section in rep
     assert "| case1 | none | **no**" in rep and "| case1 | paper | yes" in rep
     assert (tmp_path / "figures" / "case1_paper.png").is_file()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["modes", "--operating-point", "nope"], "no operating point named 'nope'"),
+    (["cct"], "--scenario: required unless --all"),
+    (["cct", "--scenario", "case1", "--controller", "avr"], "--controller: unknown controller 'avr'"),
+    (["simulate", "--scenario", "case1", "--controller", "none", "--gains", "x.json"],
+     "--gains: not with --controller none"),
+    (["simulate", "--scenario", "nope"], "no scenario named 'nope'"),
+    (["design", "--reading", "nope"], "invalid choice"),
+    (["certify", "--gains", "paper-alt", "wscc9"], "the case has no alternative reading"),
+    (["powerflow", "no_such_case.toml"], "no such case file"),
+])
+def test_cli_bad_input_is_one_clear_line(args, message):
+    p = run(*args)
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    assert message in p.stderr
+    assert "Traceback" not in p.stderr
