@@ -64,8 +64,6 @@ def resolve_gains(case: Case, gains: str) -> tuple[str, np.ndarray]:
 def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: Path | None = None,
             assumptions: bool = True, case_file: Path | None = None) -> CertifyResult:
     """Certify the closed loop with the given gains at the case's [design] bounds."""
-    from .dfl import derive, linear_matrices
-    from .model import machine_params
     from .robust import design_case
     source, K = resolve_gains(case, gains)
     Acl, G, Ns, chans, A, B = certification_data(case, K)
@@ -78,13 +76,12 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
     # per-machine strict Riccati inequalities (25)-(26) for these gains
     des = design_case(case, search=False)
     machines = []
-    A_, B_ = linear_matrices(derive(n), machine_params(case, np.zeros(n), saturation=False))
     for i, m in enumerate(des.machines):
-        holds, lam, _ = machine_inequality(A_[i], B_[i], K[i], v=m.v, Bbar33=m.Bbar33, W=m.W)
+        holds, lam, _ = machine_inequality(A[i], B[i], K[i], v=m.v, Bbar33=m.Bbar33, W=m.W)
         entry = {"name": m.name, "inequality_feasible": bool(holds),
                  "max_eig_normalized": None if np.isnan(lam) else lam}
         if source == "designed" and m.P is not None:
-            h2, lam2, _ = machine_inequality(A_[i], B_[i], K[i], v=m.v, Bbar33=m.Bbar33, W=m.W, P=m.P)
+            h2, lam2, _ = machine_inequality(A[i], B[i], K[i], v=m.v, Bbar33=m.Bbar33, W=m.W, P=m.P)
             entry["riccati_P_satisfies"] = bool(h2)
             entry["riccati_P_max_eig_normalized"] = lam2
         machines.append(entry)

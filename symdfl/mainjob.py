@@ -29,16 +29,17 @@ def _progress(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def design_section(case: Case) -> list[str]:
-    """The design at the case's choices and, if the case states them, at the source's."""
+def design_section(case: Case):
+    """(report lines, the design at the case's choices): the design at the case's choices and,
+    if the case states them, at the source's."""
     out = ["", "## Robust design", ""]
     variants = [("case's choices", case)]
     if case.design.paper_v is not None:
         variants.append((f"source's choice v = {case.design.paper_v:g}",
                          with_design_v(case, case.design.paper_v)))
     rows = []
-    for label, c in variants:
-        res = design_case(c)
+    results = [design_case(c) for _, c in variants]
+    for (label, _), res in zip(variants, results, strict=True):
         for i, m in enumerate(res.machines):
             pk = case.paper_gains[i] if case.paper_gains else None
             rows.append([label, m.name, f"{m.v:g}", "yes" if m.solvable else "**no**",
@@ -47,12 +48,12 @@ def design_section(case: Case) -> list[str]:
                          "-" if m.solvable else m.reason.split(";")[-1].strip()])
     out += md_table(["choices", "machine", "v", "solvable", "K designed", "K printed", "nearest"],
                     rows)
-    b = design_case(case, search=False).machines
+    b = results[0].machines
     out += ["", "Bounds (Remarks 3.3-3.4): " + "; ".join(
         f"{m.name}: |mu| <= {m.bounds.mu:.4f}, |gamma1| <= "
         f"{max(m.bounds.gamma1.values(), default=0):.4f}, |gamma2| <= {max(m.bounds.gamma2.values()):.4g}"
         for m in b) + ". Readings and the printed gains: docs/paper-notes.md."]
-    return out
+    return out, results[0]
 
 
 def certification_section(case: Case, out: Path, K_robust) -> list[str]:
@@ -158,8 +159,8 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
     K_robust = None
     if case.design is not None:
         _progress("[3/5] robust design")
-        rep += design_section(case)
-        dres = design_case(case, search=False)
+        lines, dres = design_section(case)
+        rep += lines
         if dres.solved:
             K_robust = dres.K
         else:

@@ -109,10 +109,12 @@ def _closed_loop(n: int, controller: str) -> ca.Function:
     delta, omega, Eq_p = x[:n], x[n:2 * n], x[2 * n:]
     I_re, I_im = model.network(delta, Eq_p, P["G"], P["B"], P["e_inf"])
     kc = P["mach"][:, MACHINE_FIELDS.index("kc")]
-    if controller == "dfl":
+    if controller in ("dfl", "lin"):
+        # the measured signals of both feedbacks: z = [delta - delta0, omega, Pe - Pm0]
         Pe = Eq_p * (I_re * ca.cos(delta) + I_im * ca.sin(delta))
         Pm = P["mach_law"][:, MACHINE_FIELDS.index("Pm")]
         z = ca.horzcat(delta - P["delta_ref"], omega, Pe - Pm)
+    if controller == "dfl":
         v = P["v0"] - ca.sum2(P["K"] * z)                         # (23)
         _, b_loc, numer = deriv.law_local(delta, omega, Eq_p, I_re, I_im, v, P["mach_law"])
         kc_l = P["mach_law"][:, MACHINE_FIELDS.index("kc")]
@@ -123,9 +125,6 @@ def _closed_loop(n: int, controller: str) -> ca.Function:
         u_raw = numer / b_g                                       # (15), guarded
         guard_any = ca.mmax(guard)
     elif controller == "lin":                                     # E_f = E_f0 - K z
-        Pe = Eq_p * (I_re * ca.cos(delta) + I_im * ca.sin(delta))
-        Pm = P["mach_law"][:, MACHINE_FIELDS.index("Pm")]
-        z = ca.horzcat(delta - P["delta_ref"], omega, Pe - Pm)
         u_raw = P["u0"] - ca.sum2(P["K"] * z) / kc
         guard_any = ca.MX(0)
     else:

@@ -99,3 +99,13 @@ def test_cli_bad_case_exits_2_with_one_line(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1
     assert re.search(rf"{re.escape(str(bad))}: line\[4\] \(L13\)\.x: must be > 0", lines[0])
+
+
+def test_paper_gains_alt_errors():
+    no_base = BASE.replace("[paper_gains]\nG1 = [-40.19, -13.24, 84.58]\nG2 = [-31.07, -12.71, 77.89]\n", "")
+    with pytest.raises(DataError, match=r"paper_gains_alt: needs \[paper_gains\]"):
+        loads_case(no_base, "case.toml")
+    with pytest.raises(DataError, match=r"paper_gains_alt\.G2: expected \[k_delta, k_omega, k_Pe\]"):
+        loads_case(edited("G2 = [-31.07, -12.71, 77.39]", "G2 = [1, 2]"), "case.toml")
+    with pytest.raises(DataError, match=r"paper_gains_alt: unknown field\(s\) G9"):
+        loads_case(edited("G2 = [-31.07, -12.71, 77.39]", "G9 = [1, 2, 3]"), "case.toml")

@@ -60,6 +60,8 @@ def test_run_writes_report(tmp_path):
     (["design", "--reading", "nope"], "invalid choice"),
     (["certify", "--gains", "paper-alt", "wscc9"], "the case has no alternative reading"),
     (["powerflow", "no_such_case.toml"], "no such case file"),
+    (["synthesize", "--alpha", "0"], "--alpha: must be > 0"),
+    (["study", "--samples", "-3"], "--samples: must be at least 1"),
 ])
 def test_cli_bad_input_is_one_clear_line(args, message):
     p = run(*args)
