@@ -15,8 +15,14 @@ import numpy as np
 from .case import Case
 from .dfl import derive
 from .model import infinite_bus_phasor, machine_params
-from .robust import bounds
+from .robust import case_bounds, required_loss_factor
 from .stages import prepare
+
+
+#: Samples per stage of a trajectory at which the hypotheses are evaluated (evenly spaced;
+#: a 10 s run of a stiff design has ~10^5 steps, and the signals vary on the scale of the
+#: electromechanical modes, ~0.1 s, so 2000 samples per stage resolve them).
+AUDIT_SAMPLES = 2000
 
 
 def _track(store: dict, name: str, ratio: np.ndarray, where: list[str]) -> None:
@@ -31,9 +37,8 @@ def audit_assumptions(case: Case, K: np.ndarray, *, scenarios: list[str] | None 
     from .simulate import simulate
     n, ds = case.n, case.design
     names = list(case.machine_names)
-    bl = bounds(names, np.array([m.Td0_p for m in case.machines]),
-                np.array([m.Pe_max for m in ds.machines]), Td0_uncertainty=ds.Td0_uncertainty,
-                Ef_ceiling_factor=ds.Ef_ceiling_factor)
+    bl = case_bounds(case)
+    rho = np.array([m.loss_factor for m in ds.machines])
     g1_bar = np.array([[bl[i].gamma1.get(names[j], 0.0) for j in range(n)] for i in range(n)])
     g2_bar = np.array([[bl[i].gamma2[names[j]] for j in range(n)] for i in range(n)])
     Pe_max = np.array([m.Pe_max for m in ds.machines])
@@ -52,6 +57,8 @@ def audit_assumptions(case: Case, K: np.ndarray, *, scenarios: list[str] | None 
             sel = np.flatnonzero(stage_of == s_idx)
             if sel.size == 0:
                 continue
+            if sel.size > AUDIT_SAMPLES:        # evenly spaced, the stage's first step kept
+                sel = sel[np.unique(np.linspace(0, sel.size - 1, AUDIT_SAMPLES).astype(int))]
             X = np.vstack([tr.delta[sel].T, tr.omega[sel].T, tr.Eq_p[sel].T])
             kw = {"G": np.asarray(st.G), "B": np.asarray(st.B), "e_inf": infinite_bus_phasor(case)}
             N = sel.size
@@ -66,9 +73,15 @@ def audit_assumptions(case: Case, K: np.ndarray, *, scenarios: list[str] | None 
             # gamma_2ij (j = i included) against |Pe_i|max
             r2 = (np.abs(Gd) / g2_bar[None]).reshape(N, -1).max(axis=1)
             _track(worst, "Remark 3.4: |gamma_2ij| <= |Pe_i|max", r2, where)
-            # gamma_1ij g_1ij = Gamma_E[i, j] dE'_qj against gamma1_bar |sin(delta_ij)|
+            # the network's losses against the design's loss factor
+            need = required_loss_factor(st.G, st.B, n)
+            _track(worst, "lossy coupling: |Y_ij| <= rho_i |B_ij| (loss factor)",
+                   np.full(N, (need / rho).max()), where)
+            # gamma_1ij g_1ij = Gamma_E[i, j] dE'_qj against gamma1_bar |g_1ij|, with the
+            # channel g_1ij = sin(delta_ij + phi_ij), phi_ij = atan2(G_ij, B_ij) (robust.bounds)
             d = tr.delta[sel]
-            sin_ij = np.abs(np.sin(d[:, :, None] - d[:, None, :]))
+            phi = np.arctan2(np.asarray(st.G)[:n, :n], np.asarray(st.B)[:n, :n])
+            sin_ij = np.abs(np.sin(d[:, :, None] - d[:, None, :] + phi[None]))
             term = np.abs(GE * dE[:, None, :])
             with np.errstate(divide="ignore", invalid="ignore"):
                 r1 = np.where(off[None], term / (g1_bar[None] * sin_ij), 0.0)
@@ -82,10 +95,10 @@ def audit_assumptions(case: Case, K: np.ndarray, *, scenarios: list[str] | None 
             with np.errstate(divide="ignore", invalid="ignore"):
                 ra = np.where(off[None], sin_ij / rhs, 0.0)
             ra = np.nan_to_num(ra, nan=0.0, posinf=np.inf).reshape(N, -1).max(axis=1)
-            _track(worst, "Assumption: |sin(delta_i - delta_j)| <= |Ddelta_i| + |Ddelta_j|", ra, where)
+            _track(worst, "Assumption: |g_1ij| <= |Ddelta_i| + |Ddelta_j|", ra, where)
     # at the operating point itself the Assumption on g_1 cannot hold: Ddelta = 0 but
     # sin(delta_ij0) != 0 (the channel's product with gamma_1 vanishes there, g_1 does not)
-    key = "Assumption: |sin(delta_i - delta_j)| <= |Ddelta_i| + |Ddelta_j|"
+    key = "Assumption: |g_1ij| <= |Ddelta_i| + |Ddelta_j|"
     if key in worst and not np.isfinite(worst[key][0]):
         vals = []
         for spec in case.operating_points:

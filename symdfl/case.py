@@ -21,7 +21,7 @@ from typing import Any
 
 from .errors import DataError
 
-BUILTIN_CASES = ("wang1997", "wscc9")
+BUILTIN_CASES = ("wang1997", "ieee39", "wscc9")
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,7 +35,8 @@ class Bus:
 
 @dataclass(frozen=True, slots=True)
 class Line:
-    """A line or transformer, pi model: series ``r + j x``, total shunt ``b`` (p.u.)."""
+    """A line or transformer, pi model: series ``r + j x``, total shunt ``b`` (p.u.);
+    ``tap``: off-nominal ratio of an ideal transformer at the ``from`` end (1: none)."""
 
     name: str
     from_bus: str
@@ -43,6 +44,7 @@ class Line:
     x: float
     r: float = 0.0
     b: float = 0.0
+    tap: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,13 +125,15 @@ class Scenario:
 @dataclass(frozen=True, slots=True)
 class MachineDesign:
     """Designer's choices for one machine (Section 4): ``Q_i`` diagonal, ``|Pe_i|max``,
-    ``v_i`` and ``lambda_i`` (for all of machine i's channels)."""
+    ``v_i`` and ``lambda_i`` (for all of machine i's channels), and the loss factor
+    ``rho_i >= 1`` that bounds |Y_ij| <= rho_i |B_ij| on a lossy network (1: lossless)."""
 
     name: str
     Q: tuple[float, float, float]
     Pe_max: float
     v: float
     lam: float
+    loss_factor: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -310,7 +314,7 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
     lines: dict[str, Line] = {}
     for t in top.array("line"):
         lname = _named(t, "name")
-        t.unknown({"name", "from", "to", "x", "r", "b"})
+        t.unknown({"name", "from", "to", "x", "r", "b", "tap"})
         if lname in lines:
             raise DataError(f"{src}: line: duplicate name {lname!r}")
         a, b = t.str("from"), t.str("to")
@@ -320,7 +324,7 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
         if a == b:
             raise t.err("to", f"a line must join two different buses, both are {a!r}")
         lines[lname] = Line(lname, a, b, t.num("x", positive=True), t.num("r", 0.0, nonneg=True),
-                            t.num("b", 0.0, nonneg=True))
+                            t.num("b", 0.0, nonneg=True), t.num("tap", 1.0, positive=True))
 
     machines = []
     for t in top.array("machine"):
@@ -392,6 +396,9 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
         loc = f.num("location")
         if not 0.0 <= loc <= 1.0:
             raise f.err("location", f"fault location must be in [0, 1], got {loc}")
+        if 0.0 < loc < 1.0 and lines[fline].tap != 1.0:
+            raise f.err("location", f"a fault inside line {fline!r} is not defined: it has an "
+                                    f"off-nominal tap {lines[fline].tap} (use location 0 or 1)")
         t_fault = f.num("t_fault", nonneg=True)
         t_open = f.num("t_open")
         t_reclose = f.num("t_reclose") if f.has("t_reclose") else None
@@ -474,7 +481,7 @@ def _design(top: _Table, mnames: list[str]) -> DesignSpec:
         if mn not in mt.data:
             raise mt.err(mn, "required table is missing ([design.machine.NAME] for every machine)")
         t = mt.sub(mn)
-        t.unknown({"Q", "Pe_max", "v", "lambda"})
+        t.unknown({"Q", "Pe_max", "v", "lambda", "loss_factor"})
         Q = t.data.get("Q")
         if (not isinstance(Q, list) or len(Q) != 3
                 or not all(isinstance(q, (int, float)) and not isinstance(q, bool) and q > 0 for q in Q)):
@@ -482,16 +489,19 @@ def _design(top: _Table, mnames: list[str]) -> DesignSpec:
         lam_i = t.num("lambda", lam, positive=True)
         if not lam_i < 1:
             raise t.err("lambda", f"must be < 1, got {lam_i}")
+        rho = t.num("loss_factor", 1.0)
+        if not rho >= 1:
+            raise t.err("loss_factor", f"must be >= 1 (|Y_ij| / |B_ij| is never below 1), got {rho}")
         rows.append(MachineDesign(mn, tuple(float(q) for q in Q), t.num("Pe_max", positive=True),
-                                  t.num("v", v, positive=True), lam_i))
+                                  t.num("v", v, positive=True), lam_i, rho))
     paper_v = d.num("paper_v", positive=True) if d.has("paper_v") else None
     return DesignSpec(unc, ceil, tuple(rows), paper_v)
 
 
-def _check_connected(case: Case) -> None:
-    """Every bus must reach the infinite bus through lines (no island)."""
+def unreachable_buses(case: Case, lines) -> list[str]:
+    """Buses that do not reach the infinite bus through ``lines``."""
     adj: dict[str, set[str]] = {b.id: set() for b in case.buses}
-    for ln in case.lines:
+    for ln in lines:
         adj[ln.from_bus].add(ln.to_bus)
         adj[ln.to_bus].add(ln.from_bus)
     seen = {case.infinite_bus.bus}
@@ -501,10 +511,25 @@ def _check_connected(case: Case) -> None:
             if nb not in seen:
                 seen.add(nb)
                 stack.append(nb)
-    island = [b.id for b in case.buses if b.id not in seen]
+    return [b.id for b in case.buses if b.id not in seen]
+
+
+def _check_connected(case: Case) -> None:
+    """Every bus must reach the infinite bus through lines (no island), in the intact
+    network and in every scenario once its faulted line has opened."""
+    island = unreachable_buses(case, case.lines)
     if island:
         raise DataError(f"{case.source}: bus: buses {', '.join(island)} form an island without "
                         f"the infinite bus {case.infinite_bus.bus!r}")
+    for sc in case.scenarios:
+        out = set(sc.lines_out) | {sc.fault.line}
+        island = unreachable_buses(case, [ln for ln in case.lines if ln.name not in out])
+        if island:
+            mach = [m.name for m in case.machines if m.bus in island]
+            raise DataError(f"{case.source}: scenario ({sc.name}).fault.line: opening line "
+                            f"{sc.fault.line!r} islands buses {', '.join(island)}"
+                            + (f" (machines {', '.join(mach)})" if mach else "")
+                            + " from the infinite bus")
 
 
 def load_case(case: str | Path | None = None) -> Case:

@@ -61,6 +61,13 @@ def cmd_audit(args) -> int:
     return 0 if result.passed else 1
 
 
+def _pair(a: str, b: str) -> str:
+    """Channel subscript as the paper prints it (",12") for names G1..G9, else "[a,b]"."""
+    if all(len(x) == 2 and x[0] == "G" and x[1].isdigit() for x in (a, b)):
+        return f",{a[1]}{b[1]}"
+    return f"[{a},{b}]"
+
+
 def cmd_design(args) -> int:
     from .robust import design_case
     case = _case(args.case)
@@ -83,10 +90,14 @@ def cmd_design(args) -> int:
         b = m.bounds
         print(f"\n{m.name}: v = {m.v:g}, lambda = {m.lam:g}, Q = diag({', '.join(f'{q:g}' for q in m.Q.diagonal())})")
         print(f"  bounds: |mu| <= {b.mu:.4f} [{b.formulas['mu']}]")
-        print("          " + ", ".join(f"|gamma1,{m.name[1:]}{j[1:]}| <= {g:.4f}" for j, g in b.gamma1.items())
+        print("          " + ", ".join(f"|gamma1{_pair(m.name, j)}| <= {g:.4f}" for j, g in b.gamma1.items())
               + f" [{b.formulas['gamma1']}]")
-        print("          " + ", ".join(f"|gamma2,{m.name[1:]}{j[1:]}| <= {g:.4f}" for j, g in b.gamma2.items())
+        print("          " + ", ".join(f"|gamma2{_pair(m.name, j)}| <= {g:.4f}" for j, g in b.gamma2.items())
               + f" [{b.formulas['gamma2']}]")
+        need = res.channels["loss_factor_needed"][i]
+        rho = case.design.machines[i].loss_factor
+        print(f"  loss factor: {rho:g} (the intact network needs |Y_ij|/|B_ij| <= {need:.4f}"
+              + ("" if rho >= need else ": NOT COVERED, the bounds are too small") + ")")
         print(f"  quadratic term: v^-2 B_3^2 = {m.BB33:.4g}, B-bar_33 = {m.Bbar33:.4g}")
         if not m.solvable:
             print(f"  NO SOLUTION: {m.reason}")

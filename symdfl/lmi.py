@@ -228,7 +228,7 @@ def certification_data(case, K: np.ndarray):
     """(A_cl, G, N_c, channels, A, B) for the case's design bounds and the gains K."""
     from .dfl import derive, linear_matrices
     from .model import machine_params
-    from .robust import bounds
+    from .robust import case_bounds
     if case.design is None:
         raise DataError(f"{case.source}: design: certification needs the [design] bounds")
     K = np.asarray(K, dtype=float)
@@ -236,9 +236,7 @@ def certification_data(case, K: np.ndarray):
         raise DataError(f"gains: expected a finite {case.n} x 3 matrix, got shape {K.shape}")
     ds = case.design
     A, B = linear_matrices(derive(case.n), machine_params(case, np.zeros(case.n), saturation=False))
-    bl = bounds(list(case.machine_names), np.array([m.Td0_p for m in case.machines]),
-                np.array([m.Pe_max for m in ds.machines]), Td0_uncertainty=ds.Td0_uncertainty,
-                Ef_ceiling_factor=ds.Ef_ceiling_factor)
+    bl = case_bounds(case)
     chans = channels(case, bl)
     Acl, G, Ns = blocks(A, B, K, chans)
     return Acl, G, Ns, chans, A, B

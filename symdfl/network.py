@@ -58,17 +58,19 @@ def bus_index(case: Case) -> dict[str, int]:
 
 
 def ybus(case: Case, lines: tuple[Line, ...], shunts: dict[str, complex] | None = None) -> np.ndarray:
-    """Bus admittance matrix (complex, bus order of the case), pi-model lines."""
+    """Bus admittance matrix (complex, bus order of the case), pi-model lines; a tap t
+    (ideal transformer t:1 at the ``from`` end) gives Y_ff = (y + jb/2)/t^2, Y_ft = Y_tf = -y/t."""
     idx = bus_index(case)
     Y = np.zeros((len(idx), len(idx)), dtype=complex)
     for ln in lines:
         i, j = idx[ln.from_bus], idx[ln.to_bus]
         y = 1.0 / complex(ln.r, ln.x)
         ysh = 0.5j * ln.b
-        Y[i, i] += y + ysh
+        t = ln.tap
+        Y[i, i] += (y + ysh) / t ** 2
         Y[j, j] += y + ysh
-        Y[i, j] -= y
-        Y[j, i] -= y
+        Y[i, j] -= y / t
+        Y[j, i] -= y / t
     for bus, y in (shunts or {}).items():
         Y[idx[bus], idx[bus]] += y
     return Y

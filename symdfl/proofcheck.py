@@ -81,6 +81,7 @@ def rebuild(case_data: dict, K: list[list[Fraction]], alpha: Fraction):
     d = case_data["design"]
     e, c = frac(d["Td0_uncertainty"]), frac(d["Ef_ceiling_factor"])
     Pe_max = [frac(d["machine"][nm]["Pe_max"]) for nm in names]
+    rho = [frac(d["machine"][nm].get("loss_factor", 1)) for nm in names]      # lossy networks
     Td0 = [frac(m["Td0_p"]) for m in machines]
     N3 = 3 * n
     Acl = _zeros(N3, N3)
@@ -97,8 +98,8 @@ def rebuild(case_data: dict, K: list[list[Fraction]], alpha: Fraction):
         chans.append(("unc", i, None, mu))
         for j in range(n):
             if j != i:
-                chans.append(("flux", i, j, (c - 1) * Pe_max[i] / ((1 - e) * Td0[j])))  # 3.4
-            chans.append(("speed", i, j, Pe_max[i]))                 # Remark 3.4
+                chans.append(("flux", i, j, rho[i] * (c - 1) * Pe_max[i] / ((1 - e) * Td0[j])))  # 3.4
+            chans.append(("speed", i, j, rho[i] * Pe_max[i]))        # Remark 3.4
     G = _zeros(N3, len(chans))
     Ns = []
     for col, (kind, i, j, bound) in enumerate(chans):
