@@ -147,6 +147,25 @@ class DesignSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class ExciterSpec:
+    """Conventional excitation of the ``avr`` / ``avr_pss`` baselines (``[design.avr]``,
+    ``[design.pss]``; every field has a documented default, docs/case-format.md).
+
+    AVR: a static exciter (IEEE ST1A with T_A = 0, T_B = T_C, no rate feedback):
+    ``E_f = K_A (V_ref - v_m + v_s)`` within [Ef_min, Ef_max], ``T_R dv_m/dt = V_t - v_m``.
+    PSS: ``v_s = K_S [sT_W/(1+sT_W)] [(1+sT_1)/(1+sT_2)]^2 (omega/omega0)``; T_1 and K_S
+    per machine by the tuning rule of ``symdfl.exciter`` unless given here."""
+
+    K_A: float = 200.0
+    T_R: float = 0.02
+    T_W: float = 10.0
+    T2: float = 0.05
+    zeta: float = 0.15
+    K_S: tuple[tuple[str, float], ...] = ()
+    T1: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
 class Case:
     """A whole validated case.  ``raw`` keeps the parsed TOML for later stages."""
 
@@ -163,6 +182,7 @@ class Case:
     paper_gains: tuple[tuple[float, float, float], ...] | None = None
     paper_gains_alt: tuple[tuple[float, float, float], ...] | None = None
     design: DesignSpec | None = None
+    exciter: ExciterSpec = ExciterSpec()
     raw: dict[str, Any] = field(repr=False, compare=False, hash=False, default_factory=dict)
 
     @property
@@ -437,10 +457,38 @@ def _parse(data: dict[str, Any], src: str, sha: str) -> Case:
         over = _gain_rows(top, "paper_gains_alt", mnames, partial=True)
         paper_gains_alt = tuple(over.get(mn, row) for mn, row in zip(mnames, paper_gains, strict=True))
     design = _design(top, mnames) if top.has("design") else None
+    exciter = _exciter(top, mnames)
     case = Case(name, omega0, tuple(buses), tuple(lines.values()), tuple(machines), infinite,
-                tuple(ops), tuple(scenarios), src, sha, paper_gains, paper_gains_alt, design, data)
+                tuple(ops), tuple(scenarios), src, sha, paper_gains, paper_gains_alt, design,
+                exciter, data)
     _check_connected(case)
     return case
+
+
+def _exciter(top: _Table, mnames: list[str]) -> ExciterSpec:
+    """``[design.avr]`` and ``[design.pss]`` (both optional, defaults of ExciterSpec)."""
+    base = ExciterSpec()
+    if not top.has("design"):
+        return base
+    d = top.sub("design")
+    kw: dict[str, Any] = {}
+    if d.has("avr"):
+        a = d.sub("avr")
+        a.unknown({"K_A", "T_R"})
+        kw["K_A"] = a.num("K_A", base.K_A, positive=True)
+        kw["T_R"] = a.num("T_R", base.T_R, positive=True)
+    if d.has("pss"):
+        p = d.sub("pss")
+        p.unknown({"T_W", "T2", "zeta", "K_S", "T1"})
+        kw["T_W"] = p.num("T_W", base.T_W, positive=True)
+        kw["T2"] = p.num("T2", base.T2, positive=True)
+        kw["zeta"] = p.num("zeta", base.zeta, positive=True)
+        for key in ("K_S", "T1"):
+            if p.has(key):
+                t = p.sub(key)
+                t.unknown(set(mnames))
+                kw[key] = tuple((mn, t.num(mn, positive=True)) for mn in mnames if t.has(mn))
+    return ExciterSpec(**kw)
 
 
 def _gain_rows(top: _Table, key: str, mnames: list[str], *, partial: bool):
@@ -463,7 +511,8 @@ def _gain_rows(top: _Table, key: str, mnames: list[str], *, partial: bool):
 
 def _design(top: _Table, mnames: list[str]) -> DesignSpec:
     d = top.sub("design")
-    d.unknown({"v", "lambda", "Td0_uncertainty", "Ef_ceiling_factor", "machine", "paper_v"})
+    d.unknown({"v", "lambda", "Td0_uncertainty", "Ef_ceiling_factor", "machine", "paper_v",
+               "avr", "pss"})
     v = d.num("v", positive=True)
     lam = d.num("lambda", positive=True)
     if not lam < 1:

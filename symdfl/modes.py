@@ -29,7 +29,7 @@ def linearize(case: Case, controller: str, *, operating_point: str | None = None
     Kc, common, x0, v0 = closed_loop_parameters(case, op, net, controller, K=K)
     p = Layout(n).pack(G=net.G, B=net.B, v0=v0, **common)
     rhs = _closed_loop(n, _KIND[controller])
-    x = ca.MX.sym("x", 3 * n)
+    x = ca.MX.sym("x", x0.size)
     J = ca.Function("J", [x], [ca.jacobian(rhs(x, p, ca.DM.ones(n) * 2)[0], x)])
     f0 = np.asarray(rhs(x0, p, ca.DM.ones(n) * 2)[0]).ravel()
     if np.abs(f0).max() > 1e-8:

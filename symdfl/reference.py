@@ -18,7 +18,7 @@ from .stages import PreparedScenario
 
 
 def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np.ndarray,
-                 v0: np.ndarray, saturation: bool = True):
+                 v0: np.ndarray, saturation: bool = True, exc: np.ndarray | None = None):
     n = case.n
     op = prep.op
     m = case.machines
@@ -33,8 +33,11 @@ def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np
     einf = complex(e_inf[0], e_inf[1])
     Pm, w0 = op.Pm0, case.omega0
 
+    if exc is not None:          # static exciter + PSS, written from symdfl.exciter's docstring
+        KA, TR, Vref, KS, TW, T1, T2 = exc.T
+
     def rhs(_t, x):
-        d, w, E = x[:n], x[n:2 * n], x[2 * n:]
+        d, w, E = x[:n], x[n:2 * n], x[2 * n:3 * n]
         Ec = np.append(E * np.exp(1j * d), einf)
         I = (Y @ Ec)[:n] * np.exp(-1j * d)           # machine frame
         Iq, Id = I.real, I.imag
@@ -43,6 +46,16 @@ def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np
             Ef = op.Ef0.copy()
         elif controller == "lqr":                     # linear baseline: E_f = E_f0 - K z
             Ef = op.Ef0 - (K[:, 0] * (d - op.delta0) + K[:, 1] * w + K[:, 2] * (Pe - Pm))
+        elif controller in ("avr", "avr_pss"):
+            vm, vs, extra = x[3 * n:4 * n], np.zeros(n), []
+            if controller == "avr_pss":
+                xw, x1, x2 = x[4 * n:5 * n], x[5 * n:6 * n], x[6 * n:]
+                up = KS * w / w0
+                yw = up - xw
+                y1 = T1 / T2 * yw + (1 - T1 / T2) * x1
+                vs = T1 / T2 * y1 + (1 - T1 / T2) * x2
+                extra = [yw / TW, (yw - x1) / T2, (y1 - x2) / T2]
+            Ef = KA * (Vref - vm + vs)
         else:
             v = v0 - (K[:, 0] * (d - op.delta0) + K[:, 1] * w + K[:, 2] * (Pe - Pm))
             Iqg = np.where(np.abs(Iq) < IQ_GUARD, np.where(Iq >= 0, IQ_GUARD, -IQ_GUARD), Iq)
@@ -51,23 +64,31 @@ def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np
         Ef = np.clip(Ef, Efmin, Efmax)
         Eq = E - (xd - xdp) * Id
         ks1 = sk * np.maximum(E, 0) ** (sn - 1)
-        return np.concatenate([w, -D / (2 * H) * w + w0 / (2 * H) * (Pm - Pe),
-                               (Ef - Eq - ks1 * E) / Td0])
+        out = [w, -D / (2 * H) * w + w0 / (2 * H) * (Pm - Pe), (Ef - Eq - ks1 * E) / Td0]
+        if controller in ("avr", "avr_pss"):
+            Vt = np.abs(E * np.exp(1j * d) - 1j * xdp * I * np.exp(1j * d))   # V = E' - j x'_d I
+            out += [(Vt - vm) / TR, *extra]
+        return np.concatenate(out)
     return rhs
 
 
 def reference_run(case: Case, prep: PreparedScenario, controller: str, K: np.ndarray,
                   v0: np.ndarray, t_grid: np.ndarray, *, rtol: float = 1e-10,
                   atol: float = 1e-10, method: str = "Radau") -> np.ndarray:
-    """States (len(t_grid), 3n) at ``t_grid`` (which must include each event time)."""
+    """States (len(t_grid), 3n [+ controller states]) at ``t_grid`` (which must include each
+    event time)."""
+    from .exciter import controller_states0, exciter_table
+    from .simulate import _KIND
     n = case.n
-    x = np.r_[prep.op.delta0, np.zeros(n), prep.op.Eq_p0]
+    exc = exciter_table(case, prep.op, controller) if controller in ("avr", "avr_pss") else None
+    x = np.r_[prep.op.delta0, np.zeros(n), prep.op.Eq_p0,
+              controller_states0(case, prep.op, _KIND[controller])]
     t_end = float(t_grid[-1])
     bounds = [s.t_start for s in prep.stages if s.t_start < t_end] + [t_end]
-    out = np.full((t_grid.size, 3 * n), np.nan)
+    out = np.full((t_grid.size, x.size), np.nan)
     for k in range(len(bounds) - 1):
         ta, tb = bounds[k], bounds[k + 1]
-        rhs = _rhs_factory(case, prep, prep.stages[k], controller, K, v0)
+        rhs = _rhs_factory(case, prep, prep.stages[k], controller, K, v0, exc=exc)
         sel = (t_grid >= ta - 1e-12) & (t_grid <= tb + 1e-12)
         sol = solve_ivp(rhs, (ta, tb), x, method=method, rtol=rtol, atol=atol,
                         t_eval=t_grid[sel], dense_output=False)

@@ -39,6 +39,10 @@ from .stages import PreparedScenario, prepare
 #: (tests/test_accuracy.py); 10 ms gives 4.1e-6 in case 1 without control (the run that
 #: loses synchronism), so 5 ms is the largest round step that meets 1e-6 rad.
 H_MAX = 5.0e-3
+#: Step bound (s) with the conventional exciters (``avr``, ``avr_pss``).  The high-gain AVR
+#: leaves case 3 (line 0.05) nearly undamped with E_f hitting both limits >1000 times; there
+#: the delta error against Radau is 1.2e-6 rad at 5 ms, 6.1e-7 at 4 ms, 2.5e-7 at 2.5 ms.
+H_MAX_EXC = 2.5e-3
 #: Sizes of the compiled roll-outs: a stage of N steps uses N // 400 calls of the
 #: large one and pads the rest with the small one (padding steps have h = 0 and are
 #: short-circuited, but still cost about 1 us each).
@@ -56,12 +60,25 @@ SETTLE_DEG = 1.0
 
 #: ``robust``: the gains symdfl designs (``symdfl.robust``); ``paper``: the printed
 #: gains; ``none``: constant E_f = E_f0; ``lqr``: the linear baseline of
-#: ``symdfl.baselines`` (no DFL law, E_f = E_f0 - K z).
-CONTROLLERS = ("robust", "paper", "none", "lqr")
+#: ``symdfl.baselines`` (no DFL law, E_f = E_f0 - K z); ``avr``: a static exciter with a
+#: high-gain AVR on V_t; ``avr_pss``: the same with a speed-input PSS (``symdfl.exciter``).
+CONTROLLERS = ("robust", "paper", "none", "lqr", "avr", "avr_pss")
 #: h * |fastest closed-loop eigenvalue| is kept at or below this.  RK4 is stable up to
 #: 2.785, but accurate to 1e-6 rad only well below it: on case 1 with the robust design
 #: (fast mode -1392 1/s) the delta error is 2.5e-6 at 1.0, 1.8e-7 at 0.5, 1.1e-8 at 0.25.
 RK4_STAB = 0.4
+
+
+#: Controller states per machine of each compiled kind: the AVR's voltage transducer v_m;
+#: with the PSS also its washout and two lead-lag states.
+EXTRA_STATES = {"dfl": 0, "const": 0, "lin": 0, "avr": 1, "pss": 4}
+#: Columns of the exciter parameters in ``p`` (``symdfl.exciter``).
+EXC_FIELDS = ("K_A", "T_R", "V_ref", "K_S", "T_W", "T1", "T2")
+
+
+def n_states(n: int, kind: str) -> int:
+    """State dimension of the closed loop: [delta, omega, E'_q] and the controller's states."""
+    return (3 + EXTRA_STATES[kind]) * n
 
 
 @dataclass(frozen=True)
@@ -75,7 +92,8 @@ class Layout:
         n, m = self.n, len(MACHINE_FIELDS)
         return (("mach", (n, m)), ("mach_law", (n, m)), ("G", (n + 1, n + 1)),
                 ("B", (n + 1, n + 1)), ("e_inf", (2, 1)), ("K", (n, 3)), ("delta_ref", (n, 1)),
-                ("v0", (n, 1)), ("u0", (n, 1)), ("Ef_min", (n, 1)), ("Ef_max", (n, 1)))
+                ("v0", (n, 1)), ("u0", (n, 1)), ("Ef_min", (n, 1)), ("Ef_max", (n, 1)),
+                ("exc", (n, len(EXC_FIELDS))))
 
     @property
     def size(self) -> int:
@@ -89,26 +107,32 @@ class Layout:
         return out
 
     def pack(self, **vals: np.ndarray) -> np.ndarray:
+        """The vector p; ``exc`` (only read by the avr kinds) defaults to zeros."""
         chunks = []
         for name, (r, c) in self.parts:
-            a = np.asarray(vals[name], dtype=float).reshape(r, c)
+            a = np.asarray(vals[name] if name != "exc" or "exc" in vals else np.zeros((r, c)),
+                           dtype=float).reshape(r, c)
             chunks.append(a.reshape(-1, order="F"))     # CasADi is column-major
         return np.concatenate(chunks)
 
 
 def _closed_loop(n: int, controller: str) -> ca.Function:
-    """rhs(x, p, m) -> (xdot, Pe, Vt, Ef, guard, Ef_raw) for the 'dfl' or 'const' controller.
+    """rhs(x, p, m) -> (xdot, Pe, Vt, Ef, guard, Ef_raw) for a compiled kind: 'dfl', 'lin',
+    'const', 'avr' or 'pss' (:data:`_KIND`).
 
     ``Ef_raw = k_c u`` before the limiter.  The mode vector ``m`` selects, per machine,
     ``Ef = Ef_max`` (m = 1), ``Ef = Ef_min`` (m = -1), ``Ef = Ef_raw`` unclipped (m = 0,
     the smooth extension used inside a step) or the clipped value (m = 2, the physical limiter).
     """
     model, deriv, lay = build_model(n), derive(n), Layout(n)
-    x, p, m = ca.MX.sym("x", 3 * n), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
+    x = ca.MX.sym("x", n_states(n, controller))
+    p, m = ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
     P = lay.unpack(p)
-    delta, omega, Eq_p = x[:n], x[n:2 * n], x[2 * n:]
+    delta, omega, Eq_p, xc = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
     I_re, I_im = model.network(delta, Eq_p, P["G"], P["B"], P["e_inf"])
     kc = P["mach"][:, MACHINE_FIELDS.index("kc")]
+    guard_any = ca.MX(0)
+    xc_dot = []
     if controller in ("dfl", "lin"):
         # the measured signals of both feedbacks: z = [delta - delta0, omega, Pe - Pm0]
         Pe = Eq_p * (I_re * ca.cos(delta) + I_im * ca.sin(delta))
@@ -126,15 +150,28 @@ def _closed_loop(n: int, controller: str) -> ca.Function:
         guard_any = ca.mmax(guard)
     elif controller == "lin":                                     # E_f = E_f0 - K z
         u_raw = P["u0"] - ca.sum2(P["K"] * z) / kc
-        guard_any = ca.MX(0)
+    elif controller in ("avr", "pss"):
+        E = {f: P["exc"][:, k] for k, f in enumerate(EXC_FIELDS)}
+        v_m, v_s = xc[:n], ca.MX.zeros(n)
+        if controller == "pss":                                   # washout, two lead-lags
+            x_w, x_1, x_2 = xc[n:2 * n], xc[2 * n:3 * n], xc[3 * n:]
+            u_p = E["K_S"] * omega / P["mach"][:, MACHINE_FIELDS.index("omega0")]
+            y_w = u_p - x_w
+            a = E["T1"] / E["T2"]
+            y_1 = a * y_w + (1 - a) * x_1
+            v_s = a * y_1 + (1 - a) * x_2
+            xc_dot = [y_w / E["T_W"], (y_w - x_1) / E["T2"], (y_1 - x_2) / E["T2"]]
+        u_raw = E["K_A"] * (E["V_ref"] - v_m + v_s) / kc          # static exciter (ST1A)
     else:
         u_raw = P["u0"]
-        guard_any = ca.MX(0)
     Ef_raw = kc * u_raw
     Ef_clip = ca.fmin(ca.fmax(Ef_raw, P["Ef_min"]), P["Ef_max"])  # excitation limits
     Ef = ca.if_else(m > 1.5, Ef_clip, ca.if_else(m > 0.5, P["Ef_max"],
                                                  ca.if_else(m < -0.5, P["Ef_min"], Ef_raw)))
-    xdot, Pe, _, _, _, Vt = model.plant(x, Ef / kc, P["mach"], P["G"], P["B"], P["e_inf"])
+    xdot, Pe, _, _, _, Vt = model.plant(x[:3 * n], Ef / kc, P["mach"], P["G"], P["B"], P["e_inf"])
+    if controller in ("avr", "pss"):
+        xc_dot = [(Vt - v_m) / E["T_R"], *xc_dot]                 # voltage transducer
+        xdot = ca.vertcat(xdot, *xc_dot)
     return ca.Function(f"rhs_{controller}_{n}", [x, p, m], [xdot, Pe, Vt, Ef, guard_any, Ef_raw],
                        ["x", "p", "m"], ["xdot", "Pe", "Vt", "Ef", "guard", "Ef_raw"])
 
@@ -150,13 +187,16 @@ def _rk4(rhs: ca.Function, x, h, p, m, first=None):
 
 
 #: The compiled closed-loop kind of each controller.
-_KIND = {"robust": "dfl", "paper": "dfl", "none": "const", "lqr": "lin"}
+_KIND = {"robust": "dfl", "paper": "dfl", "none": "const", "lqr": "lin", "avr": "avr",
+         "avr_pss": "pss"}
+#: Kinds whose E_f can reach its limits (their steps locate limiter switches).
+_SWITCHED = ("dfl", "lin", "avr", "pss")
 
 
 def rk4_step(rhs: ca.Function, n: int) -> ca.Function:
     """One RK4 step with the physical limiter: (x, h, p) -> (x_next, y), y = [Pe; Vt; Ef; guard]
     at x (guard: 1 if the singularity guard acted in any of the four stages)."""
-    x, h, p = ca.MX.sym("x", 3 * n), ca.MX.sym("h"), ca.MX.sym("p", Layout(n).size)
+    x, h, p = ca.MX.sym("x", rhs.size1_in(0)), ca.MX.sym("h"), ca.MX.sym("p", Layout(n).size)
     clip = ca.DM.ones(n) * 2
     _, Pe, Vt, Ef, _, _ = rhs(x, p, clip)
     x_next, g, _, _ = _rk4(rhs, x, h, p, clip)
@@ -185,9 +225,9 @@ def _located_step(rhs: ca.Function, n: int, depth: int, *, given_k1: bool = Fals
     splitting at up to ``depth`` limiter switches (regula falsi on the cubic Hermite
     interpolant of the step).  With ``given_k1`` the evaluation at x is an input (the
     caller already made it: at the start mode it equals the clipped right-hand side)."""
-    lay = Layout(n)
-    x, h, p, m = ca.MX.sym("x", 3 * n), ca.MX.sym("h"), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
-    extra = [ca.MX.sym("k1", 3 * n), ca.MX.sym("g1"), ca.MX.sym("e0", n)] if given_k1 else []
+    lay, nx = Layout(n), rhs.size1_in(0)
+    x, h, p, m = ca.MX.sym("x", nx), ca.MX.sym("h"), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
+    extra = [ca.MX.sym("k1", nx), ca.MX.sym("g1"), ca.MX.sym("e0", n)] if given_k1 else []
     P = lay.unpack(p)
     lo, hi = P["Ef_min"], P["Ef_max"]
     r0 = _frozen(m)
@@ -228,11 +268,11 @@ def _located_step(rhs: ca.Function, n: int, depth: int, *, given_k1: bool = Fals
 
     # the split: up to the switch with the old modes, then the rest (which may switch again)
     sx, sh, sp, st_, sm0, sm1 = (ca.MX.sym(nm, sz) for nm, sz in
-                                 (("x", 3 * n), ("h", 1), ("p", lay.size), ("tau", 1), ("m0", n), ("m1", n)))
+                                 (("x", nx), ("h", 1), ("p", lay.size), ("tau", 1), ("m0", n), ("m1", n)))
     xa, ga, _, _ = _rk4(rhs, sx, st_, sp, _frozen(sm0))
     rest = _located_step(rhs, n, depth - 1)(xa, sh - st_, sp, sm1)
     split = ca.Function(f"split{depth}_{n}", [sx, sh, sp, st_, sm0, sm1],
-                        [ca.vertcat(rest[:3 * n], ca.fmax(ga, rest[3 * n]))])
+                        [ca.vertcat(rest[:nx], ca.fmax(ga, rest[nx]))])
     out = ca.if_else(ca.mmax(changed), split(x, h, p, tau, m, m_after), ca.vertcat(x1, g1), True)
     return ca.Function(f"located{depth}_{n}{'k' if given_k1 else ''}", [x, h, p, m, *extra], [out])
 
@@ -253,15 +293,15 @@ def switched_step(rhs: ca.Function, n: int) -> ca.Function:
     may split again (up to :data:`SWITCH_DEPTH` switches per step).  Split branches are
     short-circuited (evaluated only when a switch happens).
     """
-    lay = Layout(n)
-    x, h, p = ca.MX.sym("x", 3 * n), ca.MX.sym("h"), ca.MX.sym("p", lay.size)
+    lay, nx = Layout(n), rhs.size1_in(0)
+    x, h, p = ca.MX.sym("x", nx), ca.MX.sym("h"), ca.MX.sym("p", lay.size)
     P = lay.unpack(p)
     k1, Pe, Vt, Ef, g1, e0 = rhs(x, p, ca.DM.ones(n) * 2)
     m0 = _mode(e0, P["Ef_min"], P["Ef_max"])
     full = _located_step(rhs, n, SWITCH_DEPTH, given_k1=True)
     # padding steps (h = 0) of a roll-out cost nothing: short-circuit them
     out = ca.if_else(h > 0, full(x, h, p, m0, k1, g1, e0), ca.vertcat(x, 0), True)
-    x_next, g = out[:3 * n], out[3 * n]
+    x_next, g = out[:nx], out[nx]
     return ca.Function(f"{rhs.name()}_rk4s", [x, h, p],
                        [x_next, ca.vertcat(Pe, Vt, Ef, g * (h > 0))], ["x", "h", "p"], ["x_next", "y"])
 
@@ -308,7 +348,7 @@ def _roll(step: ca.Function, c: int, n: int) -> ca.Function:
     mapaccum maps every non-accumulated input, and a Python-side broadcast of p costs about
     1 us per step, so the repetition is done inside the generated code instead."""
     acc = step.mapaccum(f"{step.name()}_acc{c}", c)
-    x0, hv, p = ca.MX.sym("x0", 3 * n), ca.MX.sym("h", 1, c), ca.MX.sym("p", Layout(n).size)
+    x0, hv, p = ca.MX.sym("x0", step.size1_in(0)), ca.MX.sym("h", 1, c), ca.MX.sym("p", Layout(n).size)
     return ca.Function(f"{step.name()}_roll{c}", [x0, hv, p], acc(x0, hv, ca.repmat(p, 1, c)),
                        ["x0", "h", "p"], ["x", "y"])
 
@@ -319,7 +359,7 @@ def integrator(n: int, controller: str, *, backend: str = "c") -> Integrator:
     rhs = _closed_loop(n, controller)
     if n <= SX_MAX_N:
         rhs = rhs.expand()
-    step = switched_step(rhs, n) if controller in ("dfl", "lin") else rk4_step(rhs, n)
+    step = switched_step(rhs, n) if controller in _SWITCHED else rk4_step(rhs, n)
     rolls = {c: _roll(step, c, n) for c in CHUNKS}
     if backend == "vm":
         return Integrator({c: Compiled(r, "vm", None, False, 0.0, 0) for c, r in rolls.items()},
@@ -416,6 +456,7 @@ def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
     """(K, the Layout fields but the network, x0, v0) of a closed loop at an operating point.
 
     ``v0`` makes the start bumpless (the law gives E_f0 at x0 on the pre-fault network)."""
+    from .exciter import controller_states0, exciter_table
     n = case.n
     Kc = controller_gains(case, controller, K)
     mach = machine_params(case, op.Pm0, saturation=saturation, Td0_scale=Td0_scale)
@@ -423,10 +464,12 @@ def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
     kc = np.array([m.kc for m in case.machines])
     common = dict(mach=mach, mach_law=mach_law, e_inf=infinite_bus_phasor(case), K=Kc,
                   delta_ref=op.delta0, u0=op.Ef0 / kc,
-                  Ef_min=[m.Ef_min for m in case.machines], Ef_max=[m.Ef_max for m in case.machines])
-    x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0]
-    v0 = (np.zeros(n) if controller in ("none", "lqr")
-          else _bumpless_v0(case, op, prefault, mach_law, x0))
+                  Ef_min=[m.Ef_min for m in case.machines], Ef_max=[m.Ef_max for m in case.machines],
+                  exc=exciter_table(case, op, controller) if controller in ("avr", "avr_pss")
+                  else np.zeros((n, len(EXC_FIELDS))))
+    x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0, controller_states0(case, op, _KIND[controller])]
+    v0 = (_bumpless_v0(case, op, prefault, mach_law, x0[:3 * n]) if _KIND[controller] == "dfl"
+          else np.zeros(n))
     return Kc, common, x0, v0
 
 
@@ -438,7 +481,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
 
     Parameters
     ----------
-    controller : {"robust", "paper", "none"}
+    controller : one of :data:`CONTROLLERS`
     K : ndarray (n, 3), optional
         Gains that replace the controller's own (the DFL law is kept).
     t_end : float, optional
@@ -466,7 +509,9 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
                                                 saturation=saturation, Td0_scale=Td0_scale)
     if kind == "dfl":
         h_max = min(h_max, step_bound(case, Kc, common["mach_law"]))
-    elif kind == "lin":
+    elif kind != "const":
+        if kind in ("avr", "pss"):
+            h_max = min(h_max, H_MAX_EXC)
         from .modes import linearize
         A, _, _ = linearize(case, controller, K=Kc)
         h_max = min(h_max, RK4_STAB / max(np.abs(np.linalg.eigvals(A)).max(), 1e-9))

@@ -22,7 +22,7 @@ def _scenarios():
     return [s.name for s in load_case().scenarios]
 
 
-@pytest.mark.parametrize("controller", ["none", "paper", "robust", "lqr"])
+@pytest.mark.parametrize("controller", ["none", "paper", "robust", "lqr", "avr", "avr_pss"])
 @pytest.mark.parametrize("scenario", _scenarios())
 def test_delta_matches_reference(case, scenario, controller):
     prep = prepare(case, scenario)

@@ -11,7 +11,7 @@ from symdfl.modes import linearize, modes
 from symdfl.simulate import integrator
 
 
-@pytest.mark.parametrize("controller", ["none", "paper", "robust", "lqr"])
+@pytest.mark.parametrize("controller", ["none", "paper", "robust", "lqr", "avr", "avr_pss"])
 def test_eigenvalues_match_finite_differences_of_compiled_step(case, controller):
     """The compiled RK4 step map is R(hA) near the equilibrium, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24:
     its finite-difference Jacobian's eigenvalues must be R(h lambda_i)."""

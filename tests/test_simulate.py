@@ -111,8 +111,8 @@ def test_generated_code_matches_in_memory_function(case):
 
 
 def test_bad_controller_and_scenario(case):
-    with pytest.raises(DataError, match="controller: unknown controller .avr."):
-        simulate(case, "case1", "avr")
+    with pytest.raises(DataError, match="controller: unknown controller .pss."):
+        simulate(case, "case1", "pss")
     with pytest.raises(DataError, match="no scenario named 'nope'"):
         simulate(case, "nope", "paper")
     with pytest.raises(DataError, match="t_end: must be > 0"):

@@ -1,0 +1,79 @@
+"""Conventional baselines (AVR, AVR + PSS, LQR): steady state, tuning rule, damping."""
+
+import math
+
+import numpy as np
+import pytest
+
+from symdfl.exciter import gep_functions, lead_lag, pss_tuning
+from symdfl.modes import linearize, modes
+from symdfl.simulate import _KIND, _closed_loop, simulate
+
+
+@pytest.mark.parametrize("controller", ["avr", "avr_pss", "lqr"])
+def test_baseline_steady_state_is_the_power_flow_point(case, controller):
+    """At the power-flow point the closed loop's right-hand side vanishes, and a run on the
+    intact network (stopped before the fault) stays there."""
+    A, x0, p = linearize(case, controller)       # raises if |xdot(x0)| > 1e-8
+    rhs = _closed_loop(case.n, _KIND[controller])
+    f0 = np.asarray(rhs(x0, p, np.full(case.n, 2.0))[0]).ravel()
+    assert np.abs(f0).max() < 1e-10
+    sc = case.scenarios[0]
+    tr = simulate(case, sc.name, controller, t_end=sc.fault.t_fault)
+    assert np.abs(tr.delta - x0[:case.n]).max() < 1e-9
+    assert np.abs(tr.Ef - tr.Ef[0]).max() < 1e-9
+
+
+def _gep_finite_differences(case, i, s):
+    """GEP_i(s) from central differences of the closed loop's rhs (no CasADi Jacobian)."""
+    from symdfl.simulate import EXC_FIELDS, Layout
+    _, x0, p = linearize(case, "avr")
+    rhs = _closed_loop(case.n, "avr")
+    n, m = case.n, np.full(case.n, 2.0)
+    f = lambda x, pp: np.asarray(rhs(x, pp, m)[0]).ravel()    # noqa: E731
+    pe = lambda x: float(np.asarray(rhs(x, p, m)[1]).ravel()[i])    # noqa: E731
+    elec = list(range(2 * n, x0.size))
+    eps = 1e-6
+    A = np.zeros((len(elec), len(elec)))
+    C = np.zeros(len(elec))
+    for c, k in enumerate(elec):
+        d = np.zeros(x0.size)
+        d[k] = eps
+        A[:, c] = (f(x0 + d, p) - f(x0 - d, p))[elec] / (2 * eps)
+        C[c] = (pe(x0 + d) - pe(x0 - d)) / (2 * eps)
+    off = sum(r * c for name, (r, c) in Layout(n).parts[:[q[0] for q in Layout(n).parts].index("exc")])
+    k = off + EXC_FIELDS.index("V_ref") * n + i
+    dp = np.zeros(p.size)
+    dp[k] = eps
+    B = (f(x0, p + dp) - f(x0, p - dp))[elec] / (2 * eps)
+    return complex(C @ np.linalg.solve(s * np.eye(len(elec)) - A, B))
+
+
+def test_pss_tuning_compensates_the_gep_phase_at_the_local_mode(case):
+    """The rule's T1 makes arg[PSS(j w_n)] = -arg GEP(j w_n): checked against a GEP built from
+    finite differences, to 0.1 deg; the rule's own compensated phase is 0."""
+    tun = pss_tuning(case)
+    for i, m in enumerate(case.machines):
+        r = tun[m.name]
+        w = 2 * math.pi * r["freq_hz"]
+        g_fd = _gep_finite_differences(case, i, 1j * w)
+        pss = lead_lag(1j * w, r["T1"], r["T2"], r["T_W"])
+        assert abs(math.degrees(math.atan2((g_fd * pss).imag, (g_fd * pss).real))) < 0.1
+        assert abs(r["compensated_phase_deg"]) < 1e-9
+        assert abs(abs(g_fd) / abs(r["gep"]) - 1) < 1e-5
+
+
+def test_pss_gain_gives_about_the_stated_damping(case):
+    """The damping-torque estimate is approximate (single-machine formula); the local modes of
+    the AVR + PSS loop must gain damping, within 0.05 of the target, and the AVR alone is
+    the classic case of a high-gain AVR that removes damping."""
+    tun = pss_tuning(case)
+    geps, lm = gep_functions(case)
+    pss_modes = [complex(m["re"], m["im"]) for m in modes(case, "avr_pss")]
+    for m in case.machines:
+        lam_avr = lm[m.name]
+        lam = min(pss_modes, key=lambda z: abs(z - lam_avr))
+        zeta_avr = -lam_avr.real / abs(lam_avr)
+        zeta = -lam.real / abs(lam)
+        assert zeta > zeta_avr + 0.1
+        assert abs(zeta - tun[m.name]["zeta_target"] - zeta_avr) < 0.05, (m.name, zeta, zeta_avr)
