@@ -172,10 +172,7 @@ def cmd_cct(args) -> int:
     from .simulate import CONTROLLERS
     case = _case(args.case)
     if args.all:
-        ctls = args.controllers.split(",") if args.controllers else list(CONTROLLERS)
-        for c in ctls:
-            if c not in CONTROLLERS:
-                raise DataError(f"--controllers: unknown controller {c!r} (choose from {', '.join(CONTROLLERS)})")
+        ctls = _controller_list(case, args.controllers)
         print(f"CCT of {len(case.scenarios)} scenarios x {len(ctls)} controllers", file=sys.stderr)
         rows = batch(case, args.case, ctls, Path(args.out) if args.out else None)
     else:
@@ -192,6 +189,46 @@ def cmd_cct(args) -> int:
             print(f"{r['scenario']:<20s} {r['controller']:<8s} CCT {cct:<20s} ({r['note']})")
         if args.all and args.out:
             print(f"tables: {Path(args.out) / 'cct.csv'}, {Path(args.out) / 'cct.md'}")
+    return 0
+
+
+def _controller_list(case, arg: str | None) -> list[str]:
+    """--controllers: a comma-separated subset (checked), default every applicable one."""
+    from .compare import applicable_controllers
+    from .simulate import CONTROLLERS
+    if not arg:
+        return applicable_controllers(case)
+    ctls = [c.strip() for c in arg.split(",") if c.strip()]
+    for c in ctls:
+        if c not in CONTROLLERS:
+            raise DataError(f"--controllers: unknown controller {c!r} (choose from {', '.join(CONTROLLERS)})")
+    return ctls
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare, verdict
+    case = _case(args.case)
+    ctls = _controller_list(case, args.controllers)
+    names = [x.strip() for x in args.scenarios.split(",")] if args.scenarios else None
+    out = Path(args.out) if args.out else None
+    print(f"comparison of {len(names or case.scenarios)} scenarios x {len(ctls)} controllers"
+          + ("" if args.no_cct else " (with CCT bisection)"), file=sys.stderr)
+    rows = compare(case, args.case, ctls, out, scenarios=names, with_cct=not args.no_cct)
+    if args.json:
+        print(json.dumps({"rows": rows}, indent=1))
+        return 0
+    print(f"{'scenario':<16s} {'controller':<9s} {'stable':<7s} {'CCT (s)':>8s} {'swing':>7s} "
+          f"{'settle':>7s} {'Ef lim':>7s} {'Vt rec':>8s}")
+    for r in rows:
+        f = (lambda v, fmt="{:.3f}", none="-": none if v is None else fmt.format(v))   # noqa: E731
+        print(f"{r['scenario']:<16s} {r['controller']:<9s} {'yes' if r['stable'] else 'NO':<7s} "
+              f"{f(r['cct_s']):>8s} {f(r['peak_swing_deg'], '{:.1f}'):>7s} "
+              f"{f(r['settling_time_s'], '{:.2f}'):>7s} {f(r['Ef_time_at_limit_s'], '{:.2f}'):>7s} "
+              f"{f(r['Vt_recovery_s'], '{:.2f}', 'not back'):>8s}")
+    print()
+    print("\n".join(verdict(rows, ctls)))
+    if out:
+        print(f"\ntables and plots: {out / 'compare.md'}, {out / 'compare.csv'}, {out / 'figures'}")
     return 0
 
 
@@ -340,12 +377,22 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("cct", help="critical clearing time by bisection (to 1 ms)")
     s.add_argument("case", nargs="?", help=case_help)
     s.add_argument("--scenario", help="scenario name")
-    s.add_argument("--controller", default="paper", help="robust, paper or none")
+    s.add_argument("--controller", default="paper", help="one of: " + ", ".join(CONTROLLERS))
     s.add_argument("--all", action="store_true", help="every scenario with every controller, on all cores")
     s.add_argument("--controllers", help="with --all: comma-separated subset")
     s.add_argument("--out", metavar="DIR", help="with --all: write cct.csv and cct.md")
     s.add_argument("--json", action="store_true", help="print {\"cct\": [...]}")
     s.set_defaults(func=cmd_cct)
+
+    s = sub.add_parser("compare", help="every scenario x controller: stability, CCT, swing, "
+                                       "settling, E_f use, V_t recovery; table and plots")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--controllers", help="comma-separated subset (default: every applicable one)")
+    s.add_argument("--scenarios", help="comma-separated subset (default: all)")
+    s.add_argument("--no-cct", dest="no_cct", action="store_true", help="skip the CCT bisections")
+    s.add_argument("--out", metavar="DIR", help="write compare.md/.csv/.json and figures/")
+    s.add_argument("--json", action="store_true", help="print {\"rows\": [...]}")
+    s.set_defaults(func=cmd_compare)
 
     s = sub.add_parser("modes", help="small-signal eigenvalues, damping, frequencies")
     s.add_argument("case", nargs="?", help=case_help)

@@ -190,7 +190,8 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
             "Plant: model (1)-(10) with saturation; controllers: `robust`, the derived DFL law (15) "
             "with the designed gains (23); `paper`, the same law with the printed gains; `none`, "
             "constant E_f = E_f0; `lqr`, the linear baseline E_f = E_f0 - K z (no DFL law; "
-            "symdfl/baselines.py). Per-machine values separated by `/`. Settling: "
+            "symdfl/baselines.py); `avr`, a static exciter with a high-gain AVR; `avr_pss`, the "
+            "same with a PSS tuned by the GEP rule (symdfl/exciter.py). Per-machine values separated by `/`. Settling: "
             "|delta - delta(t_end)| < 1 deg from then on.", ""]
     rep += md_table(["scenario", "controller", "stable", "t_end (s)", "max |delta - delta0| (deg)",
                      "settling (s)", "E_f at limit (s)", "guard events", "plot"], rows)
@@ -203,27 +204,33 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
                    if worse else "the designed gains are stable wherever the printed ones are. ")
                 + (f"They succeed where the printed ones fail: {', '.join(better)}." if better else
                    "They succeed nowhere the printed ones fail.")]
-    _progress("      critical clearing times (both cores)")
-    from .cct import batch
-    cct_rows = batch(case, case.source if not case.source.startswith("<built-in") else case.name,
-                     controllers, out)
+    _progress("      comparison with critical clearing times (both cores)")
+    from .compare import compare, comparison_notes, verdict
+    cmp_rows = compare(case, case.source if not case.source.startswith("<built-in") else case.name,
+                       controllers, out)
+    cct_rows = [{"scenario": r["scenario"], "controller": r["controller"], "cct_s": r["cct_s"]}
+                for r in cmp_rows]
     rep += ["", "## Critical clearing times (bisection to 1 ms)", "",
             "Fault duration t_open - t_fault at which each scenario stops being stable (the line "
-            "stays open as long as in the scenario). Also in [cct.csv](cct.csv) and [cct.md](cct.md).", ""]
+            "stays open as long as in the scenario).", ""]
     rep += md_table(["scenario"] + controllers,
                     [[sc.name] + [next(("-" if r["cct_s"] is None else f"{r['cct_s']:.3f}")
                                        for r in cct_rows if r["scenario"] == sc.name and r["controller"] == c)
                                   for c in controllers] for sc in case.scenarios])
-    rep += ["", "'-': stable for every duration up to 1 s."]
+    rep += ["", "'-': stable for every duration up to 1 s, or unstable even at 1 ms "
+            "([compare.csv](compare.csv) says which)."]
     if "robust" in controllers and "paper" in controllers:
         cc = {(r["scenario"], r["controller"]): r["cct_s"] for r in cct_rows}
         diff = [f"{sc.name} ({cc[(sc.name, 'robust')]} vs {cc[(sc.name, 'paper')]})"
                 for sc in case.scenarios if cc[(sc.name, "robust")] != cc[(sc.name, "paper")]]
-        rep += [f"Designed and printed gains give the same CCT to the millisecond in "
+        rep += ["", f"Designed and printed gains give the same CCT to the millisecond in "
                 f"{len(case.scenarios) - len(diff)} of {len(case.scenarios)} scenarios"
                 + (f"; they differ in {', '.join(diff)}." if diff else ".")
                 + " A likely reason (not verified here): through the fault both laws ask for more "
                   "than the excitation ceiling, so E_f is the same and the ceiling sets the first swing."]
+    rep += ["", "## Against conventional control", "", *comparison_notes(), "",
+            *verdict(cmp_rows, controllers), "",
+            "Every metric per scenario and controller, with overlaid plots: [compare.md](compare.md)."]
     if case.name == "wang1997":
         rep += paper_comparison(case)
     rep += ["", f"Wall time of the whole job: {time.perf_counter() - t0:.1f} s."]

@@ -54,9 +54,9 @@ def test_batch_table_and_cli(case, tmp_path):
     d = json.loads(p.stdout)["cct"][0]
     assert set(d) >= {"scenario", "controller", "cct_s", "stable_at_scenario"}
     assert d["cct_s"] == rows[0]["cct_s"]
-    bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", "--all", "--controllers", "avr"],
+    bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", "--all", "--controllers", "pss"],
                          capture_output=True, text=True)
-    assert bad.returncode == 2 and "unknown controller 'avr'" in bad.stderr
+    assert bad.returncode == 2 and "unknown controller 'pss'" in bad.stderr
 
 
 def test_synthetic_cases_solve_their_power_flow():

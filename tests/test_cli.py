@@ -53,7 +53,7 @@ def test_run_writes_report(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["modes", "--operating-point", "nope"], "no operating point named 'nope'"),
     (["cct"], "--scenario: required unless --all"),
-    (["cct", "--scenario", "case1", "--controller", "avr"], "--controller: unknown controller 'avr'"),
+    (["cct", "--scenario", "case1", "--controller", "pss"], "--controller: unknown controller 'pss'"),
     (["simulate", "--scenario", "case1", "--controller", "none", "--gains", "x.json"],
      "--gains: not with --controller none"),
     (["simulate", "--scenario", "nope"], "no scenario named 'nope'"),
