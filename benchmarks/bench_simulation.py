@@ -1,6 +1,7 @@
-"""The 5 s case-1 run (paper controller): compiled C vs CasADi's VM vs scipy's solve_ivp.
+"""A fault run: compiled C vs CasADi's VM vs scipy's solve_ivp.
 
-Run: python benchmarks/bench_simulation.py
+Run: python benchmarks/bench_simulation.py              (built-in case 1, 5 s, paper gains)
+     python benchmarks/bench_simulation.py --case ieee39 --scenario L16-17@16 --controller robust --no-vm
 All three integrate the same closed loop (plant with saturation, DFL law, printed gains,
 limits).  Accuracy is measured against scipy Radau at rtol = atol = 1e-12 (the reference);
 solve_ivp is timed at the loosest rtol (Radau and RK45 tried) whose delta error is no larger
@@ -14,14 +15,22 @@ import numpy as np
 
 
 def main():
+    import argparse
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--case", default="wang1997")
+    ap.add_argument("--scenario", default="case1")
+    ap.add_argument("--controller", default="paper")
+    ap.add_argument("--no-vm", dest="vm", action="store_false", help="skip CasADi's VM (slow at large n)")
+    args = ap.parse_args()
     from symdfl.case import load_case
     from symdfl.reference import reference_run
-    from symdfl.simulate import controller_gains, integrator, simulate
+    from symdfl.simulate import _KIND, controller_gains, integrator, simulate
     from symdfl.stages import prepare
 
-    case = load_case("wang1997")
-    prep = prepare(case, "case1")
-    K = controller_gains(case, "paper")
+    case = load_case(args.case)
+    scen, ctl = args.scenario, args.controller
+    prep = prepare(case, scen)
+    K = controller_gains(case, ctl)
 
     def best(fn, reps=5):
         ts = []
@@ -31,33 +40,39 @@ def main():
             ts.append(time.perf_counter() - t)
         return min(ts), out
 
-    simulate(case, "case1", "paper", prepared=prep)             # compile (or load) first
-    t_c, tr = best(lambda: simulate(case, "case1", "paper", prepared=prep))
-    t_c_inner = min(simulate(case, "case1", "paper", prepared=prep).wall_time_s for _ in range(5))
-    integrator(case.n, "dfl", backend="vm")
-    t_vm, tr_vm = best(lambda: simulate(case, "case1", "paper", prepared=prep, backend="vm"), reps=2)
-    ref = reference_run(case, prep, "paper", K, tr.v0, tr.t, rtol=1e-12, atol=1e-12)
+    simulate(case, scen, ctl, prepared=prep)             # compile (or load) first
+    t_c, tr = best(lambda: simulate(case, scen, ctl, prepared=prep))
+    t_c_inner = min(simulate(case, scen, ctl, prepared=prep).wall_time_s for _ in range(5))
+    t0 = time.perf_counter()
+    ref = reference_run(case, prep, ctl, K, tr.v0, tr.t, rtol=1e-12, atol=1e-12)
+    t_ref = time.perf_counter() - t0
     err_c = np.abs(ref[:, :case.n] - tr.delta).max()
-    err_vm = np.abs(ref[:, :case.n] - tr_vm.delta).max()
+    if args.vm:
+        integrator(case.n, _KIND[ctl], backend="vm")
+        t_vm, tr_vm = best(lambda: simulate(case, scen, ctl, prepared=prep, backend="vm"), reps=2)
+        err_vm = np.abs(ref[:, :case.n] - tr_vm.delta).max()
 
     rows = []
     for method in ("Radau", "RK45"):
         for rtol in (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
             t0 = time.perf_counter()
-            X = reference_run(case, prep, "paper", K, tr.v0, tr.t, rtol=rtol, atol=rtol,
+            X = reference_run(case, prep, ctl, K, tr.v0, tr.t, rtol=rtol, atol=rtol,
                               method=method)
             dt = time.perf_counter() - t0
             err = np.abs(ref[:, :case.n] - X[:, :case.n]).max()
             rows.append((method, rtol, dt, err))
             if err <= err_c:
                 break
-    print(f"case 1, 5 s, paper controller, {len(tr.t) - 1} RK4 steps of "
-          f"{np.diff(tr.t).max() * 1e3:.1f} ms (limiter switches located)")
+    print(f"{case.name} ({case.n} machines), {scen}, {tr.t[-1]:g} s, controller {ctl} "
+          f"({'stable' if tr.stable else tr.reason}), {len(tr.t) - 1} RK4 steps of at most "
+          f"{np.diff(tr.t).max() * 1e3:.3f} ms (limiter switches located); reference Radau "
+          f"rtol 1e-12 took {t_ref:.1f} s")
     print(f"{'integrator':38s} {'wall (ms)':>10s} {'delta err (rad)':>16s} {'ratio':>8s}")
     print(f"{'compiled C (simulate(), whole call)':38s} {t_c * 1e3:10.2f} {err_c:16.2e} {1.0:8.1f}")
     print(f"{'compiled C (integration loop only)':38s} {t_c_inner * 1e3:10.2f} {err_c:16.2e} "
           f"{t_c_inner / t_c:8.2f}")
-    print(f"{'CasADi virtual machine':38s} {t_vm * 1e3:10.2f} {err_vm:16.2e} {t_vm / t_c:8.1f}")
+    if args.vm:
+        print(f"{'CasADi virtual machine':38s} {t_vm * 1e3:10.2f} {err_vm:16.2e} {t_vm / t_c:8.1f}")
     for method, rtol, dt, err in rows:
         mark = "  <- equal accuracy" if err <= err_c else ""
         print(f"{f'solve_ivp {method} rtol {rtol:g}':38s} {dt * 1e3:10.2f} {err:16.2e} "

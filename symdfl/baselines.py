@@ -11,6 +11,8 @@ state).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import casadi as ca
 import numpy as np
 import scipy.linalg as sla
@@ -48,8 +50,10 @@ def local_linearization(case: Case, i: int, *, operating_point: str | None = Non
     return Az, Bz, op
 
 
+@lru_cache(maxsize=16)
 def lqr_gains(case: Case) -> np.ndarray:
-    """K (n x 3) of the decentralized LQR baseline (module docstring)."""
+    """K (n x 3) of the decentralized LQR baseline (module docstring); cached per case (a CCT
+    bisection simulates the same case a dozen times), returned read-only."""
     if case.design is None:
         raise DataError(f"{case.source}: design: the lqr baseline takes Q_i from [design]")
     K = []
@@ -61,4 +65,6 @@ def lqr_gains(case: Case) -> np.ndarray:
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise RiccatiError(f"lqr: machine {m.name}: no stabilizing LQR solution ({exc})") from None
         K.append((np.linalg.solve(R, Bz.reshape(1, 3) @ P)).ravel())
-    return np.array(K)
+    K = np.array(K)
+    K.setflags(write=False)
+    return K

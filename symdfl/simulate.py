@@ -215,27 +215,53 @@ def _frozen(m):
     return ca.if_else(m == 0, 2, m)
 
 
-#: Limiter switches located per step (nested splits): a high-gain loop can cross the
-#: whole linear range, out of one limit and into the other, within one step.
-SWITCH_DEPTH = 2
+#: Limiter switches located per step (nested splits), at most: a high-gain loop can cross
+#: the whole linear range, out of one limit and into the other, within one step, and at a
+#: fault every machine may reach its ceiling within one step.  The depth used is
+#: min(SWITCH_DEPTH, max(2, n)).  On the 39-bus case (n = 9, AVR + PSS, L16-17@16) the delta
+#: error against Radau is 3.8e-5 rad with 2, 4.4e-5 with 4 and 6.8e-7 with 8 (the split
+#: branches are short-circuited: same run time; the C code of a step takes 11 s to compile
+#: instead of 5 s).
+SWITCH_DEPTH = 8
+
+
+def switch_depth(n: int) -> int:
+    return min(SWITCH_DEPTH, max(2, n))
 
 
 def _located_step(rhs: ca.Function, n: int, depth: int, *, given_k1: bool = False) -> ca.Function:
     """(x, h, p, m[, k1, g1, e0]) -> [x_next; guard]: RK4 from x with start modes m,
     splitting at up to ``depth`` limiter switches (regula falsi on the cubic Hermite
     interpolant of the step).  With ``given_k1`` the evaluation at x is an input (the
-    caller already made it: at the start mode it equals the clipped right-hand side)."""
+    caller already made it: at the start mode it equals the clipped right-hand side).
+    Locating and splitting are one short-circuited branch: a step without a switch costs
+    the RK4 stages and one evaluation at its end."""
     lay, nx = Layout(n), rhs.size1_in(0)
     x, h, p, m = ca.MX.sym("x", nx), ca.MX.sym("h"), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
     extra = [ca.MX.sym("k1", nx), ca.MX.sym("g1"), ca.MX.sym("e0", n)] if given_k1 else []
     P = lay.unpack(p)
-    lo, hi = P["Ef_min"], P["Ef_max"]
     r0 = _frozen(m)
     x1, g1, f0, e0 = _rk4(rhs, x, h, p, r0, extra or None)
     if depth == 0:
         return ca.Function(f"located0_{n}", [x, h, p, m, *extra], [ca.vertcat(x1, g1)])
     f1, *_, e1 = rhs(x1, p, r0)
-    m1 = _mode(e1, lo, hi)
+    m1 = _mode(e1, P["Ef_min"], P["Ef_max"])
+    split = _locate_and_split(rhs, n, depth)
+    out = ca.if_else(ca.mmax(m1 != m), split(x, h, p, m, x1, f0, f1, e0, e1, m1),
+                     ca.vertcat(x1, g1), True)
+    return ca.Function(f"located{depth}_{n}{'k' if given_k1 else ''}", [x, h, p, m, *extra], [out])
+
+
+def _locate_and_split(rhs: ca.Function, n: int, depth: int) -> ca.Function:
+    """The branch of a step in which some limiter mode changed: (x, h, p, m, x1, f0, f1, e0,
+    e1, m1) -> [x_next; guard]."""
+    lay, nx = Layout(n), rhs.size1_in(0)
+    x, x1, f0, f1 = (ca.MX.sym(nm, nx) for nm in ("x", "x1", "f0", "f1"))
+    h, p = ca.MX.sym("h"), ca.MX.sym("p", lay.size)
+    m, e0, e1, m1 = (ca.MX.sym(nm, n) for nm in ("m", "e0", "e1", "m1"))
+    P = lay.unpack(p)
+    lo, hi = P["Ef_min"], P["Ef_max"]
+    r0 = _frozen(m)
     changed = m1 != m
     # the limit being crossed; the earliest switching machine by linear interpolation
     L = ca.if_else((m > 0.5) + ((m == 0) * (m1 > 0.5)), hi, lo)
@@ -265,16 +291,11 @@ def _located_step(rhs: ca.Function, n: int, depth: int, *, given_k1: bool = Fals
     # limit in the direction of m1 (not m1 itself: the step may cross the whole range)
     beyond = ca.if_else(m == 0, ca.sign(m1), 0)
     m_after = ca.if_else(first, beyond, m)
-
     # the split: up to the switch with the old modes, then the rest (which may switch again)
-    sx, sh, sp, st_, sm0, sm1 = (ca.MX.sym(nm, sz) for nm, sz in
-                                 (("x", nx), ("h", 1), ("p", lay.size), ("tau", 1), ("m0", n), ("m1", n)))
-    xa, ga, _, _ = _rk4(rhs, sx, st_, sp, _frozen(sm0))
-    rest = _located_step(rhs, n, depth - 1)(xa, sh - st_, sp, sm1)
-    split = ca.Function(f"split{depth}_{n}", [sx, sh, sp, st_, sm0, sm1],
-                        [ca.vertcat(rest[:nx], ca.fmax(ga, rest[nx]))])
-    out = ca.if_else(ca.mmax(changed), split(x, h, p, tau, m, m_after), ca.vertcat(x1, g1), True)
-    return ca.Function(f"located{depth}_{n}{'k' if given_k1 else ''}", [x, h, p, m, *extra], [out])
+    xa, ga, _, _ = _rk4(rhs, x, tau, p, r0)
+    rest = _located_step(rhs, n, depth - 1)(xa, h - tau, p, m_after)
+    return ca.Function(f"split{depth}_{n}", [x, h, p, m, x1, f0, f1, e0, e1, m1],
+                       [ca.vertcat(rest[:nx], ca.fmax(ga, rest[nx]))])
 
 
 def _mode(e, lo, hi):
@@ -290,7 +311,7 @@ def switched_step(rhs: ca.Function, n: int) -> ca.Function:
     end, the machine that switches first (by linear interpolation of its switching function)
     is picked and its switching time located by regula falsi on the cubic Hermite
     interpolant of the step, and the step is redone in two parts, the second of which
-    may split again (up to :data:`SWITCH_DEPTH` switches per step).  Split branches are
+    may split again (up to :func:`switch_depth` switches per step).  Split branches are
     short-circuited (evaluated only when a switch happens).
     """
     lay, nx = Layout(n), rhs.size1_in(0)
@@ -298,7 +319,7 @@ def switched_step(rhs: ca.Function, n: int) -> ca.Function:
     P = lay.unpack(p)
     k1, Pe, Vt, Ef, g1, e0 = rhs(x, p, ca.DM.ones(n) * 2)
     m0 = _mode(e0, P["Ef_min"], P["Ef_max"])
-    full = _located_step(rhs, n, SWITCH_DEPTH, given_k1=True)
+    full = _located_step(rhs, n, switch_depth(n), given_k1=True)
     # padding steps (h = 0) of a roll-out cost nothing: short-circuit them
     out = ca.if_else(h > 0, full(x, h, p, m0, k1, g1, e0), ca.vertcat(x, 0), True)
     x_next, g = out[:nx], out[nx]
@@ -512,9 +533,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     elif kind != "const":
         if kind in ("avr", "pss"):
             h_max = min(h_max, H_MAX_EXC)
-        from .modes import linearize
-        A, _, _ = linearize(case, controller, K=Kc)
-        h_max = min(h_max, RK4_STAB / max(np.abs(np.linalg.eigvals(A)).max(), 1e-9))
+        h_max = min(h_max, _linear_step_bound(case, controller, tuple(map(tuple, Kc))))
     t0 = time.perf_counter()
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
     ts, xs, ys = [], [], []
@@ -562,6 +581,15 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
                       Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:3 * n], case.machine_names, stable,
                       reason, guard, float(t[-1]), wall, integ.backend, v0,
                       case.infinite_bus.angle, tuple(bounds[1:-1]))
+
+
+@lru_cache(maxsize=64)
+def _linear_step_bound(case: Case, controller: str, K: tuple) -> float:
+    """RK4_STAB / |fastest eigenvalue| of the closed loop linearized at the design point
+    (cached: a CCT bisection runs the same loop a dozen times)."""
+    from .modes import linearize
+    A, _, _ = linearize(case, controller, K=np.array(K))
+    return RK4_STAB / max(np.abs(np.linalg.eigvals(A)).max(), 1e-9)
 
 
 def _spread_deg(delta_rows: np.ndarray, e_inf: np.ndarray) -> np.ndarray:
