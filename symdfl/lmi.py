@@ -234,7 +234,6 @@ def certification_data(case, K: np.ndarray):
     K = np.asarray(K, dtype=float)
     if K.shape != (case.n, 3) or not np.all(np.isfinite(K)):
         raise DataError(f"gains: expected a finite {case.n} x 3 matrix, got shape {K.shape}")
-    ds = case.design
     A, B = linear_matrices(derive(case.n), machine_params(case, np.zeros(case.n), saturation=False))
     bl = case_bounds(case)
     chans = channels(case, bl)

@@ -385,7 +385,6 @@ def design_case(case, *, reading: str | Reading = "spec", search: bool = True) -
     G_E = np.asarray(comp["Gamma_E"]).reshape(n, n)
     p2 = (np.abs(G_d) > 1e-12).astype(float)            # speed channels, self included
     p1 = (np.abs(G_E) > 1e-12).astype(float)            # flux channels (lossless: j != i only)
-    Td0 = np.array([m.Td0_p for m in case.machines])
     names = list(case.machine_names)
     bds = case_bounds(case)
     results = []
