@@ -289,8 +289,8 @@ def cmd_simulate(args) -> int:
     K = None
     if args.gains:
         from .certify import resolve_gains
-        if args.controller == "none":
-            raise DataError("--gains: not with --controller none (it has no gains)")
+        if args.controller in ("none", "avr", "avr_pss"):
+            raise DataError(f"--gains: not with --controller {args.controller} (it has no gains)")
         _, K = resolve_gains(case, args.gains)
     tr = simulate(case, args.scenario, args.controller, t_end=args.t_end, K=K)
     if args.gains:
