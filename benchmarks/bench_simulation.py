@@ -6,7 +6,7 @@ All three integrate the same closed loop (plant with saturation, DFL law, printe
 limits).  Accuracy is measured against scipy Radau at rtol = atol = 1e-12 (the reference);
 solve_ivp is timed at the loosest rtol (Radau and RK45 tried) whose delta error is no larger
 than the compiled run's, i.e. at equal or better accuracy.  Ratios are against the compiled
-run, measured in the same process.  Best of 5 repetitions for the fast ones.
+run, measured in the same process.  Best of 5 repetitions for the compiled runs, of up to 3 for solve_ivp (one if over 1 s).
 """
 
 import time
@@ -55,10 +55,14 @@ def main():
     rows = []
     for method in ("Radau", "RK45"):
         for rtol in (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
-            t0 = time.perf_counter()
-            X = reference_run(case, prep, ctl, K, tr.v0, tr.t, rtol=rtol, atol=rtol,
-                              method=method)
-            dt = time.perf_counter() - t0
+            dt = float("inf")
+            for _ in range(3):            # best of up to 3 (solve_ivp's timing is noisy)
+                t0 = time.perf_counter()
+                X = reference_run(case, prep, ctl, K, tr.v0, tr.t, rtol=rtol, atol=rtol,
+                                  method=method)
+                dt = min(dt, time.perf_counter() - t0)
+                if dt > 1.0:
+                    break
             err = np.abs(ref[:, :case.n] - X[:, :case.n]).max()
             rows.append((method, rtol, dt, err))
             if err <= err_c:
