@@ -199,9 +199,17 @@ def solve_lmi(Acl, G, Ns, *, alpha: float, n: int, full_P: bool = False) -> LMIR
 
 def alpha_star(Acl, G, Ns, *, n: int, full_P: bool = False, rel_tol: float = 1e-3,
                alpha_max: float = 1e3) -> float:
-    """Largest alpha with a certificate (bisection; 0 if none even for tiny alpha)."""
+    """Largest alpha with a certificate (bisection; 0 if none even for tiny alpha).  A trial
+    the solver cannot settle (status other than optimal, e.g. 'optimal_inaccurate' near the
+    boundary) counts as not certified, so the result is a lower bound; at alpha = 1 (the
+    certificate itself) such a failure is raised."""
     def ok(a):
-        return solve_lmi(Acl, G, Ns, alpha=a, n=n, full_P=full_P).feasible
+        try:
+            return solve_lmi(Acl, G, Ns, alpha=a, n=n, full_P=full_P).feasible
+        except SolverError:
+            if a == 1.0:
+                raise
+            return False
     lo, hi = 0.0, 1.0
     if ok(1.0):
         lo = 1.0

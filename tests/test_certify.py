@@ -243,3 +243,25 @@ def test_cli_synthesize_and_gains_file(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "synthesize", "--kappa", "-1"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "--kappa: must be > 0" in bad.stderr
+
+
+def test_alpha_star_counts_unsettled_trials_as_not_certified(monkeypatch):
+    """A trial the solver cannot settle lowers alpha*; at alpha = 1 it is an error."""
+    from types import SimpleNamespace
+
+    import symdfl.lmi as lmi
+    from symdfl.errors import SolverError
+
+    def fake(Acl, G, Ns, *, alpha, n, full_P=False):
+        if alpha > 3.0:
+            raise SolverError("LMI: CLARABEL returned status 'optimal_inaccurate'")
+        return SimpleNamespace(feasible=True)
+    monkeypatch.setattr(lmi, "solve_lmi", fake)
+    a = lmi.alpha_star(None, None, None, n=2)
+    assert 3.0 * (1 - 2e-3) <= a <= 3.0
+
+    def fails_at_one(Acl, G, Ns, *, alpha, n, full_P=False):
+        raise SolverError("LMI: CLARABEL returned status 'optimal_inaccurate'")
+    monkeypatch.setattr(lmi, "solve_lmi", fails_at_one)
+    with pytest.raises(SolverError):
+        lmi.alpha_star(None, None, None, n=2)
