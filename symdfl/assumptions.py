@@ -86,7 +86,8 @@ def audit_assumptions(case: Case, K: np.ndarray, *, scenarios: list[str] | None 
             with np.errstate(divide="ignore", invalid="ignore"):
                 r1 = np.where(off[None], term / (g1_bar[None] * sin_ij), 0.0)
             r1 = np.nan_to_num(r1, nan=0.0, posinf=np.inf).reshape(N, -1).max(axis=1)
-            _track(worst, "Remark 3.4: |gamma_1ij| <= 4 |Pe_i|max / T'd0j,min", r1, where)
+            _track(worst, f"Remark 3.4: |gamma_1ij| <= rho_i ({ds.Ef_ceiling_factor:g} - 1) "
+                          f"|Pe_i|max / T'd0j,min", r1, where)
             # Pe within its stated bound
             _track(worst, "|Pe_i| <= |Pe_i|max", (np.abs(tr.Pe[sel]) / Pe_max).max(axis=1), where)
             # Assumption for g_1ij = sin(delta_i - delta_j): |g| <= |Ddelta_i| + |Ddelta_j|

@@ -314,8 +314,15 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_run(args) -> int:
+    from dataclasses import replace
+
     from .mainjob import run
     case = _case(args.case)
+    if args.scenarios:
+        case = replace(case, scenarios=tuple(case.scenario(x.strip()) for x in args.scenarios.split(",")
+                                             if x.strip()))
+    if args.points < 1:
+        raise DataError(f"--points: must be >= 1, got {args.points}")
     path = run(case, Path(args.out), audit_points=args.points)
     print(f"report: {path}")
     return 0
@@ -431,6 +438,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("case", nargs="?", help=case_help)
     s.add_argument("--out", metavar="DIR", default="symdfl-report", help="report directory")
     s.add_argument("--points", type=int, default=10_000, help="audit points per identity")
+    s.add_argument("--scenarios", help="comma-separated subset of the scenarios (default: all; the "
+                                       "39-bus case's 66 take about 20 min)")
     s.set_defaults(func=cmd_run)
     return p
 

@@ -62,6 +62,10 @@ def test_run_writes_report(tmp_path):
     (["powerflow", "no_such_case.toml"], "no such case file"),
     (["synthesize", "--alpha", "0"], "--alpha: must be > 0"),
     (["study", "--samples", "-3"], "--samples: must be at least 1"),
+    (["run", "--scenarios", "case1,nope"], "no scenario named 'nope'"),
+    (["compare", "--scenarios", "nope", "--no-cct"], "no scenario named 'nope'"),
+    (["simulate", "--scenario", "case1", "--controller", "avr", "--gains", "x.json"],
+     "--gains: not with --controller avr"),
 ])
 def test_cli_bad_input_is_one_clear_line(args, message):
     p = run(*args)

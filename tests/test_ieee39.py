@@ -97,3 +97,19 @@ def test_fault_inside_tapped_branch_is_rejected():
     with pytest.raises(DataError, match=r"fault\.location: a fault inside line 'T1-4b' is not "
                                         r"defined: it has an off-nominal tap"):
         loads_case(text)
+
+
+@pytest.mark.parametrize("controller", ["robust", "avr_pss"])
+def test_ten_second_fault_run_matches_reference(controller):
+    """The 39-bus 10 s run (9 machines, fault near bus 16 on L16-17) against the numpy + Radau
+    reference: delta within 1e-6 rad (measured 2.1e-8 robust, 6.8e-7 AVR + PSS; with two
+    located limiter switches per step the AVR + PSS run was 3.8e-5)."""
+    from symdfl.reference import reference_run
+    from symdfl.simulate import controller_gains, simulate
+    from symdfl.stages import prepare
+    c = load_case("ieee39")
+    prep = prepare(c, "L16-17@16")
+    tr = simulate(c, "L16-17@16", controller, prepared=prep)
+    assert tr.stable
+    X = reference_run(c, prep, controller, controller_gains(c, controller), tr.v0, tr.t)
+    assert np.abs(X[:, :c.n] - tr.delta).max() < 1e-6
