@@ -61,7 +61,7 @@ def certification_section(case: Case, out: Path, K_robust) -> list[str]:
     from .certify import certify
     from .proofcheck import Rejected, check
     lines = ["", "## LMI certification (cvxpy + Clarabel; exact rational re-check)", ""]
-    rows, hyp = [], None
+    rows, hyp, alphas = [], None, []
     for gains in (["designed"] if K_robust is not None else []) + (["paper"] if case.paper_gains else []):
         r = certify(case, gains, full_P=True, out=out / f"certificate_{gains}.json",
                     assumptions=(gains == "designed"))
@@ -74,13 +74,21 @@ def certification_section(case: Case, out: Path, K_robust) -> list[str]:
                      ", ".join(str(m["inequality_feasible"]) for m in r.machines),
                      f"[{Path(r.certificate).name}]({Path(r.certificate).name}): {verdict}"
                      if r.certificate else "-"])
+        alphas.append((gains, r.alpha_star, r.full_P["alpha_star"]))
         if gains == "designed":
             hyp = r.assumptions
     lines += md_table(["gains", "certified at the stated bounds", "margin", "alpha*",
                        "alpha* (full P)", "per-machine (25) feasible", "certificate"], rows)
     lines += ["", "alpha*: largest factor on every uncertainty and interconnection bound with a "
-              "certificate (bisection). Equal alpha* for block-diagonal and full P means "
+              "certificate (bisection; a trial the solver cannot settle counts as not certified, "
+              "so alpha* is a lower bound). Equal alpha* for block-diagonal and full P means "
               "decentralization costs nothing here."]
+    low = [g for g, ab, af in alphas if af < ab * (1 - 1e-3)]
+    if low:
+        lines += ["", f"For {', '.join(low)} the full-P alpha* is below the block-diagonal one, "
+                  "which cannot be a property of the problem (a block-diagonal P is a full P): "
+                  "Clarabel could not settle the larger full-P problems beyond that alpha "
+                  "(status 'optimal_inaccurate'), so that value is only what the solver reached."]
     if hyp:
         lines += ["", "### The certificate's hypotheses against the model's true signals", "",
                   "Along every scenario simulated with the designed gains and at the operating "
