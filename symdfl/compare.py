@@ -175,11 +175,30 @@ def write_outputs(case: Case, rows: list[dict], thin: dict, out: Path, controlle
               _fmt(r["Vt_recovery_s"], "{:.2f}", "not back"), _fmt(r["Vt_final_dev_pu"], "{:.3f}"),
               f"[png](figures/{figs[r['scenario']].name})"] for r in rows]
     text = [f"# Controller comparison: {case.name}", "", *comparison_notes(), "",
-            *verdict(rows, controllers), "",
+            *verdict(rows, controllers), "", *exciter_lines(case, controllers),
             *md_table(["scenario", "controller", "stable", "CCT (s)", "peak swing (deg)",
                        "settling (s)", "peak abs(E_f)", "E_f at limit (s)", "V_t recovery (s)",
                        "abs(V_t(end) - V_t(0))", "plot"], table)]
     (out / "compare.md").write_text("\n".join(text) + "\n")
+
+
+def exciter_lines(case: Case, controllers: list[str]) -> list[str]:
+    """The AVR settings and the PSS tuning rule's result, when those baselines are compared."""
+    if not {"avr", "avr_pss"} & set(controllers):
+        return []
+    from .exciter import pss_tuning
+    from .report import md_table
+    ex = case.exciter
+    out = [f"AVR: K_A = {ex.K_A:g}, T_R = {ex.T_R:g} s, V_ref = V_t0 + E_f0 / K_A."]
+    if "avr_pss" in controllers:
+        tun = pss_tuning(case)
+        out += ["", f"PSS (T_W = {ex.T_W:g} s, T_2 = {ex.T2:g} s; T_1 and K_S by the GEP rule for "
+                f"+{ex.zeta:g} damping of each local mode):", ""]
+        out += md_table(["machine", "local mode (Hz)", "arg GEP (deg)", "T_1 (s)", "K_S",
+                         "arg GEP x PSS (deg)"],
+                        [[m, f"{r['freq_hz']:.3f}", f"{r['gep_phase_deg']:.1f}", f"{r['T1']:.4f}",
+                          f"{r['K_S']:.2f}", f"{r['compensated_phase_deg']:.1e}"] for m, r in tun.items()])
+    return out + [""]
 
 
 def comparison_notes() -> list[str]:
