@@ -56,6 +56,12 @@ def design_section(case: Case):
     return out, results[0]
 
 
+#: The full-P alpha* search (a dozen SDPs with a dense 3n x 3n P) is run up to this many
+#: machines; on the 39-bus case (n = 9) it took about 10 minutes and Clarabel could not settle
+#: it beyond alpha = 1.675 (the block-diagonal search reached 4.77).
+FULL_P_ALPHA_MAX_N = 4
+
+
 def certification_section(case: Case, out: Path, K_robust) -> list[str]:
     """Certificates at the stated bounds, alpha*, and the hypotheses' audit."""
     from .certify import certify
@@ -63,18 +69,20 @@ def certification_section(case: Case, out: Path, K_robust) -> list[str]:
     lines = ["", "## LMI certification (cvxpy + Clarabel; exact rational re-check)", ""]
     rows, hyp, alphas = [], None, []
     for gains in (["designed"] if K_robust is not None else []) + (["paper"] if case.paper_gains else []):
-        r = certify(case, gains, full_P=True, out=out / f"certificate_{gains}.json",
-                    assumptions=(gains == "designed"))
+        r = certify(case, gains, full_P=case.n <= FULL_P_ALPHA_MAX_N,
+                    out=out / f"certificate_{gains}.json", assumptions=(gains == "designed"))
         try:
             verdict = check(r.certificate).split(": ", 1)[1].split(" (")[0] if r.certificate else "-"
         except Rejected as exc:
             verdict = f"REJECTED: {exc}"
         rows.append([gains, "**yes**" if r.feasible else "**no**", f"{r.margin:.3g}",
-                     f"{r.alpha_star:.4g}", f"{r.full_P['alpha_star']:.4g}",
+                     f"{r.alpha_star:.4g}",
+                     "-" if r.full_P["alpha_star"] is None else f"{r.full_P['alpha_star']:.4g}",
                      ", ".join(str(m["inequality_feasible"]) for m in r.machines),
                      f"[{Path(r.certificate).name}]({Path(r.certificate).name}): {verdict}"
                      if r.certificate else "-"])
-        alphas.append((gains, r.alpha_star, r.full_P["alpha_star"]))
+        if r.full_P["alpha_star"] is not None:
+            alphas.append((gains, r.alpha_star, r.full_P["alpha_star"]))
         if gains == "designed":
             hyp = r.assumptions
     lines += md_table(["gains", "certified at the stated bounds", "margin", "alpha*",
@@ -82,7 +90,10 @@ def certification_section(case: Case, out: Path, K_robust) -> list[str]:
     lines += ["", "alpha*: largest factor on every uncertainty and interconnection bound with a "
               "certificate (bisection; a trial the solver cannot settle counts as not certified, "
               "so alpha* is a lower bound). Equal alpha* for block-diagonal and full P means "
-              "decentralization costs nothing here."]
+              "decentralization costs nothing here."
+              + ("" if case.n <= FULL_P_ALPHA_MAX_N else
+                 f" The full-P search is skipped above {FULL_P_ALPHA_MAX_N} machines (its "
+                 f"certificate at alpha = 1 is still checked; `symdfl certify --full-P` runs it).")]
     low = [g for g, ab, af in alphas if af < ab * (1 - 1e-3)]
     if low:
         lines += ["", f"For {', '.join(low)} the full-P alpha* is below the block-diagonal one, "
