@@ -77,3 +77,18 @@ def test_pss_gain_gives_about_the_stated_damping(case):
         zeta = -lam.real / abs(lam)
         assert zeta > zeta_avr + 0.1
         assert abs(zeta - tun[m.name]["zeta_target"] - zeta_avr) < 0.05, (m.name, zeta, zeta_avr)
+
+
+def test_pss_parameters_from_the_case_override_the_rule():
+    from importlib import resources
+
+    from symdfl.case import loads_case
+    from symdfl.errors import DataError
+    text = (resources.files("symdfl.cases") / "wang1997.toml").read_text()
+    c = loads_case(text + "\n[design.pss]\nzeta = 0.3\nT1 = { G1 = 0.2 }\nK_S = { G2 = 3.0 }\n")
+    tun = pss_tuning(c)
+    assert tun["G1"]["T1"] == 0.2 and tun["G2"]["K_S"] == 3.0
+    assert tun["G1"]["zeta_target"] == 0.3
+    assert tun["G1"]["compensated_phase_deg"] != pytest.approx(0.0, abs=1e-6)   # T1 not the rule's
+    with pytest.raises(DataError, match=r"design\.pss\.T1: unknown field\(s\) G9"):
+        loads_case(text + "\n[design.pss]\nT1 = { G9 = 0.2 }\n")
