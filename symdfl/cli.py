@@ -192,13 +192,18 @@ def cmd_cct(args) -> int:
     return 0
 
 
+def _names(arg: str) -> list[str]:
+    """A comma-separated option value as a list of names."""
+    return [x.strip() for x in arg.split(",") if x.strip()]
+
+
 def _controller_list(case, arg: str | None) -> list[str]:
     """--controllers: a comma-separated subset (checked), default every applicable one."""
     from .compare import applicable_controllers
     from .simulate import CONTROLLERS
     if not arg:
         return applicable_controllers(case)
-    ctls = [c.strip() for c in arg.split(",") if c.strip()]
+    ctls = _names(arg)
     for c in ctls:
         if c not in CONTROLLERS:
             raise DataError(f"--controllers: unknown controller {c!r} (choose from {', '.join(CONTROLLERS)})")
@@ -206,10 +211,10 @@ def _controller_list(case, arg: str | None) -> list[str]:
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare, verdict
+    from .compare import compare, fmt, verdict
     case = _case(args.case)
     ctls = _controller_list(case, args.controllers)
-    names = [x.strip() for x in args.scenarios.split(",")] if args.scenarios else None
+    names = _names(args.scenarios) if args.scenarios else None
     out = Path(args.out) if args.out else None
     print(f"comparison of {len(names or case.scenarios)} scenarios x {len(ctls)} controllers"
           + ("" if args.no_cct else " (with CCT bisection)"), file=sys.stderr)
@@ -220,11 +225,10 @@ def cmd_compare(args) -> int:
     print(f"{'scenario':<16s} {'controller':<9s} {'stable':<7s} {'CCT (s)':>8s} {'swing':>7s} "
           f"{'settle':>7s} {'Ef lim':>7s} {'Vt rec':>8s}")
     for r in rows:
-        f = (lambda v, fmt="{:.3f}", none="-": none if v is None else fmt.format(v))   # noqa: E731
         print(f"{r['scenario']:<16s} {r['controller']:<9s} {'yes' if r['stable'] else 'NO':<7s} "
-              f"{f(r['cct_s']):>8s} {f(r['peak_swing_deg'], '{:.1f}'):>7s} "
-              f"{f(r['settling_time_s'], '{:.2f}'):>7s} {f(r['Ef_time_at_limit_s'], '{:.2f}'):>7s} "
-              f"{f(r['Vt_recovery_s'], '{:.2f}', 'not back'):>8s}")
+              f"{fmt(r['cct_s']):>8s} {fmt(r['peak_swing_deg'], '{:.1f}'):>7s} "
+              f"{fmt(r['settling_time_s'], '{:.2f}'):>7s} {fmt(r['Ef_time_at_limit_s'], '{:.2f}'):>7s} "
+              f"{fmt(r['Vt_recovery_s'], '{:.2f}', 'not back'):>8s}")
     print()
     print("\n".join(verdict(rows, ctls)))
     if out:
@@ -319,8 +323,7 @@ def cmd_run(args) -> int:
     from .mainjob import run
     case = _case(args.case)
     if args.scenarios:
-        case = replace(case, scenarios=tuple(case.scenario(x.strip()) for x in args.scenarios.split(",")
-                                             if x.strip()))
+        case = replace(case, scenarios=tuple(case.scenario(x) for x in _names(args.scenarios)))
     if args.points < 1:
         raise DataError(f"--points: must be >= 1, got {args.points}")
     path = run(case, Path(args.out), audit_points=args.points)

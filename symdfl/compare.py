@@ -108,7 +108,8 @@ def compare(case: Case, case_arg: str, controllers: list[str], out: Path | None,
     return rows
 
 
-def _fmt(v, f="{:.3f}", none="-"):
+def fmt(v, f="{:.3f}", none="-"):
+    """A number formatted, or ``none`` for None."""
     return none if v is None else f.format(v)
 
 
@@ -123,8 +124,8 @@ def verdict(rows: list[dict], controllers: list[str]) -> list[str]:
         ccts = [r["cct_s"] for r in rs if r["cct_s"] is not None]
         swings = [r["peak_swing_deg"] for r in rs if r["stable"]]
         tot.append([c, f"{sum(r['stable'] for r in rs)}/{len(rs)}",
-                    _fmt(float(np.median(ccts)) if ccts else None),
-                    _fmt(float(np.median(swings)) if swings else None, "{:.1f}"),
+                    fmt(float(np.median(ccts)) if ccts else None),
+                    fmt(float(np.median(swings)) if swings else None, "{:.1f}"),
                     f"{sum(r['Vt_recovery_s'] is not None for r in rs)}/{len(rs)}"])
     from .report import md_table
     lines += md_table(["controller", "stable", "median CCT (s)", "median peak swing, stable runs (deg)",
@@ -169,10 +170,10 @@ def write_outputs(case: Case, rows: list[dict], thin: dict, out: Path, controlle
     figs = {nm: plot_comparison(case, nm, {c: thin[(nm, c)] for c in controllers},
                                 out / "figures" / f"compare_{nm.replace('@', '_at_')}.png")
             for nm in names}
-    table = [[r["scenario"], r["controller"], "yes" if r["stable"] else "**no**", _fmt(r["cct_s"]),
-              _fmt(r["peak_swing_deg"], "{:.1f}"), _fmt(r["settling_time_s"], "{:.2f}"),
-              _fmt(r["Ef_peak_pu"], "{:.2f}"), _fmt(r["Ef_time_at_limit_s"], "{:.2f}"),
-              _fmt(r["Vt_recovery_s"], "{:.2f}", "not back"), _fmt(r["Vt_final_dev_pu"], "{:.3f}"),
+    table = [[r["scenario"], r["controller"], "yes" if r["stable"] else "**no**", fmt(r["cct_s"]),
+              fmt(r["peak_swing_deg"], "{:.1f}"), fmt(r["settling_time_s"], "{:.2f}"),
+              fmt(r["Ef_peak_pu"], "{:.2f}"), fmt(r["Ef_time_at_limit_s"], "{:.2f}"),
+              fmt(r["Vt_recovery_s"], "{:.2f}", "not back"), fmt(r["Vt_final_dev_pu"], "{:.3f}"),
               f"[png](figures/{figs[r['scenario']].name})"] for r in rows]
     text = [f"# Controller comparison: {case.name}", "", *comparison_notes(), "",
             *verdict(rows, controllers), "", *exciter_lines(case, controllers),

@@ -41,7 +41,7 @@ from .errors import DataError
 EM_BAND_HZ = (0.1, 4.0)
 
 
-def exciter_table(case: Case, op, controller: str, tuning: dict | None = None) -> np.ndarray:
+def exciter_table(case: Case, op, controller: str) -> np.ndarray:
     """The ``exc`` block of the simulator's parameters (n x 7, columns EXC_FIELDS)."""
     from .simulate import EXC_FIELDS
     ex, n = case.exciter, case.n
@@ -53,7 +53,7 @@ def exciter_table(case: Case, op, controller: str, tuning: dict | None = None) -
     out[:, EXC_FIELDS.index("T2")] = ex.T2
     out[:, EXC_FIELDS.index("T1")] = ex.T2            # no lead without a PSS
     if controller == "avr_pss":
-        tun = tuning if tuning is not None else pss_tuning(case)
+        tun = pss_tuning(case)
         out[:, EXC_FIELDS.index("K_S")] = [tun[m]["K_S"] for m in case.machine_names]
         out[:, EXC_FIELDS.index("T1")] = [tun[m]["T1"] for m in case.machine_names]
     return out
@@ -91,13 +91,8 @@ def _avr_linearization(case: Case):
     out = rhs(x, ps, ca.DM.ones(n) * 2)
     F = ca.Function("gep", [x, ps], [ca.jacobian(out[0], ps), ca.jacobian(out[1], x)])
     Jp, Cx = (np.asarray(M) for M in F(x0, p))
-    lay = Layout(n)
-    off = 0
-    for name, (r, c) in lay.parts:
-        if name == "exc":
-            break
-        off += r * c
-    col = [off + EXC_FIELDS.index("V_ref") * n + i for i in range(n)]   # column-major block
+    off = Layout(n).offset("exc") + EXC_FIELDS.index("V_ref") * n       # column-major block
+    col = [off + i for i in range(n)]
     return A, Jp[:, col], Cx, x0
 
 

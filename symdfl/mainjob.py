@@ -15,10 +15,11 @@ import numpy as np
 
 from .audit import run_audit, summary_lines, write_report
 from .case import Case
+from .compare import applicable_controllers
 from .powerflow import solve_power_flow
 from .report import md_table, plot_trajectory
 from .robust import design_case, with_design_v
-from .simulate import CONTROLLERS, simulate
+from .simulate import simulate
 
 # Printed operating angles (deg), paper Section 5; case 1's delta_10 printed 60.78.
 PRINTED_DELTA = {"wang1997": {"case1": (60.78, 60.64), "case2": (18.51, 23.68),
@@ -172,9 +173,7 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
     rep += ["", "## Derivation audit", "", "```", *summary_lines(res), "```", "",
             "Full tables: [audit.md](audit.md)."]
 
-    controllers = [c for c in CONTROLLERS
-                   if not (c == "paper" and case.paper_gains is None)
-                   and not (c in ("robust", "lqr") and case.design is None)]
+    controllers = applicable_controllers(case)
     K_robust = None
     if case.design is not None:
         _progress("[3/5] robust design")

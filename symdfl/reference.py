@@ -19,6 +19,7 @@ from .stages import PreparedScenario
 
 def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np.ndarray,
                  v0: np.ndarray, saturation: bool = True, exc: np.ndarray | None = None):
+    """The reference right-hand side; ``exc``: the exciter table (avr / avr_pss)."""
     n = case.n
     op = prep.op
     m = case.machines
@@ -33,7 +34,7 @@ def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np
     einf = complex(e_inf[0], e_inf[1])
     Pm, w0 = op.Pm0, case.omega0
 
-    if exc is not None:          # static exciter + PSS, written from symdfl.exciter's docstring
+    if controller in ("avr", "avr_pss"):   # static exciter + PSS, from symdfl.exciter's docstring
         KA, TR, Vref, KS, TW, T1, T2 = exc.T
 
     def rhs(_t, x):
@@ -80,7 +81,7 @@ def reference_run(case: Case, prep: PreparedScenario, controller: str, K: np.nda
     from .exciter import controller_states0, exciter_table
     from .simulate import _KIND
     n = case.n
-    exc = exciter_table(case, prep.op, controller) if controller in ("avr", "avr_pss") else None
+    exc = exciter_table(case, prep.op, controller)
     x = np.r_[prep.op.delta0, np.zeros(n), prep.op.Eq_p0,
               controller_states0(case, prep.op, _KIND[controller])]
     t_end = float(t_grid[-1])

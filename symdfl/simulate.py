@@ -106,12 +106,19 @@ class Layout:
             k += r * c
         return out
 
+    def offset(self, name: str) -> int:
+        """Index in p of the first entry of block ``name`` (blocks are column-major)."""
+        k = 0
+        for nm, (r, c) in self.parts:
+            if nm == name:
+                return k
+            k += r * c
+        raise KeyError(name)
+
     def pack(self, **vals: np.ndarray) -> np.ndarray:
-        """The vector p; ``exc`` (only read by the avr kinds) defaults to zeros."""
         chunks = []
         for name, (r, c) in self.parts:
-            a = np.asarray(vals[name] if name != "exc" or "exc" in vals else np.zeros((r, c)),
-                           dtype=float).reshape(r, c)
+            a = np.asarray(vals[name], dtype=float).reshape(r, c)
             chunks.append(a.reshape(-1, order="F"))     # CasADi is column-major
         return np.concatenate(chunks)
 
@@ -486,8 +493,7 @@ def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
     common = dict(mach=mach, mach_law=mach_law, e_inf=infinite_bus_phasor(case), K=Kc,
                   delta_ref=op.delta0, u0=op.Ef0 / kc,
                   Ef_min=[m.Ef_min for m in case.machines], Ef_max=[m.Ef_max for m in case.machines],
-                  exc=exciter_table(case, op, controller) if controller in ("avr", "avr_pss")
-                  else np.zeros((n, len(EXC_FIELDS))))
+                  exc=exciter_table(case, op, controller))
     x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0, controller_states0(case, op, _KIND[controller])]
     v0 = (_bumpless_v0(case, op, prefault, mach_law, x0[:3 * n]) if _KIND[controller] == "dfl"
           else np.zeros(n))

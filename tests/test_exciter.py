@@ -41,8 +41,7 @@ def _gep_finite_differences(case, i, s):
         d[k] = eps
         A[:, c] = (f(x0 + d, p) - f(x0 - d, p))[elec] / (2 * eps)
         C[c] = (pe(x0 + d) - pe(x0 - d)) / (2 * eps)
-    off = sum(r * c for name, (r, c) in Layout(n).parts[:[q[0] for q in Layout(n).parts].index("exc")])
-    k = off + EXC_FIELDS.index("V_ref") * n + i
+    k = Layout(n).offset("exc") + EXC_FIELDS.index("V_ref") * n + i
     dp = np.zeros(p.size)
     dp[k] = eps
     B = (f(x0, p + dp) - f(x0, p - dp))[elec] / (2 * eps)

@@ -99,7 +99,8 @@ def test_generated_code_matches_in_memory_function(case):
     p = lay.pack(mach=machine_params(case, np.array([1.0, 1.0])),
                  mach_law=machine_params(case, np.array([1.0, 1.0]), saturation=False),
                  G=np.zeros((3, 3)), B=-np.eye(3) + 0.4, e_inf=[1, 0], K=rng.normal(size=(2, 3)),
-                 delta_ref=[1.0, 1.0], v0=[0, 0], u0=[2, 2], Ef_min=[-3, -3], Ef_max=[6, 6])
+                 delta_ref=[1.0, 1.0], v0=[0, 0], u0=[2, 2], Ef_min=[-3, -3], Ef_max=[6, 6],
+                 exc=np.zeros((2, len(sim.EXC_FIELDS))))
     x = np.r_[1.0, 1.1, 0.1, -0.2, 1.1, 1.2]
     hv = np.full((1, sim.CHUNK), 5e-3)
     a = np.asarray(roll.function(x, hv, p)[0])
