@@ -57,6 +57,15 @@ BAD = [
      r"operating_point\[0\] \(case1\)\.Pm: unknown field\(s\) G7"),
     ("bad paper gains", ('G1 = [-40.19, -13.24, 84.58]', 'G1 = [-40.19, -13.24]'),
      r"paper_gains\.G1: expected \[k_delta, k_omega, k_Pe\]"),
+    ("non-positive tap", ('x = 0.53', 'x = 0.53\ntap = 0.0'), r"line\[4\] \(L13\)\.tap: must be > 0, got 0.0"),
+    ("negative AVR gain", ('Ef_ceiling_factor = 5.0', 'Ef_ceiling_factor = 5.0\n[design.avr]\nK_A = -5'),
+     r"design\.avr\.K_A: must be > 0, got -5.0"),
+    ("unknown AVR field", ('Ef_ceiling_factor = 5.0', 'Ef_ceiling_factor = 5.0\n[design.avr]\nKA = 200'),
+     r"design\.avr: unknown field\(s\) KA"),
+    ("zero PSS damping target", ('Ef_ceiling_factor = 5.0', 'Ef_ceiling_factor = 5.0\n[design.pss]\nzeta = 0'),
+     r"design\.pss\.zeta: must be > 0, got 0.0"),
+    ("non-positive PSS T2", ('Ef_ceiling_factor = 5.0', 'Ef_ceiling_factor = 5.0\n[design.pss]\nT2 = -0.05'),
+     r"design\.pss\.T2: must be > 0"),
 ]
 
 

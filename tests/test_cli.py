@@ -63,6 +63,7 @@ def test_run_writes_report(tmp_path):
     (["synthesize", "--alpha", "0"], "--alpha: must be > 0"),
     (["study", "--samples", "-3"], "--samples: must be at least 1"),
     (["run", "--scenarios", "case1,nope"], "no scenario named 'nope'"),
+    (["run", "--points", "0"], "--points: must be >= 1, got 0"),
     (["compare", "--scenarios", "nope", "--no-cct"], "no scenario named 'nope'"),
     (["simulate", "--scenario", "case1", "--controller", "avr", "--gains", "x.json"],
      "--gains: not with --controller avr"),

@@ -91,3 +91,16 @@ def test_pss_parameters_from_the_case_override_the_rule():
     assert tun["G1"]["compensated_phase_deg"] != pytest.approx(0.0, abs=1e-6)   # T1 not the rule's
     with pytest.raises(DataError, match=r"design\.pss\.T1: unknown field\(s\) G9"):
         loads_case(text + "\n[design.pss]\nT1 = { G9 = 0.2 }\n")
+
+
+def test_pss_lead_out_of_reach_is_a_clear_error():
+    """Two lead-lags cannot lead by 90 deg or more each: with T2 = 100 s the rule has no T1."""
+    from importlib import resources
+
+    from symdfl.case import loads_case
+    from symdfl.errors import DataError
+    text = (resources.files("symdfl.cases") / "wang1997.toml").read_text()
+    c = loads_case(text + "\n[design.pss]\nT2 = 100.0\n")
+    with pytest.raises(DataError, match=r"pss: machine G1: the phase lead needed at the local mode "
+                                        r".* is outside what two lead-lags with T2 = 100.0 s can give"):
+        pss_tuning(c)
