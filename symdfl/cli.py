@@ -337,7 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Derive, audit, design and simulate the robust decentralized DFL excitation "
                     "controller of Wang, Guo & Hill (Automatica 1997).")
     sub = p.add_subparsers(dest="command", required=True)
-    case_help = "case: a built-in name (wang1997, the default) or a TOML file"
+    from .case import BUILTIN_CASES
+    case_help = (f"case: a built-in name ({', '.join(BUILTIN_CASES)}; wang1997 is the default) "
+                 f"or a TOML file")
 
     s = sub.add_parser("powerflow", help="operating points of every [[operating_point]]")
     s.add_argument("case", nargs="?", help=case_help)
@@ -442,7 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="DIR", default="symdfl-report", help="report directory")
     s.add_argument("--points", type=int, default=10_000, help="audit points per identity")
     s.add_argument("--scenarios", help="comma-separated subset of the scenarios (default: all; the "
-                                       "39-bus case's 66 take about 20 min)")
+                                       "39-bus case's 66 took 28 min)")
     s.set_defaults(func=cmd_run)
     return p
 
