@@ -2,6 +2,7 @@
 
 Run: python benchmarks/bench_simulation.py              (built-in case 1, 5 s, paper gains)
      python benchmarks/bench_simulation.py --case ieee39 --scenario L16-17@16 --controller robust --no-vm
+     (add --integrator rk4 or rodas4 to force one; the default is simulate()'s auto choice)
 All three integrate the same closed loop (plant with saturation, DFL law, printed gains,
 limits).  Accuracy is measured against scipy Radau at rtol = atol = 1e-12 (the reference);
 solve_ivp is timed at the loosest rtol (Radau and RK45 tried) whose delta error is no larger
@@ -21,10 +22,11 @@ def main():
     ap.add_argument("--scenario", default="case1")
     ap.add_argument("--controller", default="paper")
     ap.add_argument("--no-vm", dest="vm", action="store_false", help="skip CasADi's VM (slow at large n)")
+    ap.add_argument("--integrator", default="auto", choices=("auto", "rk4", "rodas4"))
     args = ap.parse_args()
     from symdfl.case import load_case
     from symdfl.reference import reference_run
-    from symdfl.simulate import _KIND, controller_gains, integrator, simulate
+    from symdfl.simulate import controller_gains, simulate
     from symdfl.stages import prepare
 
     case = load_case(args.case)
@@ -40,16 +42,19 @@ def main():
             ts.append(time.perf_counter() - t)
         return min(ts), out
 
-    simulate(case, scen, ctl, prepared=prep)             # compile (or load) first
-    t_c, tr = best(lambda: simulate(case, scen, ctl, prepared=prep))
-    t_c_inner = min(simulate(case, scen, ctl, prepared=prep).wall_time_s for _ in range(5))
+    meth = args.integrator
+    simulate(case, scen, ctl, prepared=prep, method=meth)      # compile (or load) first
+    t_c, tr = best(lambda: simulate(case, scen, ctl, prepared=prep, method=meth))
+    t_c_inner = min(simulate(case, scen, ctl, prepared=prep, method=meth).wall_time_s
+                    for _ in range(5))
     t0 = time.perf_counter()
     ref = reference_run(case, prep, ctl, K, tr.v0, tr.t, rtol=1e-12, atol=1e-12)
     t_ref = time.perf_counter() - t0
     err_c = np.abs(ref[:, :case.n] - tr.delta).max()
     if args.vm:
-        integrator(case.n, _KIND[ctl], backend="vm")
-        t_vm, tr_vm = best(lambda: simulate(case, scen, ctl, prepared=prep, backend="vm"), reps=2)
+        simulate(case, scen, ctl, prepared=prep, backend="vm", method=meth)
+        t_vm, tr_vm = best(lambda: simulate(case, scen, ctl, prepared=prep, backend="vm",
+                                            method=meth), reps=2)
         err_vm = np.abs(ref[:, :case.n] - tr_vm.delta).max()
 
     rows = []
@@ -68,9 +73,9 @@ def main():
             if err <= err_c:
                 break
     print(f"{case.name} ({case.n} machines), {scen}, {tr.t[-1]:g} s, controller {ctl} "
-          f"({'stable' if tr.stable else tr.reason}), {len(tr.t) - 1} RK4 steps of at most "
-          f"{np.diff(tr.t).max() * 1e3:.3f} ms (limiter switches located); reference Radau "
-          f"rtol 1e-12 took {t_ref:.1f} s")
+          f"({'stable' if tr.stable else tr.reason}), {len(tr.t) - 1} {tr.method} steps of "
+          f"{np.diff(tr.t).min() * 1e3:.4f} to {np.diff(tr.t).max() * 1e3:.3f} ms; reference "
+          f"Radau rtol 1e-12 took {t_ref:.1f} s")
     print(f"{'integrator':38s} {'wall (ms)':>10s} {'delta err (rad)':>16s} {'ratio':>8s}")
     print(f"{'compiled C (simulate(), whole call)':38s} {t_c * 1e3:10.2f} {err_c:16.2e} {1.0:8.1f}")
     print(f"{'compiled C (integration loop only)':38s} {t_c_inner * 1e3:10.2f} {err_c:16.2e} "

@@ -296,7 +296,8 @@ def cmd_simulate(args) -> int:
         if args.controller in ("none", "avr", "avr_pss"):
             raise DataError(f"--gains: not with --controller {args.controller} (it has no gains)")
         _, K = resolve_gains(case, args.gains)
-    tr = simulate(case, args.scenario, args.controller, t_end=args.t_end, K=K)
+    tr = simulate(case, args.scenario, args.controller, t_end=args.t_end, K=K,
+                  method=args.integrator)
     if args.gains:
         tr.controller = f"DFL law + gains {args.gains}"
     if args.out:
@@ -309,7 +310,8 @@ def cmd_simulate(args) -> int:
     else:
         print(f"{case.name} / {s['scenario']} / controller {s['controller']}: "
               f"{'stable' if s['stable'] else 'NOT stable'} ({s['reason']}), t_end {s['t_end']:.3f} s, "
-              f"{s['guard_events']} guard events, {s['wall_time_s'] * 1e3:.1f} ms ({s['backend']})")
+              f"{s['guard_events']} guard events, {s['steps']} {s['integrator']} steps, "
+              f"{s['wall_time_s'] * 1e3:.1f} ms ({s['backend']})")
         for m in case.machine_names:
             st = s["settling_time_s"][m]
             print(f"  {m}: max |delta - delta0| {s['max_delta_dev_deg'][m]:.2f} deg, settling "
@@ -425,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("files", nargs="+", metavar="FILE.json")
     s.set_defaults(func=cmd_check_proof)
 
-    from .simulate import CONTROLLERS
+    from .simulate import CONTROLLERS, METHODS
     s = sub.add_parser("simulate", help="simulate a fault scenario with generated C code")
     s.add_argument("case", nargs="?", help=case_help)
     s.add_argument("--scenario", help="scenario name (see the case file)")
@@ -437,6 +439,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="FILE.csv", help="write the trajectory as CSV")
     s.add_argument("--plot", metavar="FILE.png", help="write a plot")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.add_argument("--integrator", choices=METHODS, default="auto",
+                   help="rk4: fixed-step RK4, limiter switches located; rodas4: stiff, adaptive "
+                        "Rodas4; auto (default): rodas4 where RK4's step would be below 0.1 ms")
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("run", help="the main job: the whole pipeline and a report")

@@ -8,11 +8,16 @@ bumpless: it is the constant that gives E_f = E_f0 at the pre-fault steady
 state (zero without saturation; with saturation it is the part of E_f0 that
 the law, which ignores saturation, would otherwise miss).
 
-Integration: classical Runge-Kutta 4 with a fixed step, per stage, with the
-stage length divided into whole steps so that every event lands exactly on a
-step boundary.  The step and a roll-out of ``CHUNK`` steps (``mapaccum``) are
-generated to C and compiled once (``symdfl.codegen``).  Padding steps have
-h = 0 and leave the state unchanged.
+Integration, per stage (every event lands on a stage boundary), by one of:
+
+- ``rk4``: classical Runge-Kutta 4 with a fixed step, the stage length divided into
+  whole steps, limiter switches located inside a step.  The step and a roll-out of
+  ``CHUNK`` steps (``mapaccum``) are generated to C and compiled once
+  (``symdfl.codegen``).  Padding steps have h = 0 and leave the state unchanged.
+- ``rodas4``: the stiff, adaptive Rodas4 of ``symdfl.rosenbrock`` (rtol = atol =
+  ``RODAS_TOL``, steps of at most ``RODAS_H_MAX``), also generated to C.
+- ``auto`` (default): ``rodas4`` where the closed loop is stiff for RK4 (its fastest
+  mode would hold RK4 below ``STIFF_H``) and n <= ``SX_MAX_N``, else ``rk4``.
 
 Loss of synchronism: the run stops when two internal nodes (machines or the
 infinite bus) are more than ``LOS_DEG`` apart.
@@ -68,6 +73,26 @@ CONTROLLERS = ("robust", "paper", "none", "lqr", "avr", "avr_pss")
 #: (fast mode -1392 1/s) the delta error is 2.5e-6 at 1.0, 1.8e-7 at 0.5, 1.1e-8 at 0.25.
 RK4_STAB = 0.4
 
+
+#: ``auto`` integrates with Rodas4 when RK4's stability-limited step is below this (s).
+#: Measured (BENCHMARKS.md): on the 39-bus case with the robust design (RK4 step 79 us)
+#: Rodas4 is ~90x faster at equal accuracy; on the built-in case (RK4 step 0.29 ms) RK4 is
+#: kept, with which every result of the paper's example was produced.
+STIFF_H = 1.0e-4
+#: Rodas4's tolerance (rtol = atol): delta error <= 1.1e-7 rad against Radau (rtol 1e-12)
+#: on the 39-bus robust runs and the built-in scenarios (tests/test_rosenbrock.py).
+RODAS_TOL = 1.0e-7
+#: Rodas4's largest step (s): bounds the spacing of the output samples (settling times are
+#: read from them) in the quiet tail of a run.
+RODAS_H_MAX = 0.05
+#: Rodas4's first step in each stage (s); the step control adapts it from there.
+RODAS_H0 = 1.0e-4
+#: Rodas4 gives up (SolverError) when its step falls below this (s).
+RODAS_H_MIN = 1.0e-10
+#: Attempts per compiled Rodas4 roll-out.
+RODAS_ROLL = 128
+#: The integrators ``simulate`` knows.
+METHODS = ("auto", "rk4", "rodas4")
 
 #: Controller states per machine of each compiled kind: the AVR's voltage transducer v_m;
 #: with the PSS also its washout and two lead-lag states.
@@ -395,6 +420,51 @@ def integrator(n: int, controller: str, *, backend: str = "c") -> Integrator:
     return Integrator({c: compile_function(r) for c, r in rolls.items()}, compile_function(step))
 
 
+def _rodas_rhs(n: int, kind: str) -> tuple[ca.Function, ca.Function]:
+    """The closed loop as Rodas4 needs it: f(x, p) -> (xdot, [Pe; Vt; Ef; guard], sw), with
+    the physical (clipped) limiter and its switching functions sw = [Ef_raw - Ef_min;
+    Ef_raw - Ef_max]; and its Jacobian in x (CasADi's)."""
+    rhs, lay = _closed_loop(n, kind), Layout(n)
+    sym = ca.SX.sym if n <= SX_MAX_N else ca.MX.sym
+    if n <= SX_MAX_N:
+        rhs = rhs.expand()
+    x, p = sym("x", rhs.size1_in(0)), sym("p", lay.size)
+    xdot, Pe, Vt, Ef, guard, Ef_raw = rhs(x, p, ca.DM.ones(n) * 2)
+    lo, hi = lay.offset("Ef_min"), lay.offset("Ef_max")
+    sw = ca.vertcat(Ef_raw - p[lo:lo + n], Ef_raw - p[hi:hi + n])
+    f = ca.Function(f"cl_{kind}_{n}", [x, p], [xdot, ca.vertcat(Pe, Vt, Ef, guard), sw])
+    jac = ca.Function(f"cl_{kind}_{n}_jac", [x, p], [ca.jacobian(xdot, x)])
+    return f, jac
+
+
+@dataclass(frozen=True)
+class RodasIntegrator:
+    """The compiled Rodas4 roll-out and the closed loop's outputs (for the last sample)."""
+
+    roll: Compiled
+    f: ca.Function
+
+    @property
+    def backend(self) -> str:
+        return self.roll.backend
+
+    @cached_property
+    def call(self):
+        return self.roll.native() or _numpy_call(self.roll.function)
+
+
+@lru_cache(maxsize=32)
+def rodas_integrator(n: int, kind: str, *, backend: str = "c") -> RodasIntegrator:
+    """Rodas4 attempts for ``n`` machines and a compiled kind, rolled out RODAS_ROLL at a time."""
+    from . import rosenbrock
+    f, jac = _rodas_rhs(n, kind)
+    att = rosenbrock.rodas4_attempt(f, jac, lu="sx" if n <= SX_MAX_N else "qr")
+    roll = rosenbrock.roll(att, RODAS_ROLL)
+    if backend == "vm":
+        return RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0), f)
+    return RodasIntegrator(compile_function(roll), f)
+
+
 @dataclass
 class Trajectory:
     """A simulated run; arrays over time (rows) and machines (columns)."""
@@ -419,6 +489,7 @@ class Trajectory:
     v0: np.ndarray
     angle_ref: float
     events: tuple[float, ...] = field(default_factory=tuple)
+    method: str = "rk4"
 
     def summary(self, case: Case) -> dict:
         """The JSON summary of ``symdfl simulate --json``."""
@@ -435,7 +506,7 @@ class Trajectory:
                                    for i, m in enumerate(self.machines)},
                "Ef_at_limit_s": {m: float((dt * at_lim[:, i]).sum()) for i, m in enumerate(self.machines)},
                "guard_events": self.guard_events, "wall_time_s": self.wall_time_s,
-               "backend": self.backend}
+               "backend": self.backend, "integrator": self.method, "steps": int(self.t.size - 1)}
         return out
 
 
@@ -463,12 +534,19 @@ def controller_gains(case: Case, controller: str, K: np.ndarray | None = None) -
                             f"[paper_gains] table in the case")
         return np.array(case.paper_gains, dtype=float)
     if controller == "robust":
-        from .robust import design_case
-        return design_case(case, search=False).K
+        return _robust_gains(case).copy()
     if controller == "lqr":
         from .baselines import lqr_gains
         return lqr_gains(case)
     return np.zeros((case.n, 3))
+
+
+@lru_cache(maxsize=16)
+def _robust_gains(case: Case) -> np.ndarray:
+    """The robust design's K for a case (cached: a CCT bisection or a compare table simulates
+    the same case dozens of times, and the design costs ~25 ms on the 39-bus case)."""
+    from .robust import design_case
+    return design_case(case, search=False).K
 
 
 def step_bound(case: Case, K: np.ndarray, mach_law: np.ndarray) -> float:
@@ -503,7 +581,8 @@ def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
 def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None = None,
              t_end: float | None = None, h_max: float = H_MAX, backend: str = "c",
              prepared: PreparedScenario | None = None,
-             Td0_scale: np.ndarray | float = 1.0, saturation: bool = True) -> Trajectory:
+             Td0_scale: np.ndarray | float = 1.0, saturation: bool = True,
+             method: str = "auto") -> Trajectory:
     """Simulate one scenario with one controller.
 
     Parameters
@@ -513,15 +592,21 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
         Gains that replace the controller's own (the DFL law is kept).
     t_end : float, optional
         End time (s); default the scenario's.
+    h_max : float
+        RK4's step bound (s); Rodas4 chooses its own steps.
     backend : {"c", "vm"}
         Generated C (default) or CasADi's virtual machine.
     Td0_scale, saturation
         Plant perturbations (the law keeps the nominal T'd0 and ignores saturation).
+    method : one of :data:`METHODS`
+        The integrator (module docstring).
     """
     from .errors import DataError
     if controller not in CONTROLLERS:
         raise DataError(f"controller: unknown controller {controller!r} "
                         f"(choose from {', '.join(CONTROLLERS)})")
+    if method not in METHODS:
+        raise DataError(f"integrator: unknown integrator {method!r} (choose from {', '.join(METHODS)})")
     prep = prepared or prepare(case, scenario)
     sc, op, stages = prep.scenario, prep.op, prep.stages
     t_end = sc.t_end if t_end is None else float(t_end)
@@ -529,27 +614,53 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
         raise DataError(f"t_end: must be > 0, got {t_end}")
     n = case.n
     kind = _KIND[controller]
-    integ = integrator(n, kind, backend=backend)
-    calls = integ.calls
     lay = Layout(n)
     Kc, common, x0, v0 = closed_loop_parameters(case, op, stages[0], controller, K=K,
                                                 saturation=saturation, Td0_scale=Td0_scale)
+    h_stab = math.inf
     if kind == "dfl":
-        h_max = min(h_max, step_bound(case, Kc, common["mach_law"]))
+        h_stab = step_bound(case, Kc, common["mach_law"])
     elif kind != "const":
-        if kind in ("avr", "pss"):
-            h_max = min(h_max, H_MAX_EXC)
-        h_max = min(h_max, _linear_step_bound(case, controller, tuple(map(tuple, Kc))))
-    t0 = time.perf_counter()
+        h_stab = _linear_step_bound(case, controller, tuple(map(tuple, Kc)))
+    if method == "auto":
+        method = "rodas4" if (h_stab < STIFF_H and n <= SX_MAX_N) else "rk4"
+    if kind in ("avr", "pss"):
+        h_max = min(h_max, H_MAX_EXC)
+    h_max = min(h_max, h_stab)
+    e_inf = infinite_bus_phasor(case)
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
+    packed = [lay.pack(G=st.G, B=st.B, v0=v0, **common) for st in stages[:len(bounds) - 1]]
+    integ = (rodas_integrator(n, kind, backend=backend) if method == "rodas4"
+             else integrator(n, kind, backend=backend))       # compiled (or loaded) untimed
+    t0 = time.perf_counter()
+    if method == "rodas4":
+        run = _run_rodas4(integ, x0, bounds, packed, n, e_inf)
+    else:
+        run = _run_rk4(integ, x0, bounds, packed, n, e_inf, h_max)
+    ts, xs, ys, stable, reason, guard = run
+    wall = time.perf_counter() - t0
+    t = np.concatenate(ts)
+    X = np.hstack(xs).T
+    Y = np.hstack(ys).T
+    if not stable:        # cut at the first sample past the threshold
+        k = _first_lost_index(X, n, e_inf)
+        t, X, Y = t[:k + 1], X[:k + 1], Y[:k + 1]
+    return Trajectory(case.name, sc.name, controller, t, X[:, :n], X[:, n:2 * n], X[:, 2 * n:],
+                      Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:3 * n], case.machine_names, stable,
+                      reason, guard, float(t[-1]), wall, integ.backend, v0,
+                      case.infinite_bus.angle, tuple(bounds[1:-1]), method)
+
+
+def _run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float):
+    """Fixed-step RK4 over the stages: (t, x, y chunks, stable, reason, guard events)."""
+    calls = integ.calls
     ts, xs, ys = [], [], []
     x = x0.copy()
     stable, reason, guard = True, "stable to t_end", 0
-    for k, st in enumerate(stages[:len(bounds) - 1]):
+    for k, p in enumerate(packed):
         ta, tb = bounds[k], bounds[k + 1]
         N = max(1, math.ceil((tb - ta) / h_max - 1e-9))
         h = (tb - ta) / N
-        p = lay.pack(G=st.G, B=st.B, v0=v0, **common)
         done = 0
         while done < N:
             size = CHUNKS[0] if N - done >= CHUNKS[0] else CHUNKS[-1]
@@ -564,29 +675,56 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
             guard += int(Y[-1].sum())
             x = X[:, -1]
             done += m
-            bad = _lost(xs[-1], n, infinite_bus_phasor(case))
+            bad = _lost(xs[-1], n, e_inf)
             if bad:
                 stable, reason = False, bad
                 break
         if not stable:
             break
     # the last state reached (t_end, or where the run stopped)
-    t_last = ta + h * done
-    y_end = integ.step_call(x, 0.0, p)[1].ravel()
-    ts.append(np.array([t_last]))
+    ts.append(np.array([ta + h * done]))
     xs.append(x[:, None])
-    ys.append(y_end[:, None])
-    wall = time.perf_counter() - t0
-    t = np.concatenate(ts)
-    X = np.hstack(xs).T
-    Y = np.hstack(ys).T
-    if not stable:        # cut at the first sample past the threshold
-        k = _first_lost_index(X, n, infinite_bus_phasor(case))
-        t, X, Y = t[:k + 1], X[:k + 1], Y[:k + 1]
-    return Trajectory(case.name, sc.name, controller, t, X[:, :n], X[:, n:2 * n], X[:, 2 * n:],
-                      Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:3 * n], case.machine_names, stable,
-                      reason, guard, float(t[-1]), wall, integ.backend, v0,
-                      case.infinite_bus.angle, tuple(bounds[1:-1]))
+    ys.append(integ.step_call(x, 0.0, p)[1].ravel()[:, None])
+    return ts, xs, ys, stable, reason, guard
+
+
+def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf):
+    """Adaptive Rodas4 over the stages: (t, x, y chunks, stable, reason, guard events).
+
+    Raises SolverError if the step size collapses (below RODAS_H_MIN)."""
+    from .errors import SolverError
+    from .rosenbrock import accepted_rows
+    nx = x0.size
+    ts, xs, ys = [], [], []
+    x, h = x0.copy(), RODAS_H0
+    stable, reason, guard = True, "stable to t_end", 0
+    for k, p in enumerate(packed):
+        ta, tb = bounds[k], bounds[k + 1]
+        s = np.r_[x, ta, min(h, RODAS_H0)]
+        c = np.array([tb, RODAS_TOL, RODAS_TOL, RODAS_H_MAX])
+        while s[nx] < tb:
+            S, Y = integ.call(s, p, c)
+            t_acc, x_acc, y_acc = accepted_rows(S, Y, s, nx)
+            ts.append(t_acc)
+            xs.append(x_acc)
+            ys.append(y_acc)
+            guard += int(y_acc[-1].sum())
+            s = S[:, -1]
+            bad = _lost(np.column_stack([x_acc, s[:nx]]), n, e_inf)
+            if bad:
+                stable, reason = False, bad
+                break
+            if not s[nx + 1] >= RODAS_H_MIN:
+                raise SolverError(f"Rodas4: step size {s[nx + 1]:.3g} s below {RODAS_H_MIN:g} s at "
+                                  f"t = {s[nx]:.6f} s (stage {k + 1} of {len(packed)}): the error "
+                                  f"test keeps failing there")
+        x, h = s[:nx], s[nx + 1]
+        if not stable:
+            break
+    ts.append(np.array([s[nx]]))
+    xs.append(x[:, None])
+    ys.append(np.asarray(integ.f(x, p)[1]).ravel()[:, None])
+    return ts, xs, ys, stable, reason, guard
 
 
 @lru_cache(maxsize=64)

@@ -1,0 +1,180 @@
+"""A compiled stiff integrator: Rodas4 with step-size control, generated to C.
+
+The robust design's decentralized loops are fast (on the 39-bus case the fastest closed-loop
+mode is about -5000 1/s), which limits the explicit RK4 of ``symdfl.simulate`` to steps of
+tens of microseconds.  Rodas4 (Hairer & Wanner, *Solving ODEs II*, 2nd ed., 1996, sec. IV.7;
+coefficients as printed in KPP's Rosenbrock integrator, Sandu et al. 1997) is a linearly
+implicit, L-stable, stiffly accurate Rosenbrock method of order 4 with an embedded order-3
+solution: its step is set by the accuracy asked for, not by the fast mode.
+
+One *attempt* is one CasADi Function, generated to C: the Jacobian of the closed loop
+(CasADi's, exact, with the limiter clipped at x), W = I/(h gamma) - J factorized once, six
+stages, the error estimate and the step-size update.  The state carried from attempt to
+attempt is [x; t; h], so a roll-out of attempts is a ``mapaccum`` like the RK4 one; an attempt
+at the end of the stage (t = t_b) does nothing.
+
+Factorization: for small systems (``lu="sx"``) an LU without pivoting written out in SX on
+the sparsity of W (a dense 27 x 27 one is about 4 us); it is checked by the residual of the
+first stage's solve, and a step whose residual exceeds ``LU_RESIDUAL`` is rejected and
+shortened (as h -> 0, W -> I/(h gamma), for which no pivoting is needed).  For large systems
+(``lu="qr"``) CasADi's sparse QR (generates code; slower, no pivoting issue).
+
+Step control (as in KPP / Hairer's RODAS): h_new = h min(FAC_MAX, max(FAC_MIN,
+SAFETY err^(-1/4))), h_new <= h after a rejection, h <= h_max, and the last step of a stage
+shortened to land on t_b.  Kinks: the right-hand side is non-smooth where a switching
+function (the excitation limiter's) changes sign, and a step across a kink loses the method's
+order without the error estimate noticing.  A step in which a switching function changes
+sign is therefore rejected unless it is at most ``H_KINK`` long, and retried up to the
+crossing estimated by linear interpolation: a step reaches at most ``H_KINK`` past a kink
+(the sign is tested at the last stage's point, which is accurate to the tolerance).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+#: Rodas4: stage weights A (row-wise strictly lower), C, solution M, error E, gamma.
+GAMMA = 0.25
+_A = (1.544, 0.9466785280815826, 0.2557011698983284, 3.314825187068521, 2.896124015972201,
+      0.9986419139977817, 1.221224509226641, 6.019134481288629, 12.53708332932087,
+      -0.6878860361058950, 1.221224509226641, 6.019134481288629, 12.53708332932087,
+      -0.6878860361058950, 1.0)
+_C = (-5.6688, -2.430093356833875, -0.2063599157091915, -0.1073529058151375, -9.594562251023355,
+      -20.47028614809616, 7.496443313967647, -10.24680431464352, -33.99990352819905,
+      11.70890893206160, 8.083246795921522, -7.981132988064893, -31.52159432874371,
+      16.31930543123136, -6.058818238834054)
+_M = (1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 1.0)
+_E = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+STAGES = 6
+ORDER_EST = 4.0          # local order of the error estimate (min of the two orders + 1)
+SAFETY, FAC_MIN, FAC_MAX = 0.9, 0.2, 6.0
+#: Longest step allowed to straddle a kink (s).
+H_KINK = 1e-5
+#: Largest relative residual |W k1 - f0|_inf / |f0|_inf of the unpivoted LU.
+LU_RESIDUAL = 1e-8
+
+
+def _lower(vals, i, j):
+    """Entry (i, j), i > j >= 0, of a strictly lower-triangular table stored row-wise."""
+    return vals[i * (i - 1) // 2 + j]
+
+
+def lu_functions(sp: ca.Sparsity, name: str) -> tuple[ca.Function, ca.Function]:
+    """(factor, solve) for matrices of sparsity ``sp``: LU without pivoting written out in SX
+    (structural zeros stay zero, so fill is only where elimination creates it).
+    ``factor(W) -> F`` packs L (unit, below the diagonal) and U; ``solve(F, b) -> W^-1 b``."""
+    nx = sp.size1()
+    Wsym = ca.SX.sym("W", sp)
+    A = [[Wsym[i, j] for j in range(nx)] for i in range(nx)]
+    for k in range(nx):
+        for i in range(k + 1, nx):
+            if A[i][k].is_zero():
+                continue
+            A[i][k] = A[i][k] / A[k][k]
+            for j in range(k + 1, nx):
+                if not A[k][j].is_zero():
+                    A[i][j] = A[i][j] - A[i][k] * A[k][j]
+    F = ca.vertcat(*[ca.horzcat(*row) for row in A])
+    factor = ca.Function(f"{name}_lu", [Wsym], [ca.densify(F)])
+    Fs, b = ca.SX.sym("F", nx, nx), ca.SX.sym("b", nx)
+    y = []
+    for i in range(nx):       # forward: L y = b
+        acc = b[i]
+        for j in range(i):
+            if not A[i][j].is_zero():
+                acc = acc - Fs[i, j] * y[j]
+        y.append(acc)
+    z = [None] * nx
+    for i in reversed(range(nx)):   # backward: U z = y
+        acc = y[i]
+        for j in range(i + 1, nx):
+            if not A[i][j].is_zero():
+                acc = acc - Fs[i, j] * z[j]
+        z[i] = acc / Fs[i, i]
+    solve = ca.Function(f"{name}_lusolve", [Fs, b], [ca.vertcat(*z)])
+    return factor, solve
+
+
+def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Function:
+    """(s, p, c) -> (s_next, y): one step attempt.
+
+    ``f(x, p) -> (xdot, y_x, sw)``: the closed loop, its outputs at x and its switching
+    functions; ``jac(x, p)``: the Jacobian of xdot in x.  ``s = [x; t; h]``;
+    ``c = [t_b, rtol, atol, h_max]``.  ``y = [y_x; accepted; t; h_used]`` at the attempt's
+    start (accepted = 1 if the step was taken, 0 if it was rejected; all zero once the stage
+    is done, t = t_b)."""
+    nx, n_p = f.size1_in(0), f.size1_in(1)
+    ny, nsw = f.size1_out(1), f.size1_out(2)
+    x, p, h = ca.MX.sym("x", nx), ca.MX.sym("p", n_p), ca.MX.sym("h")
+    f0, y_x, sw0 = f(x, p)
+    J = jac(x, p)
+    sp = J.sparsity() + ca.Sparsity.diag(nx)
+    W = ca.MX.eye(nx) / (h * GAMMA) - J
+    if lu == "sx":
+        factor, lsolve = lu_functions(sp, f"{f.name()}_w")
+        F = factor(ca.project(W, sp))
+        solve = lambda b: lsolve(F, b)          # noqa: E731
+    elif lu == "qr":
+        solve = lambda b: ca.solve(W, b, "qr")  # noqa: E731
+    else:
+        raise ValueError(f"lu: 'sx' or 'qr', got {lu!r}")
+    K = []
+    for i in range(STAGES):
+        if i == 0:
+            rhs = f0
+        else:
+            xi = x + sum(_lower(_A, i, j) * K[j] for j in range(i))
+            fi, _, sw1 = f(xi, p)                # the last stage's sw1: near x_new
+            rhs = fi + sum(_lower(_C, i, j) / h * K[j] for j in range(i))
+        K.append(solve(rhs))
+    res = ca.norm_inf(ca.mtimes(W, K[0]) - f0) / (ca.norm_inf(f0) + 1e-300)
+    x_new = x + sum(m * k for m, k in zip(_M, K, strict=True) if m != 0.0)
+    err_v = sum(e * k for e, k in zip(_E, K, strict=True) if e != 0.0)
+    core = ca.Function(f"{f.name()}_rodas4_core", [x, p, h],
+                       [ca.vertcat(x_new, err_v, sw0, sw1, res, y_x)])
+
+    s, c = ca.MX.sym("s", nx + 2), ca.MX.sym("c", 4)
+    x, t, h = s[:nx], s[nx], s[nx + 1]
+    t_b, rtol, atol, h_max = c[0], c[1], c[2], c[3]
+    h_use = ca.fmin(h, t_b - t)
+    live = h_use > 1e-13
+    # nothing is evaluated once the stage is done (short-circuited)
+    out = ca.if_else(live, core(x, p, h_use), ca.MX.zeros(core.size1_out(0)), True)
+    k = np.cumsum([0, nx, nx, nsw, nsw, 1, ny])
+    x_new, err_v, sw0, sw1, res, y_x = (out[k[i]:k[i + 1]] for i in range(6))
+    scale = atol + rtol * ca.fmax(ca.fabs(x), ca.fabs(x_new))
+    err = ca.sqrt(ca.sumsqr(err_v / scale) / nx)
+    # kinks: a switching function changing sign within a step longer than H_KINK
+    crossed = (sw0 * sw1) < 0
+    tau = ca.if_else(crossed, h_use * sw0 / (sw0 - sw1 + 1e-300), h_use)
+    kink = ca.mmax(crossed) * (h_use > H_KINK)
+    bad_lu = 1 - (res <= LU_RESIDUAL)          # NaN (a zero pivot) counts as bad
+    ok = live * (err <= 1) * (1 - kink) * (1 - bad_lu)
+    fac = ca.fmin(FAC_MAX, ca.fmax(FAC_MIN, SAFETY * err ** (-1 / ORDER_EST)))
+    h_next = ca.if_else(ok, h_use * fac, h_use * ca.fmin(fac, 1.0))
+    h_next = ca.if_else(kink, ca.fmax(H_KINK, ca.fmin(h_next, ca.mmin(tau))), h_next)
+    h_next = ca.if_else(bad_lu, h_use * FAC_MIN, h_next)
+    h_next = ca.if_else(live, ca.fmin(h_next, h_max), h)
+    t_next = ca.if_else(ok, ca.if_else(h_use >= t_b - t, t_b, t + h_use), t)
+    s_next = ca.vertcat(ca.if_else(ok, x_new, x), t_next, h_next)
+    return ca.Function(f"{f.name()}_rodas4", [s, p, c],
+                       [s_next, ca.vertcat(y_x, ok, t, h_use * live)], ["s", "p", "c"],
+                       ["s_next", "y"])
+
+
+def roll(attempt: ca.Function, count: int) -> ca.Function:
+    """``count`` attempts (mapaccum), p and c shared: (s0, p, c) -> (S, Y)."""
+    acc = attempt.mapaccum(f"{attempt.name()}_acc{count}", count)
+    s0 = ca.MX.sym("s0", attempt.size1_in(0))
+    p, c = ca.MX.sym("p", attempt.size1_in(1)), ca.MX.sym("c", 4)
+    S, Y = acc(s0, ca.repmat(p, 1, count), ca.repmat(c, 1, count))
+    return ca.Function(f"{attempt.name()}_roll{count}", [s0, p, c], [S, Y],
+                       ["s0", "p", "c"], ["s", "y"])
+
+
+def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int):
+    """Of a roll-out's columns, the accepted attempts: (t, x, y_x) at each one's start."""
+    ok = Y[-3] > 0.5
+    starts = np.column_stack([s_start, S[:, :-1]])[:, ok]
+    return Y[-2, ok], starts[:nx], Y[:-3, ok]

@@ -1,0 +1,155 @@
+"""The compiled Rodas4 integrator (symdfl.rosenbrock): its order, its unpivoted LU and the
+guard on it, its kink rule, its failure report, and the closed-loop runs against the
+independent numpy + Radau reference."""
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from symdfl import rosenbrock as R
+from symdfl.errors import SolverError
+from symdfl.reference import reference_run
+from symdfl.simulate import RODAS_TOL, controller_gains, simulate
+from symdfl.stages import prepare
+
+
+def _linear_attempt(A: np.ndarray, sw_row=None):
+    """An attempt for x' = A x (outputs: x[0]; switching function: sw_row . x, or none)."""
+    nx = A.shape[0]
+    x, p = ca.SX.sym("x", nx), ca.SX.sym("p", 1)
+    xdot = ca.mtimes(ca.DM(A), x)
+    sw = ca.dot(ca.DM(sw_row), x) if sw_row is not None else ca.SX(1)
+    f = ca.Function("lin", [x, p], [xdot, x[0], sw])
+    jac = ca.Function("lin_jac", [x, p], [ca.jacobian(xdot, x)])
+    return R.rodas4_attempt(f, jac)
+
+
+def _one_step(att, x0, h):
+    s = np.r_[x0, 0.0, h]
+    S, Y = att(s, 0.0, [h, 1e3, 1e3, 1.0])        # loose tolerance: always accepted
+    assert float(Y[-3]) == 1.0
+    return np.asarray(S).ravel()[:x0.size]
+
+
+def test_local_error_is_fifth_order():
+    """Order 4: the one-step error against expm on a damped oscillator falls like h^5
+    (log2 ratio 5 per halving)."""
+    A = np.array([[-0.5, 3.0], [-3.0, -0.5]])
+    att = _linear_attempt(A)
+    x0 = np.array([1.0, 0.5])
+    errs = [np.abs(_one_step(att, x0, h) - expm(A * h) @ x0).max() for h in (0.2, 0.1, 0.05)]
+    slopes = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((slopes > 4.6) & (slopes < 5.4)), (errs, slopes)
+
+
+def test_stability_function_is_l_stable():
+    """R(z) = one step on x' = lambda x from 1 with z = h lambda: |R| <= 1 on the imaginary
+    axis and the negative real axis (A-stability samples), and R(z) -> 0 as z -> -inf."""
+    def R_of(lam, h=1.0):
+        att = _linear_attempt(np.array([[lam]]))
+        return _one_step(att, np.array([1.0]), h)[0]
+    for z in (-0.5, -5.0, -50.0, -500.0):
+        assert abs(R_of(z)) <= 1.0
+    assert abs(R_of(-1e9)) < 1e-6
+    # the imaginary axis: a harmonic oscillator's one-step amplification
+    for y in (0.5, 2.0, 10.0, 100.0):
+        att = _linear_attempt(np.array([[0.0, y], [-y, 0.0]]))
+        assert np.linalg.norm(_one_step(att, np.array([1.0, 0.0]), 1.0)) <= 1.0 + 1e-12
+
+
+def test_lu_matches_numpy_solve(rng):
+    nx = 12
+    sp = ca.Sparsity.diag(nx) + ca.DM(rng.random((nx, nx)) < 0.3).sparsity()
+    factor, solve = R.lu_functions(sp, "t")
+    W = ca.DM(sp, 1.0)
+    Wn = np.array(ca.densify(W))
+    Wn[Wn != 0] = rng.normal(0, 1, int((Wn != 0).sum()))
+    Wn += np.diag(np.full(nx, 8.0))
+    b = rng.normal(0, 1, nx)
+    x = np.asarray(solve(factor(ca.sparsify(ca.DM(Wn) * ca.DM(sp, 1.0))), b)).ravel()
+    np.testing.assert_allclose(Wn @ x, b, atol=1e-12)
+
+
+def test_zero_pivot_is_rejected_and_recovered():
+    """W = I/(h gamma) - J with a zero leading pivot at the first step (h = 1 s): the step is
+    rejected (the unpivoted LU divides by zero), shortened, and the run still matches expm."""
+    J = np.array([[1.0 / R.GAMMA, 1.0], [1.0, -3.0]])
+    att = _linear_attempt(J)
+    x0 = np.array([1.0, -1.0])
+    s, c = np.r_[x0, 0.0, 1.0], [1.5, 1e-8, 1e-8, 1.0]
+    S, Y = att(s, 0.0, c)
+    assert float(Y[-3]) == 0.0                       # the first attempt is rejected
+    S, Y = R.roll(att, 1000)(s, 0.0, c)
+    S = np.asarray(S)
+    assert S[2, -1] == 1.5
+    np.testing.assert_allclose(S[:2, -1], expm(J * 1.5) @ x0, rtol=1e-6)
+
+
+def test_kink_is_straddled_by_at_most_h_kink():
+    """A step in which the switching function changes sign is retried up to the crossing: the
+    accepted step over the crossing of x1 = 0 (x1 = cos t) reaches at most H_KINK past it (the
+    sign is tested at the last stage's point, accurate to the tolerance, so a step can end a
+    hair past the crossing undetected)."""
+    A = np.array([[0.0, 1.0], [-1.0, 0.0]])          # x = (cos t, -sin t)
+    att = _linear_attempt(A, sw_row=[1.0, 0.0])
+    S, Y = R.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1], 0.0, [3.0, 1e-6, 1e-6, 0.5])
+    S, Y = np.asarray(S), np.asarray(Y)
+    ok = Y[-3] > 0.5
+    t0, h = Y[-2, ok], Y[-1, ok]
+    over = (t0 < np.pi / 2) & (t0 + h > np.pi / 2)
+    assert over.sum() == 1 and (t0 + h)[over][0] - np.pi / 2 <= R.H_KINK
+    assert (~ok & (Y[-1] > 0)).sum() >= 1               # at least one retry
+
+
+def test_collapsing_step_is_reported():
+    """A right-hand side that turns NaN (every later step fails) ends in a SolverError naming
+    the time, not in a silent stop or a NaN trajectory.  x2' = -1 + sqrt(x2 - 0.5) from
+    x2 = 1 reaches 0.5 at t = 2 (ln(1 / (1 - u)) - u), u = sqrt(0.5): 1.04168 s."""
+    from symdfl.simulate import RodasIntegrator, _run_rodas4
+    from symdfl.codegen import Compiled
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
+    xdot = ca.vertcat(0, 0, -1 + ca.sqrt(x[2] - 0.5))             # NaN once x2 < 0.5
+    f = ca.Function("nanf", [x, p], [xdot, x[0], ca.SX(1)])
+    jac = ca.Function("nanf_jac", [x, p], [ca.jacobian(xdot, x)])
+    roll = R.roll(R.rodas4_attempt(f, jac), 64)
+    integ = RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0), f)
+    with pytest.raises(SolverError, match=r"Rodas4: step size .* at t = 1\.04\d+ s \(stage 1 of 1\)"):
+        _run_rodas4(integ, np.array([0.0, 0.0, 1.0]), [0.0, 2.0], [np.zeros(1)], 1,
+                    np.array([1.0, 0.0]))
+    u = np.sqrt(0.5)
+    assert 2 * (np.log(1 / (1 - u)) - u) == pytest.approx(1.04168, abs=1e-5)
+
+
+@pytest.mark.parametrize("controller", ["robust", "none", "avr_pss"])
+@pytest.mark.parametrize("scenario", ["case1", "case3_l005", "case4"])
+def test_builtin_runs_match_reference(case, scenario, controller):
+    """Rodas4 (forced) on the paper's example against Radau rtol 1e-10: delta within 1e-6 rad,
+    the bound the RK4 runs meet (measured 2e-8 to 1.6e-7 at RODAS_TOL = 1e-7)."""
+    prep = prepare(case, scenario)
+    tr = simulate(case, scenario, controller, prepared=prep, method="rodas4")
+    assert tr.method == "rodas4"
+    X = reference_run(case, prep, controller, controller_gains(case, controller), tr.v0, tr.t)
+    assert np.abs(X[:, :case.n] - tr.delta).max() < 1e-6
+
+
+def test_auto_picks_rodas4_only_where_rk4_is_stiff(case):
+    from symdfl.case import load_case
+    assert simulate(case, "case1", "robust", t_end=0.3).method == "rk4"     # RK4 step 0.29 ms
+    c39 = load_case("ieee39")
+    assert simulate(c39, "L16-17@16", "robust", t_end=0.3).method == "rodas4"  # 79 us
+    assert simulate(c39, "L16-17@16", "avr_pss", t_end=0.3).method == "rk4"
+
+
+def test_rodas4_and_rk4_agree_on_the_39_bus_run():
+    """The two compiled integrators on the 39-bus robust run (2 s): RK4 at 79 us steps
+    (error 2e-8 against Radau), linearly interpolated (error < 1e-7 at that spacing), and
+    Rodas4 agree within 10 x RODAS_TOL rad at Rodas4's samples."""
+    from symdfl.case import load_case
+    c = load_case("ieee39")
+    prep = prepare(c, "L16-17@16")
+    a = simulate(c, "L16-17@16", "robust", prepared=prep, method="rodas4", t_end=2.0)
+    b = simulate(c, "L16-17@16", "robust", prepared=prep, method="rk4", t_end=2.0)
+    assert a.t.size < b.t.size / 50
+    err = max(np.abs(np.interp(a.t, b.t, b.delta[:, i]) - a.delta[:, i]).max() for i in range(c.n))
+    assert err < 10 * RODAS_TOL, err
