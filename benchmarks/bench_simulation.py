@@ -5,14 +5,19 @@ Run: python benchmarks/bench_simulation.py              (built-in case 1, 5 s, p
      (add --integrator rk4 or rodas4 to force one; the default is simulate()'s auto choice)
 All three integrate the same closed loop (plant with saturation, DFL law, printed gains,
 limits).  Accuracy is measured against scipy Radau at rtol = atol = 1e-12 (the reference);
-solve_ivp is timed at the loosest rtol (Radau and RK45 tried) whose delta error is no larger
-than the compiled run's, i.e. at equal or better accuracy.  Ratios are against the compiled
+solve_ivp is timed at the loosest rtol (Radau and RK45 tried; 1e-6 down to 1e-12, three per
+decade) whose delta error is no larger than the compiled run's, i.e. at equal or better
+accuracy.  Ratios are against the compiled
 run, measured in the same process.  Best of 5 repetitions for the compiled runs, of up to 3 for solve_ivp (one if over 1 s).
 """
 
 import time
 
 import numpy as np
+
+#: solve_ivp's tolerances, loosest first, three per decade: the first whose error is no larger
+#: than the compiled run's is the "equal accuracy" one (a finer ladder is fairer to solve_ivp).
+RTOLS = tuple(m * 10.0 ** -e for e in range(6, 13) for m in (1.0, 0.5, 0.2))[:-2]
 
 
 def main():
@@ -59,7 +64,7 @@ def main():
 
     rows = []
     for method in ("Radau", "RK45"):
-        for rtol in (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
+        for rtol in RTOLS:
             dt = float("inf")
             for _ in range(3):            # best of up to 3 (solve_ivp's timing is noisy)
                 t0 = time.perf_counter()

@@ -441,7 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print the summary as JSON")
     s.add_argument("--integrator", choices=METHODS, default="auto",
                    help="rk4: fixed-step RK4, limiter switches located; rodas4: stiff, adaptive "
-                        "Rodas4; auto (default): rodas4 where RK4's step would be below 0.1 ms")
+                        "Rodas4; auto (default): rodas4 where RK4's step would be below 1 ms")
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("run", help="the main job: the whole pipeline and a report")

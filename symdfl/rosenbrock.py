@@ -51,6 +51,9 @@ ORDER_EST = 4.0          # local order of the error estimate (min of the two ord
 SAFETY, FAC_MIN, FAC_MAX = 0.9, 0.2, 6.0
 #: Longest step allowed to straddle a kink (s).
 H_KINK = 1e-5
+#: A retry after a kink ends this fraction of the way to the interpolated crossing (a retry
+#: of the same length would be rejected again, forever: seen on the 39-bus case).
+KINK_SHORT = 0.99
 #: Largest relative residual |W k1 - f0|_inf / |f0|_inf of the unpivoted LU.
 LU_RESIDUAL = 1e-8
 
@@ -101,9 +104,9 @@ def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Fu
 
     ``f(x, p) -> (xdot, y_x, sw)``: the closed loop, its outputs at x and its switching
     functions; ``jac(x, p)``: the Jacobian of xdot in x.  ``s = [x; t; h]``;
-    ``c = [t_b, rtol, atol, h_max]``.  ``y = [y_x; accepted; t; h_used]`` at the attempt's
-    start (accepted = 1 if the step was taken, 0 if it was rejected; all zero once the stage
-    is done, t = t_b)."""
+    ``c = [t_b, rtol, atol, h_max]``.  ``y = [y_x; xdot; accepted; t; h_used]`` at the
+    attempt's start (accepted = 1 if the step was taken, 0 if it was rejected; all zero once
+    the stage is done, t = t_b)."""
     nx, n_p = f.size1_in(0), f.size1_in(1)
     ny, nsw = f.size1_out(1), f.size1_out(2)
     x, p, h = ca.MX.sym("x", nx), ca.MX.sym("p", n_p), ca.MX.sym("h")
@@ -132,7 +135,7 @@ def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Fu
     x_new = x + sum(m * k for m, k in zip(_M, K, strict=True) if m != 0.0)
     err_v = sum(e * k for e, k in zip(_E, K, strict=True) if e != 0.0)
     core = ca.Function(f"{f.name()}_rodas4_core", [x, p, h],
-                       [ca.vertcat(x_new, err_v, sw0, sw1, res, y_x)])
+                       [ca.vertcat(x_new, err_v, sw0, sw1, res, y_x, f0)])
 
     s, c = ca.MX.sym("s", nx + 2), ca.MX.sym("c", 4)
     x, t, h = s[:nx], s[nx], s[nx + 1]
@@ -141,8 +144,8 @@ def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Fu
     live = h_use > 1e-13
     # nothing is evaluated once the stage is done (short-circuited)
     out = ca.if_else(live, core(x, p, h_use), ca.MX.zeros(core.size1_out(0)), True)
-    k = np.cumsum([0, nx, nx, nsw, nsw, 1, ny])
-    x_new, err_v, sw0, sw1, res, y_x = (out[k[i]:k[i + 1]] for i in range(6))
+    k = np.cumsum([0, nx, nx, nsw, nsw, 1, ny, nx])
+    x_new, err_v, sw0, sw1, res, y_x, f0 = (out[k[i]:k[i + 1]] for i in range(7))
     scale = atol + rtol * ca.fmax(ca.fabs(x), ca.fabs(x_new))
     err = ca.sqrt(ca.sumsqr(err_v / scale) / nx)
     # kinks: a switching function changing sign within a step longer than H_KINK
@@ -153,13 +156,14 @@ def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Fu
     ok = live * (err <= 1) * (1 - kink) * (1 - bad_lu)
     fac = ca.fmin(FAC_MAX, ca.fmax(FAC_MIN, SAFETY * err ** (-1 / ORDER_EST)))
     h_next = ca.if_else(ok, h_use * fac, h_use * ca.fmin(fac, 1.0))
-    h_next = ca.if_else(kink, ca.fmax(H_KINK, ca.fmin(h_next, ca.mmin(tau))), h_next)
+    # just short of the interpolated crossing: a retry must differ from the rejected step
+    h_next = ca.if_else(kink, ca.fmax(H_KINK, ca.fmin(h_next, KINK_SHORT * ca.mmin(tau))), h_next)
     h_next = ca.if_else(bad_lu, h_use * FAC_MIN, h_next)
     h_next = ca.if_else(live, ca.fmin(h_next, h_max), h)
     t_next = ca.if_else(ok, ca.if_else(h_use >= t_b - t, t_b, t + h_use), t)
     s_next = ca.vertcat(ca.if_else(ok, x_new, x), t_next, h_next)
     return ca.Function(f"{f.name()}_rodas4", [s, p, c],
-                       [s_next, ca.vertcat(y_x, ok, t, h_use * live)], ["s", "p", "c"],
+                       [s_next, ca.vertcat(y_x, f0, ok, t, h_use * live)], ["s", "p", "c"],
                        ["s_next", "y"])
 
 
@@ -174,7 +178,34 @@ def roll(attempt: ca.Function, count: int) -> ca.Function:
 
 
 def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int):
-    """Of a roll-out's columns, the accepted attempts: (t, x, y_x) at each one's start."""
+    """Of a roll-out's columns, the accepted attempts: (t, x, y_x, xdot) at each one's start."""
     ok = Y[-3] > 0.5
     starts = np.column_stack([s_start, S[:, :-1]])[:, ok]
-    return Y[-2, ok], starts[:nx], Y[:-3, ok]
+    return Y[-2, ok], starts[:nx], Y[:-3 - nx, ok], Y[-3 - nx:-3, ok]
+
+
+def hermite_fill(t, X, F, Yo, dt_out: float):
+    """Samples at most ``dt_out`` apart: between consecutive points (t, X, F = dX/dt, Yo)
+    (columns), the states by cubic Hermite interpolation, the outputs Yo linearly.
+    Returns (t, X, Yo, real) with ``real`` marking the original points."""
+    gaps = np.diff(t)
+    m = np.maximum(np.ceil(gaps / dt_out - 1e-9).astype(int) - 1, 0)
+    if not m.any():
+        return t, X, Yo, np.ones(t.size, bool)
+    i = np.repeat(np.arange(gaps.size), m)                 # interval of each added point
+    j = np.arange(i.size) - np.repeat(np.cumsum(m) - m, m)  # its index inside the interval
+    s = (j + 1) / (m[i] + 1)
+    h = gaps[i]
+    h00, h10 = 2 * s ** 3 - 3 * s ** 2 + 1, (s ** 3 - 2 * s ** 2 + s) * h
+    h01, h11 = -2 * s ** 3 + 3 * s ** 2, (s ** 3 - s ** 2) * h
+    Xa = X[:, i] * h00 + F[:, i] * h10 + X[:, i + 1] * h01 + F[:, i + 1] * h11
+    Ya = Yo[:, i] * (1 - s) + Yo[:, i + 1] * s
+    # original point k goes after the points added in the intervals before it
+    pos_orig = np.arange(t.size) + np.r_[0, np.cumsum(m)]
+    pos_add = np.setdiff1d(np.arange(t.size + i.size), pos_orig, assume_unique=True)
+    N = t.size + i.size
+    tt, real = np.empty(N), np.zeros(N, bool)
+    XX, YY = np.empty((X.shape[0], N)), np.empty((Yo.shape[0], N))
+    tt[pos_orig], XX[:, pos_orig], YY[:, pos_orig], real[pos_orig] = t, X, Yo, True
+    tt[pos_add], XX[:, pos_add], YY[:, pos_add] = t[i] + h * s, Xa, Ya
+    return tt, XX, YY, real

@@ -19,6 +19,9 @@ Integration, per stage (every event lands on a stage boundary), by one of:
 - ``auto`` (default): ``rodas4`` where the closed loop is stiff for RK4 (its fastest
   mode would hold RK4 below ``STIFF_H``) and n <= ``SX_MAX_N``, else ``rk4``.
 
+Rodas4's samples are its accepted steps, with cubic Hermite points (``RODAS_DT_OUT``)
+inside longer steps; RK4's are its steps.
+
 Loss of synchronism: the run stops when two internal nodes (machines or the
 infinite bus) are more than ``LOS_DEG`` apart.
 """
@@ -74,23 +77,27 @@ CONTROLLERS = ("robust", "paper", "none", "lqr", "avr", "avr_pss")
 RK4_STAB = 0.4
 
 
-#: ``auto`` integrates with Rodas4 when RK4's stability-limited step is below this (s).
-#: Measured (BENCHMARKS.md): on the 39-bus case with the robust design (RK4 step 79 us)
-#: Rodas4 is ~90x faster at equal accuracy; on the built-in case (RK4 step 0.29 ms) RK4 is
-#: kept, with which every result of the paper's example was produced.
-STIFF_H = 1.0e-4
+#: ``auto`` integrates with Rodas4 when RK4's stability-limited step is below this (s):
+#: the robust designs.  Measured (BENCHMARKS.md): built-in case 1 (RK4 step 0.29 ms, 17,405
+#: steps) 24-41 ms with RK4, 2.3-3.2 ms with Rodas4; 39-bus (79 us) 0.8 s against ~8 ms.
+STIFF_H = 1.0e-3
 #: Rodas4's tolerance (rtol = atol): delta error <= 1.1e-7 rad against Radau (rtol 1e-12)
 #: on the 39-bus robust runs and the built-in scenarios (tests/test_rosenbrock.py).
 RODAS_TOL = 1.0e-7
-#: Rodas4's largest step (s): bounds the spacing of the output samples (settling times are
-#: read from them) in the quiet tail of a run.
-RODAS_H_MAX = 0.05
+#: Rodas4's largest step (s).
+RODAS_H_MAX = 0.1
+#: Output spacing of Rodas4 runs (s): longer steps get cubic Hermite samples in between
+#: (settling times and V_t recovery are read from the samples).
+RODAS_DT_OUT = 0.02
 #: Rodas4's first step in each stage (s); the step control adapts it from there.
 RODAS_H0 = 1.0e-4
 #: Rodas4 gives up (SolverError) when its step falls below this (s).
 RODAS_H_MIN = 1.0e-10
 #: Attempts per compiled Rodas4 roll-out.
 RODAS_ROLL = 128
+#: Rodas4 gives up (SolverError) after this many attempts in one run (a run that needs
+#: them is not progressing: 10 s of the 39-bus case take about 700).
+RODAS_MAX_ATTEMPTS = 1_000_000
 #: The integrators ``simulate`` knows.
 METHODS = ("auto", "rk4", "rodas4")
 
@@ -442,7 +449,7 @@ class RodasIntegrator:
     """The compiled Rodas4 roll-out and the closed loop's outputs (for the last sample)."""
 
     roll: Compiled
-    f: ca.Function
+    f: Compiled
 
     @property
     def backend(self) -> str:
@@ -451,6 +458,11 @@ class RodasIntegrator:
     @cached_property
     def call(self):
         return self.roll.native() or _numpy_call(self.roll.function)
+
+    @cached_property
+    def f_call(self):
+        """(x, p) -> [xdot, y, sw] as numpy arrays."""
+        return self.f.native() or _numpy_call(self.f.function)
 
 
 @lru_cache(maxsize=32)
@@ -461,8 +473,9 @@ def rodas_integrator(n: int, kind: str, *, backend: str = "c") -> RodasIntegrato
     att = rosenbrock.rodas4_attempt(f, jac, lu="sx" if n <= SX_MAX_N else "qr")
     roll = rosenbrock.roll(att, RODAS_ROLL)
     if backend == "vm":
-        return RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0), f)
-    return RodasIntegrator(compile_function(roll), f)
+        return RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
+                               Compiled(f, "vm", None, False, 0.0, 0))
+    return RodasIntegrator(compile_function(roll), compile_function(f))
 
 
 @dataclass
@@ -691,26 +704,32 @@ def _run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float)
 def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf):
     """Adaptive Rodas4 over the stages: (t, x, y chunks, stable, reason, guard events).
 
-    Raises SolverError if the step size collapses (below RODAS_H_MIN)."""
+    The samples are the accepted steps' starts, with cubic Hermite points added where a step
+    is longer than RODAS_DT_OUT (the last sample of a stage closes its last step).
+    Raises SolverError if the step size collapses (below RODAS_H_MIN) or the run does not end."""
     from .errors import SolverError
-    from .rosenbrock import accepted_rows
+    from .rosenbrock import accepted_rows, hermite_fill
     nx = x0.size
     ts, xs, ys = [], [], []
     x, h = x0.copy(), RODAS_H0
-    stable, reason, guard = True, "stable to t_end", 0
+    stable, reason, guard, attempts = True, "stable to t_end", 0, 0
     for k, p in enumerate(packed):
         ta, tb = bounds[k], bounds[k + 1]
         s = np.r_[x, ta, min(h, RODAS_H0)]
         c = np.array([tb, RODAS_TOL, RODAS_TOL, RODAS_H_MAX])
+        T, X, Yo, F = [], [], [], []
         while s[nx] < tb:
+            attempts += RODAS_ROLL
+            if attempts > RODAS_MAX_ATTEMPTS:
+                raise SolverError(f"Rodas4: no end after {RODAS_MAX_ATTEMPTS:,} step attempts, at "
+                                  f"t = {s[nx]:.6f} s with h = {s[nx + 1]:.3g} s (stage {k + 1} of "
+                                  f"{len(packed)})")
             S, Y = integ.call(s, p, c)
-            t_acc, x_acc, y_acc = accepted_rows(S, Y, s, nx)
-            ts.append(t_acc)
-            xs.append(x_acc)
-            ys.append(y_acc)
-            guard += int(y_acc[-1].sum())
+            for lst, v in zip((T, X, Yo, F), accepted_rows(S, Y, s, nx), strict=True):
+                lst.append(v)
+            guard += int(Yo[-1][-1].sum())
             s = S[:, -1]
-            bad = _lost(np.column_stack([x_acc, s[:nx]]), n, e_inf)
+            bad = _lost(np.column_stack([X[-1], s[:nx]]), n, e_inf)
             if bad:
                 stable, reason = False, bad
                 break
@@ -719,11 +738,17 @@ def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf):
                                   f"t = {s[nx]:.6f} s (stage {k + 1} of {len(packed)}): the error "
                                   f"test keeps failing there")
         x, h = s[:nx], s[nx + 1]
+        f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p))
+        t, Xs, Ys, real = hermite_fill(np.r_[np.concatenate(T), s[nx]],
+                                       np.column_stack([*X, x]), np.column_stack([*F, f_end]),
+                                       np.column_stack([*Yo, y_end]), RODAS_DT_OUT)
+        Ys[-1][~real] = 0.0                         # the guard flag: only at real steps
+        last = not stable or k == len(packed) - 1   # a stage's end is the next one's start
+        ts.append(t if last else t[:-1])
+        xs.append(Xs if last else Xs[:, :-1])
+        ys.append(Ys if last else Ys[:, :-1])
         if not stable:
             break
-    ts.append(np.array([s[nx]]))
-    xs.append(x[:, None])
-    ys.append(np.asarray(integ.f(x, p)[1]).ravel()[:, None])
     return ts, xs, ys, stable, reason, guard
 
 
@@ -759,16 +784,18 @@ def _first_lost_index(X: np.ndarray, n: int, e_inf: np.ndarray) -> int:
 
 
 @lru_cache(maxsize=16)
-def _law_sx(n: int) -> ca.Function:
-    """The derived law expanded to SX: evaluated twice per run for v0, much faster than MX."""
-    return derive(n).law.expand() if n <= SX_MAX_N else derive(n).law
+def _law_call(n: int):
+    """The derived law, expanded to SX and compiled (a VM call through CasADi's DM types cost
+    about 0.35 ms; it is evaluated twice per run for v0)."""
+    law = derive(n).law.expand() if n <= SX_MAX_N else derive(n).law
+    return compile_function(law).native() or _numpy_call(law)
 
 
 def _bumpless_v0(case: Case, op, net, mach_law, x0) -> np.ndarray:
     """v such that the law gives E_f0 at the pre-fault state (the law is affine in v)."""
-    law = _law_sx(case.n)
+    law = _law_call(case.n)
     args = [x0, None, mach_law, np.asarray(net.G), np.asarray(net.B), infinite_bus_phasor(case)]
-    u_0 = np.asarray(law(args[0], np.zeros(case.n), *args[2:])).ravel()
-    u_1 = np.asarray(law(args[0], np.ones(case.n), *args[2:])).ravel()
+    u_0 = np.asarray(law(args[0], np.zeros(case.n), *args[2:])[0]).ravel()
+    u_1 = np.asarray(law(args[0], np.ones(case.n), *args[2:])[0]).ravel()
     kc = np.array([m.kc for m in case.machines])
     return (op.Ef0 / kc - u_0) / (u_1 - u_0)

@@ -113,7 +113,8 @@ def test_collapsing_step_is_reported():
     f = ca.Function("nanf", [x, p], [xdot, x[0], ca.SX(1)])
     jac = ca.Function("nanf_jac", [x, p], [ca.jacobian(xdot, x)])
     roll = R.roll(R.rodas4_attempt(f, jac), 64)
-    integ = RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0), f)
+    integ = RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
+                            Compiled(f, "vm", None, False, 0.0, 0))
     with pytest.raises(SolverError, match=r"Rodas4: step size .* at t = 1\.04\d+ s \(stage 1 of 1\)"):
         _run_rodas4(integ, np.array([0.0, 0.0, 1.0]), [0.0, 2.0], [np.zeros(1)], 1,
                     np.array([1.0, 0.0]))
@@ -134,8 +135,11 @@ def test_builtin_runs_match_reference(case, scenario, controller):
 
 
 def test_auto_picks_rodas4_only_where_rk4_is_stiff(case):
+    """auto: Rodas4 where the fast mode holds RK4 below STIFF_H (1 ms), else RK4."""
     from symdfl.case import load_case
-    assert simulate(case, "case1", "robust", t_end=0.3).method == "rk4"     # RK4 step 0.29 ms
+    assert simulate(case, "case1", "robust", t_end=0.3).method == "rodas4"   # RK4 step 0.29 ms
+    assert simulate(case, "case1", "paper", t_end=0.3).method == "rk4"       # 5 ms
+    assert simulate(case, "case1", "avr_pss", t_end=0.3).method == "rk4"
     c39 = load_case("ieee39")
     assert simulate(c39, "L16-17@16", "robust", t_end=0.3).method == "rodas4"  # 79 us
     assert simulate(c39, "L16-17@16", "avr_pss", t_end=0.3).method == "rk4"
@@ -153,3 +157,37 @@ def test_rodas4_and_rk4_agree_on_the_39_bus_run():
     assert a.t.size < b.t.size / 50
     err = max(np.abs(np.interp(a.t, b.t, b.delta[:, i]) - a.delta[:, i]).max() for i in range(c.n))
     assert err < 10 * RODAS_TOL, err
+
+
+def test_kink_retry_makes_progress():
+    """Regression: in this CCT trial (39-bus, L4-5@5, fault 0.1561 s) a retry after a kink had
+    the same length as the rejected step and was rejected again, forever, at t = 0.8629 s.
+    Retries now end short of the crossing; the run ends (it loses synchronism) in about 500
+    attempts."""
+    from symdfl.case import load_case
+    from symdfl.cct import with_duration
+    c = load_case("ieee39")
+    sc = with_duration(c.scenario("L4-5@5"), 0.2561181640625 - 0.1)
+    assert sc.fault.t_open == 0.2561181640625
+    tr = simulate(c, sc.name, "robust", prepared=prepare(c, sc))    # raised SolverError before
+    assert tr.method == "rodas4" and not tr.stable
+
+
+def test_attempt_cap_is_reported(case, monkeypatch):
+    import symdfl.simulate as S
+    monkeypatch.setattr(S, "RODAS_MAX_ATTEMPTS", 2 * S.RODAS_ROLL)
+    with pytest.raises(SolverError, match=r"Rodas4: no end after 256 step attempts, at t = "):
+        simulate(case, "case1", "robust", method="rodas4")
+
+
+def test_hermite_fill_is_exact_for_cubics():
+    """The added samples lie on the cubic Hermite interpolant: exact for a cubic, times
+    ordered, spacing at most dt_out, the original points kept and marked."""
+    t = np.array([0.0, 0.01, 0.1, 0.13, 0.5])
+    x = lambda t: 1 + t - 2 * t ** 2 + 3 * t ** 3           # noqa: E731
+    dx = lambda t: 1 - 4 * t + 9 * t ** 2                    # noqa: E731
+    tt, X, Y, real = R.hermite_fill(t, x(t)[None], dx(t)[None], (2 * t)[None], 0.02)
+    assert np.all(np.diff(tt) > 0) and np.diff(tt).max() <= 0.02 + 1e-15
+    np.testing.assert_allclose(X[0], x(tt), atol=1e-14)
+    np.testing.assert_allclose(Y[0], 2 * tt, atol=1e-14)
+    np.testing.assert_array_equal(tt[real], t)

@@ -125,7 +125,7 @@ def test_robust_controller_uses_design_and_step_bound(case):
     from symdfl.robust import design_case
     from symdfl.simulate import RK4_STAB, step_bound
     K = design_case(case, search=False).K
-    tr = simulate(case, "case1", "robust")
+    tr = simulate(case, "case1", "robust", method="rk4")
     assert tr.stable
     h = np.diff(tr.t).max()
     hb = step_bound(case, K, machine_params(case, np.array([1.1, 1.0]), saturation=False))
