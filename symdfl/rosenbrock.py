@@ -24,9 +24,10 @@ SAFETY err^(-1/4))), h_new <= h after a rejection, h <= h_max, and the last step
 shortened to land on t_b.  Kinks: the right-hand side is non-smooth where a switching
 function (the excitation limiter's) changes sign, and a step across a kink loses the method's
 order without the error estimate noticing.  A step in which a switching function changes
-sign is therefore rejected unless it is at most ``H_KINK`` long, and retried up to the
-crossing estimated by linear interpolation: a step reaches at most ``H_KINK`` past a kink
-(the sign is tested at the last stage's point, which is accurate to the tolerance).
+sign more than ``H_KINK`` before the step's end (by linear interpolation) is therefore
+rejected and retried to just past the interpolated crossing; the step the error control
+wanted is remembered and restored after the kink (no regrowth from a tiny step).  The sign is
+tested at the last stage's point, which is accurate to the tolerance.
 """
 
 from __future__ import annotations
@@ -49,11 +50,14 @@ _E = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 STAGES = 6
 ORDER_EST = 4.0          # local order of the error estimate (min of the two orders + 1)
 SAFETY, FAC_MIN, FAC_MAX = 0.9, 0.2, 6.0
-#: Longest step allowed to straddle a kink (s).
-H_KINK = 1e-5
-#: A retry after a kink ends this fraction of the way to the interpolated crossing (a retry
-#: of the same length would be rejected again, forever: seen on the 39-bus case).
-KINK_SHORT = 0.99
+#: How far a step may reach past a kink (s).  A straddle of eps costs an error of about
+#: |d(Ef_raw)/dt| eps^2 / (2 T'd0) in E'_q: ~5e-9 at 1e-5 s for the 39-bus loops (~1000 p.u./s);
+#: measured on the 39-bus run (delta error, attempts): 1e-5 -> 1.7e-7, 451; 3e-6 -> 1.5e-7, 467.
+H_KINK = 3e-6
+#: A retry after a kink ends this many H_KINK past the interpolated crossing (always
+#: shorter than the rejected step: a retry of the same length was rejected again, forever,
+#: on the 39-bus case).
+KINK_PAST = 0.25
 #: Largest relative residual |W k1 - f0|_inf / |f0|_inf of the unpivoted LU.
 LU_RESIDUAL = 1e-8
 
@@ -103,7 +107,8 @@ def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Fu
     """(s, p, c) -> (s_next, y): one step attempt.
 
     ``f(x, p) -> (xdot, y_x, sw)``: the closed loop, its outputs at x and its switching
-    functions; ``jac(x, p)``: the Jacobian of xdot in x.  ``s = [x; t; h]``;
+    functions; ``jac(x, p)``: the Jacobian of xdot in x.  ``s = [x; t; h; h_mem]`` (h_mem:
+    the step the error control wanted before a kink shortened it, 0 if none);
     ``c = [t_b, rtol, atol, h_max]``.  ``y = [y_x; xdot; accepted; t; h_used]`` at the
     attempt's start (accepted = 1 if the step was taken, 0 if it was rejected; all zero once
     the stage is done, t = t_b)."""
@@ -137,8 +142,8 @@ def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Fu
     core = ca.Function(f"{f.name()}_rodas4_core", [x, p, h],
                        [ca.vertcat(x_new, err_v, sw0, sw1, res, y_x, f0)])
 
-    s, c = ca.MX.sym("s", nx + 2), ca.MX.sym("c", 4)
-    x, t, h = s[:nx], s[nx], s[nx + 1]
+    s, c = ca.MX.sym("s", nx + 3), ca.MX.sym("c", 4)
+    x, t, h, h_mem = s[:nx], s[nx], s[nx + 1], s[nx + 2]
     t_b, rtol, atol, h_max = c[0], c[1], c[2], c[3]
     h_use = ca.fmin(h, t_b - t)
     live = h_use > 1e-13
@@ -148,20 +153,23 @@ def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Fu
     x_new, err_v, sw0, sw1, res, y_x, f0 = (out[k[i]:k[i + 1]] for i in range(7))
     scale = atol + rtol * ca.fmax(ca.fabs(x), ca.fabs(x_new))
     err = ca.sqrt(ca.sumsqr(err_v / scale) / nx)
-    # kinks: a switching function changing sign within a step longer than H_KINK
+    fac = ca.fmin(FAC_MAX, ca.fmax(FAC_MIN, SAFETY * err ** (-1 / ORDER_EST)))
+    # kinks: a switching function changing sign more than H_KINK before the step's end
     crossed = (sw0 * sw1) < 0
-    tau = ca.if_else(crossed, h_use * sw0 / (sw0 - sw1 + 1e-300), h_use)
-    kink = ca.mmax(crossed) * (h_use > H_KINK)
+    tau = ca.mmin(ca.if_else(crossed, h_use * sw0 / (sw0 - sw1 + 1e-300), h_use))
+    kink = ca.mmax(crossed) * (h_use - tau > H_KINK)
     bad_lu = 1 - (res <= LU_RESIDUAL)          # NaN (a zero pivot) counts as bad
     ok = live * (err <= 1) * (1 - kink) * (1 - bad_lu)
-    fac = ca.fmin(FAC_MAX, ca.fmax(FAC_MIN, SAFETY * err ** (-1 / ORDER_EST)))
-    h_next = ca.if_else(ok, h_use * fac, h_use * ca.fmin(fac, 1.0))
-    # just short of the interpolated crossing: a retry must differ from the rejected step
-    h_next = ca.if_else(kink, ca.fmax(H_KINK, ca.fmin(h_next, KINK_SHORT * ca.mmin(tau))), h_next)
+    h_err = h_use * ca.if_else(ok, fac, ca.fmin(fac, 1.0))    # the error control's next step
+    # after a kink: aim just past the interpolated crossing (strictly shorter than the
+    # rejected step, so retries progress), and remember the step the error control wanted
+    h_next = ca.if_else(kink, ca.fmax(H_KINK, ca.fmin(h_err, tau + KINK_PAST * H_KINK)), h_err)
+    h_next = ca.if_else(ok * (h_mem > 0), ca.fmax(h_next, h_mem), h_next)
+    mem_next = ca.if_else(kink, ca.fmax(h_mem, ca.fmin(h_use * fac, h_max)), ca.if_else(ok, 0, h_mem))
     h_next = ca.if_else(bad_lu, h_use * FAC_MIN, h_next)
     h_next = ca.if_else(live, ca.fmin(h_next, h_max), h)
     t_next = ca.if_else(ok, ca.if_else(h_use >= t_b - t, t_b, t + h_use), t)
-    s_next = ca.vertcat(ca.if_else(ok, x_new, x), t_next, h_next)
+    s_next = ca.vertcat(ca.if_else(ok, x_new, x), t_next, h_next, ca.if_else(live, mem_next, h_mem))
     return ca.Function(f"{f.name()}_rodas4", [s, p, c],
                        [s_next, ca.vertcat(y_x, f0, ok, t, h_use * live)], ["s", "p", "c"],
                        ["s_next", "y"])

@@ -715,7 +715,7 @@ def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf):
     stable, reason, guard, attempts = True, "stable to t_end", 0, 0
     for k, p in enumerate(packed):
         ta, tb = bounds[k], bounds[k + 1]
-        s = np.r_[x, ta, min(h, RODAS_H0)]
+        s = np.r_[x, ta, min(h, RODAS_H0), 0.0]
         c = np.array([tb, RODAS_TOL, RODAS_TOL, RODAS_H_MAX])
         T, X, Yo, F = [], [], [], []
         while s[nx] < tb:

@@ -102,8 +102,9 @@ def test_fault_inside_tapped_branch_is_rejected():
 @pytest.mark.parametrize("controller", ["robust", "avr_pss"])
 def test_ten_second_fault_run_matches_reference(controller):
     """The 39-bus 10 s run (9 machines, fault near bus 16 on L16-17) against the numpy + Radau
-    reference: delta within 1e-6 rad (measured 2.1e-8 robust, 6.8e-7 AVR + PSS; with two
-    located limiter switches per step the AVR + PSS run was 3.8e-5)."""
+    reference: delta within 1e-6 rad (measured 1.5e-7 robust, by Rodas4 since it is stiff for
+    RK4 (2.1e-8 with RK4 at 79 us steps); 6.8e-7 AVR + PSS, by RK4; with two located limiter
+    switches per step the AVR + PSS run was 3.8e-5)."""
     from symdfl.reference import reference_run
     from symdfl.simulate import controller_gains, simulate
     from symdfl.stages import prepare

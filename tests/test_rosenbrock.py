@@ -26,7 +26,7 @@ def _linear_attempt(A: np.ndarray, sw_row=None):
 
 
 def _one_step(att, x0, h):
-    s = np.r_[x0, 0.0, h]
+    s = np.r_[x0, 0.0, h, 0.0]
     S, Y = att(s, 0.0, [h, 1e3, 1e3, 1.0])        # loose tolerance: always accepted
     assert float(Y[-3]) == 1.0
     return np.asarray(S).ravel()[:x0.size]
@@ -77,7 +77,7 @@ def test_zero_pivot_is_rejected_and_recovered():
     J = np.array([[1.0 / R.GAMMA, 1.0], [1.0, -3.0]])
     att = _linear_attempt(J)
     x0 = np.array([1.0, -1.0])
-    s, c = np.r_[x0, 0.0, 1.0], [1.5, 1e-8, 1e-8, 1.0]
+    s, c = np.r_[x0, 0.0, 1.0, 0.0], [1.5, 1e-8, 1e-8, 1.0]
     S, Y = att(s, 0.0, c)
     assert float(Y[-3]) == 0.0                       # the first attempt is rejected
     S, Y = R.roll(att, 1000)(s, 0.0, c)
@@ -93,7 +93,7 @@ def test_kink_is_straddled_by_at_most_h_kink():
     hair past the crossing undetected)."""
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])          # x = (cos t, -sin t)
     att = _linear_attempt(A, sw_row=[1.0, 0.0])
-    S, Y = R.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1], 0.0, [3.0, 1e-6, 1e-6, 0.5])
+    S, Y = R.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5])
     S, Y = np.asarray(S), np.asarray(Y)
     ok = Y[-3] > 0.5
     t0, h = Y[-2, ok], Y[-1, ok]
