@@ -8,13 +8,17 @@ limits).  Accuracy is measured against scipy Radau at rtol = atol = 1e-12 (the r
 solve_ivp is timed at the loosest rtol (Radau and RK45 tried; 1e-6 down to 1e-12, three per
 decade) whose delta error is no larger than the compiled run's, i.e. at equal or better
 accuracy.  Ratios are against the compiled
-run, measured in the same process.  Best of 5 repetitions for the compiled runs, of up to 3 for solve_ivp (one if over 1 s).
+run, measured in the same process.  Best of REPS_C = 20 repetitions for the compiled runs, of up
+to 3 for solve_ivp (one if over 1 s).
 """
 
 import time
 
 import numpy as np
 
+#: Repetitions of the compiled run (best of): this VM has phases of 1.5x slower runs lasting
+#: tens of milliseconds, which a best of 5 over 10 ms runs can fall into entirely.
+REPS_C = 20
 #: solve_ivp's tolerances, loosest first, three per decade: the first whose error is no larger
 #: than the compiled run's is the "equal accuracy" one (a finer ladder is fairer to solve_ivp).
 RTOLS = tuple(m * 10.0 ** -e for e in range(6, 13) for m in (1.0, 0.5, 0.2))[:-2]
@@ -49,9 +53,9 @@ def main():
 
     meth = args.integrator
     simulate(case, scen, ctl, prepared=prep, method=meth)      # compile (or load) first
-    t_c, tr = best(lambda: simulate(case, scen, ctl, prepared=prep, method=meth))
+    t_c, tr = best(lambda: simulate(case, scen, ctl, prepared=prep, method=meth), reps=REPS_C)
     t_c_inner = min(simulate(case, scen, ctl, prepared=prep, method=meth).wall_time_s
-                    for _ in range(5))
+                    for _ in range(REPS_C))
     t0 = time.perf_counter()
     ref = reference_run(case, prep, ctl, K, tr.v0, tr.t, rtol=1e-12, atol=1e-12)
     t_ref = time.perf_counter() - t0

@@ -20,8 +20,8 @@ shortened (as h -> 0, W -> I/(h gamma), for which no pivoting is needed).  For l
 (``lu="qr"``) CasADi's sparse QR (generates code; slower, no pivoting issue).
 
 Step control (as in KPP / Hairer's RODAS): h_new = h min(FAC_MAX, max(FAC_MIN,
-SAFETY err^(-1/4))), h_new <= h after a rejection, h <= h_max, and the last step of a stage
-shortened to land on t_b.  Kinks: the right-hand side is non-smooth where a switching
+SAFETY err^(-1/4))), h_new <= h after a rejection and after the step that follows one,
+h <= h_max, and the last step of a stage shortened to land on t_b.  Kinks: the right-hand side is non-smooth where a switching
 function (the excitation limiter's) changes sign, and a step across a kink loses the method's
 order without the error estimate noticing.  A step in which a switching function changes
 sign more than ``H_KINK`` before the step's end (by linear interpolation) is therefore
@@ -48,6 +48,11 @@ _C = (-5.6688, -2.430093356833875, -0.2063599157091915, -0.1073529058151375, -9.
 _M = (1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 1.0)
 _E = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 STAGES = 6
+#: Rodas4's stage times as fractions of the step (the stage points approximate x there).
+_ALPHA = (0.0, 0.386, 0.21, 0.63, 1.0, 1.0)
+#: Stages whose switching functions locate kinks, in time order (stage 6's point is the
+#: embedded solution, near x_new).
+_SW_STAGES = (0, 2, 1, 3, 5)
 ORDER_EST = 4.0          # local order of the error estimate (min of the two orders + 1)
 SAFETY, FAC_MIN, FAC_MAX = 0.9, 0.2, 6.0
 #: How far a step may reach past a kink (s).  A straddle of eps costs an error of about
@@ -103,20 +108,33 @@ def lu_functions(sp: ca.Sparsity, name: str) -> tuple[ca.Function, ca.Function]:
     return factor, solve
 
 
-def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Function:
+def _start_and_stage(f: ca.Function) -> tuple[ca.Function, ca.Function]:
+    """From f(x, p) -> (xdot, y_x, sw): the start of a step, (x, p) -> (xdot, y_x, sw, J) with
+    CasADi's Jacobian J = d xdot / dx sharing f's subexpressions, and a stage, (x, p) ->
+    (xdot, sw) (y_x is not needed there)."""
+    sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
+    x, p = sym("x", f.size1_in(0)), sym("p", f.size1_in(1))
+    xdot, y_x, sw = f(x, p)
+    start = ca.Function(f"{f.name()}_start", [x, p], [xdot, y_x, sw, ca.jacobian(xdot, x)])
+    stage = ca.Function(f"{f.name()}_stage", [x, p], [xdot, sw])
+    return start, stage
+
+
+def rodas4_attempt(f: ca.Function, *, lu: str = "sx") -> ca.Function:
     """(s, p, c) -> (s_next, y): one step attempt.
 
     ``f(x, p) -> (xdot, y_x, sw)``: the closed loop, its outputs at x and its switching
-    functions; ``jac(x, p)``: the Jacobian of xdot in x.  ``s = [x; t; h; h_mem]`` (h_mem:
-    the step the error control wanted before a kink shortened it, 0 if none);
+    functions (its Jacobian in x is CasADi's).  ``s = [x; t; h; h_mem; rejected]`` (h_mem:
+    the step the error control wanted before a kink shortened it, 0 if none; rejected: 1
+    after an attempt that failed the error test);
     ``c = [t_b, rtol, atol, h_max]``.  ``y = [y_x; xdot; accepted; t; h_used]`` at the
     attempt's start (accepted = 1 if the step was taken, 0 if it was rejected; all zero once
     the stage is done, t = t_b)."""
     nx, n_p = f.size1_in(0), f.size1_in(1)
     ny, nsw = f.size1_out(1), f.size1_out(2)
+    start, stage = _start_and_stage(f)
     x, p, h = ca.MX.sym("x", nx), ca.MX.sym("p", n_p), ca.MX.sym("h")
-    f0, y_x, sw0 = f(x, p)
-    J = jac(x, p)
+    f0, y_x, sw0, J = start(x, p)
     sp = J.sparsity() + ca.Sparsity.diag(nx)
     W = ca.MX.eye(nx) / (h * GAMMA) - J
     if lu == "sx":
@@ -127,40 +145,53 @@ def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Fu
         solve = lambda b: ca.solve(W, b, "qr")  # noqa: E731
     else:
         raise ValueError(f"lu: 'sx' or 'qr', got {lu!r}")
-    K = []
+    K, sw_st = [], {0: sw0}
     for i in range(STAGES):
         if i == 0:
             rhs = f0
         else:
             xi = x + sum(_lower(_A, i, j) * K[j] for j in range(i))
-            fi, _, sw1 = f(xi, p)                # the last stage's sw1: near x_new
+            fi, sw_st[i] = stage(xi, p)
             rhs = fi + sum(_lower(_C, i, j) / h * K[j] for j in range(i))
         K.append(solve(rhs))
     res = ca.norm_inf(ca.mtimes(W, K[0]) - f0) / (ca.norm_inf(f0) + 1e-300)
     x_new = x + sum(m * k for m, k in zip(_M, K, strict=True) if m != 0.0)
     err_v = sum(e * k for e, k in zip(_E, K, strict=True) if e != 0.0)
     core = ca.Function(f"{f.name()}_rodas4_core", [x, p, h],
-                       [ca.vertcat(x_new, err_v, sw0, sw1, res, y_x, f0)])
+                       [ca.vertcat(x_new, err_v, *(sw_st[i] for i in _SW_STAGES), res, y_x, f0)])
 
-    s, c = ca.MX.sym("s", nx + 3), ca.MX.sym("c", 4)
-    x, t, h, h_mem = s[:nx], s[nx], s[nx + 1], s[nx + 2]
+    s, c = ca.MX.sym("s", nx + 4), ca.MX.sym("c", 4)
+    x, t, h, h_mem, rejected = s[:nx], s[nx], s[nx + 1], s[nx + 2], s[nx + 3]
     t_b, rtol, atol, h_max = c[0], c[1], c[2], c[3]
     h_use = ca.fmin(h, t_b - t)
     live = h_use > 1e-13
     # nothing is evaluated once the stage is done (short-circuited)
     out = ca.if_else(live, core(x, p, h_use), ca.MX.zeros(core.size1_out(0)), True)
-    k = np.cumsum([0, nx, nx, nsw, nsw, 1, ny, nx])
-    x_new, err_v, sw0, sw1, res, y_x, f0 = (out[k[i]:k[i + 1]] for i in range(7))
+    m = len(_SW_STAGES)
+    k = np.cumsum([0, nx, nx, m * nsw, 1, ny, nx])
+    x_new, err_v, sw_all, res, y_x, f0 = (out[k[i]:k[i + 1]] for i in range(6))
     scale = atol + rtol * ca.fmax(ca.fabs(x), ca.fabs(x_new))
     err = ca.sqrt(ca.sumsqr(err_v / scale) / nx)
     fac = ca.fmin(FAC_MAX, ca.fmax(FAC_MIN, SAFETY * err ** (-1 / ORDER_EST)))
-    # kinks: a switching function changing sign more than H_KINK before the step's end
-    crossed = (sw0 * sw1) < 0
-    tau = ca.mmin(ca.if_else(crossed, h_use * sw0 / (sw0 - sw1 + 1e-300), h_use))
+    # kinks: the switching functions at the stage points (in time order) change sign, the
+    # first crossing (piecewise-linear in time between stage points) more than H_KINK before
+    # the step's end; a sign change in and out again inside the step is seen too
+    sw = [sw_all[j * nsw:(j + 1) * nsw] for j in range(m)]
+    crossed, tau = ca.MX.zeros(nsw), h_use * ca.MX.ones(nsw)
+    for j in range(m - 1):
+        a0, a1 = _ALPHA[_SW_STAGES[j]], _ALPHA[_SW_STAGES[j + 1]]
+        here = (sw[j] * sw[j + 1] < 0) * (1 - crossed)
+        t_j = h_use * (a0 + (a1 - a0) * sw[j] / (sw[j] - sw[j + 1] + 1e-300))
+        tau = ca.if_else(here, t_j, tau)
+        crossed = crossed + here
+    tau = ca.mmin(tau)
     kink = ca.mmax(crossed) * (h_use - tau > H_KINK)
     bad_lu = 1 - (res <= LU_RESIDUAL)          # NaN (a zero pivot) counts as bad
     ok = live * (err <= 1) * (1 - kink) * (1 - bad_lu)
-    h_err = h_use * ca.if_else(ok, fac, ca.fmin(fac, 1.0))    # the error control's next step
+    # the error control's next step; no growth right after an error rejection (Hairer's
+    # RODAS: otherwise a step that failed is retried, passes small and grows back into the
+    # failing size, over and over)
+    h_err = h_use * ca.if_else(ok * (1 - rejected), fac, ca.fmin(fac, 1.0))
     # after a kink: aim just past the interpolated crossing (strictly shorter than the
     # rejected step, so retries progress), and remember the step the error control wanted
     h_next = ca.if_else(kink, ca.fmax(H_KINK, ca.fmin(h_err, tau + KINK_PAST * H_KINK)), h_err)
@@ -169,7 +200,9 @@ def rodas4_attempt(f: ca.Function, jac: ca.Function, *, lu: str = "sx") -> ca.Fu
     h_next = ca.if_else(bad_lu, h_use * FAC_MIN, h_next)
     h_next = ca.if_else(live, ca.fmin(h_next, h_max), h)
     t_next = ca.if_else(ok, ca.if_else(h_use >= t_b - t, t_b, t + h_use), t)
-    s_next = ca.vertcat(ca.if_else(ok, x_new, x), t_next, h_next, ca.if_else(live, mem_next, h_mem))
+    err_rejected = ca.if_else(live, (1 - ok) * (1 - kink), rejected)
+    s_next = ca.vertcat(ca.if_else(ok, x_new, x), t_next, h_next, ca.if_else(live, mem_next, h_mem),
+                        err_rejected)
     return ca.Function(f"{f.name()}_rodas4", [s, p, c],
                        [s_next, ca.vertcat(y_x, f0, ok, t, h_use * live)], ["s", "p", "c"],
                        ["s_next", "y"])

@@ -427,10 +427,10 @@ def integrator(n: int, controller: str, *, backend: str = "c") -> Integrator:
     return Integrator({c: compile_function(r) for c, r in rolls.items()}, compile_function(step))
 
 
-def _rodas_rhs(n: int, kind: str) -> tuple[ca.Function, ca.Function]:
+def _rodas_rhs(n: int, kind: str) -> ca.Function:
     """The closed loop as Rodas4 needs it: f(x, p) -> (xdot, [Pe; Vt; Ef; guard], sw), with
     the physical (clipped) limiter and its switching functions sw = [Ef_raw - Ef_min;
-    Ef_raw - Ef_max]; and its Jacobian in x (CasADi's)."""
+    Ef_raw - Ef_max]."""
     rhs, lay = _closed_loop(n, kind), Layout(n)
     sym = ca.SX.sym if n <= SX_MAX_N else ca.MX.sym
     if n <= SX_MAX_N:
@@ -439,9 +439,7 @@ def _rodas_rhs(n: int, kind: str) -> tuple[ca.Function, ca.Function]:
     xdot, Pe, Vt, Ef, guard, Ef_raw = rhs(x, p, ca.DM.ones(n) * 2)
     lo, hi = lay.offset("Ef_min"), lay.offset("Ef_max")
     sw = ca.vertcat(Ef_raw - p[lo:lo + n], Ef_raw - p[hi:hi + n])
-    f = ca.Function(f"cl_{kind}_{n}", [x, p], [xdot, ca.vertcat(Pe, Vt, Ef, guard), sw])
-    jac = ca.Function(f"cl_{kind}_{n}_jac", [x, p], [ca.jacobian(xdot, x)])
-    return f, jac
+    return ca.Function(f"cl_{kind}_{n}", [x, p], [xdot, ca.vertcat(Pe, Vt, Ef, guard), sw])
 
 
 @dataclass(frozen=True)
@@ -469,8 +467,8 @@ class RodasIntegrator:
 def rodas_integrator(n: int, kind: str, *, backend: str = "c") -> RodasIntegrator:
     """Rodas4 attempts for ``n`` machines and a compiled kind, rolled out RODAS_ROLL at a time."""
     from . import rosenbrock
-    f, jac = _rodas_rhs(n, kind)
-    att = rosenbrock.rodas4_attempt(f, jac, lu="sx" if n <= SX_MAX_N else "qr")
+    f = _rodas_rhs(n, kind)
+    att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= SX_MAX_N else "qr")
     roll = rosenbrock.roll(att, RODAS_ROLL)
     if backend == "vm":
         return RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
@@ -715,7 +713,7 @@ def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf):
     stable, reason, guard, attempts = True, "stable to t_end", 0, 0
     for k, p in enumerate(packed):
         ta, tb = bounds[k], bounds[k + 1]
-        s = np.r_[x, ta, min(h, RODAS_H0), 0.0]
+        s = np.r_[x, ta, min(h, RODAS_H0), 0.0, 0.0]
         c = np.array([tb, RODAS_TOL, RODAS_TOL, RODAS_H_MAX])
         T, X, Yo, F = [], [], [], []
         while s[nx] < tb:

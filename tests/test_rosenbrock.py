@@ -20,13 +20,11 @@ def _linear_attempt(A: np.ndarray, sw_row=None):
     x, p = ca.SX.sym("x", nx), ca.SX.sym("p", 1)
     xdot = ca.mtimes(ca.DM(A), x)
     sw = ca.dot(ca.DM(sw_row), x) if sw_row is not None else ca.SX(1)
-    f = ca.Function("lin", [x, p], [xdot, x[0], sw])
-    jac = ca.Function("lin_jac", [x, p], [ca.jacobian(xdot, x)])
-    return R.rodas4_attempt(f, jac)
+    return R.rodas4_attempt(ca.Function("lin", [x, p], [xdot, x[0], sw]))
 
 
 def _one_step(att, x0, h):
-    s = np.r_[x0, 0.0, h, 0.0]
+    s = np.r_[x0, 0.0, h, 0.0, 0.0]
     S, Y = att(s, 0.0, [h, 1e3, 1e3, 1.0])        # loose tolerance: always accepted
     assert float(Y[-3]) == 1.0
     return np.asarray(S).ravel()[:x0.size]
@@ -77,7 +75,7 @@ def test_zero_pivot_is_rejected_and_recovered():
     J = np.array([[1.0 / R.GAMMA, 1.0], [1.0, -3.0]])
     att = _linear_attempt(J)
     x0 = np.array([1.0, -1.0])
-    s, c = np.r_[x0, 0.0, 1.0, 0.0], [1.5, 1e-8, 1e-8, 1.0]
+    s, c = np.r_[x0, 0.0, 1.0, 0.0, 0.0], [1.5, 1e-8, 1e-8, 1.0]
     S, Y = att(s, 0.0, c)
     assert float(Y[-3]) == 0.0                       # the first attempt is rejected
     S, Y = R.roll(att, 1000)(s, 0.0, c)
@@ -93,7 +91,7 @@ def test_kink_is_straddled_by_at_most_h_kink():
     hair past the crossing undetected)."""
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])          # x = (cos t, -sin t)
     att = _linear_attempt(A, sw_row=[1.0, 0.0])
-    S, Y = R.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5])
+    S, Y = R.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5])
     S, Y = np.asarray(S), np.asarray(Y)
     ok = Y[-3] > 0.5
     t0, h = Y[-2, ok], Y[-1, ok]
@@ -111,8 +109,7 @@ def test_collapsing_step_is_reported():
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
     xdot = ca.vertcat(0, 0, -1 + ca.sqrt(x[2] - 0.5))             # NaN once x2 < 0.5
     f = ca.Function("nanf", [x, p], [xdot, x[0], ca.SX(1)])
-    jac = ca.Function("nanf_jac", [x, p], [ca.jacobian(xdot, x)])
-    roll = R.roll(R.rodas4_attempt(f, jac), 64)
+    roll = R.roll(R.rodas4_attempt(f), 64)
     integ = RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
                             Compiled(f, "vm", None, False, 0.0, 0))
     with pytest.raises(SolverError, match=r"Rodas4: step size .* at t = 1\.04\d+ s \(stage 1 of 1\)"):
