@@ -243,8 +243,10 @@ def hermite_fill(t, X, F, Yo, dt_out: float):
     Ya = Yo[:, i] * (1 - s) + Yo[:, i + 1] * s
     # original point k goes after the points added in the intervals before it
     pos_orig = np.arange(t.size) + np.r_[0, np.cumsum(m)]
-    pos_add = np.setdiff1d(np.arange(t.size + i.size), pos_orig, assume_unique=True)
     N = t.size + i.size
+    is_add = np.ones(N, bool)
+    is_add[pos_orig] = False
+    pos_add = np.flatnonzero(is_add)
     tt, real = np.empty(N), np.zeros(N, bool)
     XX, YY = np.empty((X.shape[0], N)), np.empty((Yo.shape[0], N))
     tt[pos_orig], XX[:, pos_orig], YY[:, pos_orig], real[pos_orig] = t, X, Yo, True

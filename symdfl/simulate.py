@@ -562,9 +562,18 @@ def _robust_gains(case: Case) -> np.ndarray:
 
 def step_bound(case: Case, K: np.ndarray, mach_law: np.ndarray) -> float:
     """Largest RK4 step for the linear closed loop: h |lambda_max(A_i - B_i K_i)| <= RK4_STAB."""
+    K, mach_law = np.asarray(K, dtype=float), np.asarray(mach_law, dtype=float)
+    return _step_bound(case.n, K.tobytes(), K.shape, mach_law.tobytes(), mach_law.shape)
+
+
+@lru_cache(maxsize=256)
+def _step_bound(n: int, K_bytes: bytes, K_shape, mach_bytes: bytes, mach_shape) -> float:
+    """step_bound, cached (a CCT bisection asks it a dozen times for the same loop)."""
     from .dfl import linear_matrices
-    A, B = linear_matrices(derive(case.n), mach_law)
-    rho = max(np.abs(np.linalg.eigvals(A[i] - np.outer(B[i], K[i]))).max() for i in range(case.n))
+    K = np.frombuffer(K_bytes).reshape(K_shape)
+    mach_law = np.frombuffer(mach_bytes).reshape(mach_shape)
+    A, B = linear_matrices(derive(n), mach_law)
+    rho = max(np.abs(np.linalg.eigvals(A[i] - np.outer(B[i], K[i]))).max() for i in range(n))
     return RK4_STAB / rho
 
 
