@@ -20,6 +20,8 @@ def main():
     ap.add_argument("--max-n", type=int, default=20)
     ap.add_argument("--max-cert-n", type=int, default=39)
     ap.add_argument("--shipped", action="store_true")
+    ap.add_argument("--integrator", default="rk4", choices=("rk4", "rodas4", "auto"),
+                    help="the simulation's integrator (default rk4: Rodas4 exists only up to n = 12)")
     args = ap.parse_args()
     os.environ["SYMDFL_CACHE"] = tempfile.mkdtemp(prefix="symdfl-scale-")
     from symdfl.certify import certification_data
@@ -49,7 +51,7 @@ def main():
         t = time.perf_counter()
         integrator(n, "dfl")
         t_comp = time.perf_counter() - t
-        tr = simulate(case, "fault_R0", "robust", K=K)
+        tr = simulate(case, "fault_R0", "robust", K=K, method=args.integrator)
         rows.append((n, len(chans), t_design, t_cert, "-" if res is None else res.feasible, t_comp,
                      tr.wall_time_s, tr.stable, v_used, float(abs(K).max())))
         print(f"  n = {n} done", flush=True)
@@ -61,10 +63,10 @@ def main():
         print(f"{n:3d} {v:7.4f} {kmax:9.0f} {m:8d} {td:10.3f} {td / b[2]:6.1f} {tc:11.3f} {tc / b[3]:7.1f} "
               f"{str(ok):>5s} {tcp:11.2f} {ts:11.4f} {ts / b[6]:7.1f} {str(st):>6s}")
     if args.shipped:
-        shipped()
+        shipped(args.integrator)
 
 
-def shipped():
+def shipped(method: str = "rk4"):
     """The built-in cases: design, certification (with its hypothesis audit: every scenario
     simulated), compile and one run of the first scenario."""
     from symdfl.case import BUILTIN_CASES, load_case
@@ -87,7 +89,7 @@ def shipped():
         integrator(case.n, _KIND["robust"])
         t_comp = time.perf_counter() - t
         sc = case.scenarios[0]
-        tr = simulate(case, sc.name, "robust", K=K)
+        tr = simulate(case, sc.name, "robust", K=K, method=method)
         print(f"{name:>9s} {case.n:3d} {t_design:10.3f} {t_cert:8.3f} {str(res.feasible):>5s} "
               f"{t_comp:11.2f} {sc.name:>18s} {tr.wall_time_s:8.3f} {tr.t[-1]:14.1f}")
 
