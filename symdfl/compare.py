@@ -51,7 +51,8 @@ def run_metrics(tr, case: Case) -> dict:
                                 else None),
             "Ef_peak_pu": float(np.abs(tr.Ef).max()),
             "Ef_time_at_limit_s": float(max(s["Ef_at_limit_s"].values())),
-            "Vt_recovery_s": rec, "Vt_final_dev_pu": float(dev[-1]) if tr.stable else None}
+            "Vt_recovery_s": rec, "Vt_final_dev_pu": float(dev[-1]) if tr.stable else None,
+            "integrator": tr.method}
 
 
 def _thin(tr):
@@ -160,7 +161,8 @@ def write_outputs(case: Case, rows: list[dict], thin: dict, out: Path, controlle
     out.mkdir(parents=True, exist_ok=True)
     (out / "figures").mkdir(exist_ok=True)
     keys = ["scenario", "controller", "stable", "cct_s", "peak_swing_deg", "settling_time_s",
-            "Ef_peak_pu", "Ef_time_at_limit_s", "Vt_recovery_s", "Vt_final_dev_pu", "cct_note", "reason"]
+            "Ef_peak_pu", "Ef_time_at_limit_s", "Vt_recovery_s", "Vt_final_dev_pu", "cct_note", "reason",
+            "integrator"]
     with (out / "compare.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(keys)
@@ -175,7 +177,7 @@ def write_outputs(case: Case, rows: list[dict], thin: dict, out: Path, controlle
               fmt(r["Ef_peak_pu"], "{:.2f}"), fmt(r["Ef_time_at_limit_s"], "{:.2f}"),
               fmt(r["Vt_recovery_s"], "{:.2f}", "not back"), fmt(r["Vt_final_dev_pu"], "{:.3f}"),
               f"[png](figures/{figs[r['scenario']].name})"] for r in rows]
-    text = [f"# Controller comparison: {case.name}", "", *comparison_notes(), "",
+    text = [f"# Controller comparison: {case.name}", "", *comparison_notes(rows), "",
             *verdict(rows, controllers), "", *exciter_lines(case, controllers),
             *md_table(["scenario", "controller", "stable", "CCT (s)", "peak swing (deg)",
                        "settling (s)", "peak abs(E_f)", "E_f at limit (s)", "V_t recovery (s)",
@@ -202,14 +204,26 @@ def exciter_lines(case: Case, controllers: list[str]) -> list[str]:
     return out + [""]
 
 
-def comparison_notes() -> list[str]:
+def integrator_note(rows: list[dict]) -> str:
+    """Which integrator ran each controller (simulate's ``auto`` choice)."""
+    used: dict[str, list[str]] = {}
+    for r in rows:
+        used.setdefault(r["controller"], [])
+        if r.get("integrator") and r["integrator"] not in used[r["controller"]]:
+            used[r["controller"]].append(r["integrator"])
+    return ("Integrators (symdfl/simulate.py, `auto`: Rodas4 where the loop is stiff for RK4): "
+            + "; ".join(f"{c}: {', '.join(m) or '-'}" for c, m in used.items()) + ".")
+
+
+def comparison_notes(rows: list[dict] | None = None) -> list[str]:
+    extra = f" {integrator_note(rows)}" if rows else ""
     return [f"Every scenario with every controller, the plant model (1)-(10) with saturation. "
             f"CCT: bisection to 1 ms of the fault duration ('-': stable up to 1 s or not even at "
             f"1 ms, see compare.csv's note). Peak swing: max |delta_i - delta_i(0)|. Settling: "
             f"|delta - delta(t_end)| < 1 deg from then on. V_t recovery: from the fault's clearing "
             f"(t_open) until every V_t stays within {VT_BAND} p.u. of its pre-fault value ('not "
             f"back': outside at t_end). Controllers: symdfl/simulate.py CONTROLLERS; the AVR and "
-            f"PSS parameters and tuning rule: symdfl/exciter.py."]
+            f"PSS parameters and tuning rule: symdfl/exciter.py.{extra}"]
 
 
 def plot_comparison(case: Case, scenario: str, runs: dict, path: Path) -> Path:

@@ -246,7 +246,7 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
                 + (f"; they differ in {', '.join(diff)}." if diff else ".")
                 + " A likely reason (not verified here): through the fault both laws ask for more "
                   "than the excitation ceiling, so E_f is the same and the ceiling sets the first swing."]
-    rep += ["", "## Against conventional control", "", *comparison_notes(), "",
+    rep += ["", "## Against conventional control", "", *comparison_notes(cmp_rows), "",
             *verdict(cmp_rows, controllers), "",
             "Every metric per scenario and controller, with overlaid plots: [compare.md](compare.md)."]
     if case.name == "wang1997":

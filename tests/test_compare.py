@@ -56,7 +56,12 @@ def test_cli_compare_json(tmp_path):
               "Vt_recovery_s"):
         assert k in rows[0]
     assert (tmp_path / "figures" / "compare_case1.png").stat().st_size > 10_000
-    assert "| case1 | avr |" in (tmp_path / "compare.md").read_text()
+    md = (tmp_path / "compare.md").read_text()
+    assert "| case1 | avr |" in md
+    # each run says which integrator ran it: the robust design is stiff for RK4, the AVR is not
+    assert [r["integrator"] for r in rows] == ["rodas4", "rk4"]
+    assert "Integrators (symdfl/simulate.py, `auto`: Rodas4 where the loop is stiff for RK4): " \
+           "robust: rodas4; avr: rk4." in md
 
 
 def test_cli_compare_bad_controller():
