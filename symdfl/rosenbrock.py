@@ -10,24 +10,29 @@ solution: its step is set by the accuracy asked for, not by the fast mode.
 One *attempt* is one CasADi Function, generated to C: the Jacobian of the closed loop
 (CasADi's, exact, with the limiter clipped at x), W = I/(h gamma) - J factorized once, six
 stages, the error estimate and the step-size update.  The state carried from attempt to
-attempt is [x; t; h], so a roll-out of attempts is a ``mapaccum`` like the RK4 one; an attempt
-at the end of the stage (t = t_b) does nothing.
+attempt is [x; t; h; h_mem; rejected], so a roll-out of attempts is a ``mapaccum`` like the
+RK4 one; an attempt at the end of the stage (t = t_b) does nothing.
 
 Factorization: for small systems (``lu="sx"``) an LU without pivoting written out in SX on
-the sparsity of W (a dense 27 x 27 one is about 4 us); it is checked by the residual of the
-first stage's solve, and a step whose residual exceeds ``LU_RESIDUAL`` is rejected and
-shortened (as h -> 0, W -> I/(h gamma), for which no pivoting is needed).  For large systems
-(``lu="qr"``) CasADi's sparse QR (generates code; slower, no pivoting issue).
+the sparsity of W (27 x 27 with 360 entries on the 39-bus case: 5263 instructions, each solve
+1539); it is checked by the residual of the first stage's solve, and a step whose residual
+exceeds ``LU_RESIDUAL`` (or is NaN: a zero pivot) is rejected and shortened (as h -> 0,
+W -> I/(h gamma), for which no pivoting is needed).  For large systems (``lu="qr"``)
+CasADi's sparse QR (generates code; slower, no pivoting issue).
 
 Step control (as in KPP / Hairer's RODAS): h_new = h min(FAC_MAX, max(FAC_MIN,
 SAFETY err^(-1/4))), h_new <= h after a rejection and after the step that follows one,
-h <= h_max, and the last step of a stage shortened to land on t_b.  Kinks: the right-hand side is non-smooth where a switching
-function (the excitation limiter's) changes sign, and a step across a kink loses the method's
-order without the error estimate noticing.  A step in which a switching function changes
-sign more than ``H_KINK`` before the step's end (by linear interpolation) is therefore
-rejected and retried to just past the interpolated crossing; the step the error control
-wanted is remembered and restored after the kink (no regrowth from a tiny step).  The sign is
-tested at the last stage's point, which is accurate to the tolerance.
+h <= h_max, and the last step of a stage shortened to land on t_b.
+
+Kinks: the right-hand side is non-smooth where a switching function (the excitation
+limiter's) changes sign, and a step across a kink loses the method's order without the error
+estimate noticing.  The switching functions are evaluated at the stage points (which
+approximate x at t + alpha_i h) in time order; if one changes sign more than ``H_KINK``
+before the step's end (piecewise-linear interpolation between stage points, so a sign change
+in and out again inside the step is seen too), the step is rejected and retried to just past
+the crossing, and the step the error control wanted is remembered and restored after the
+kink (no regrowth from a tiny step).  The stage points are accurate to the tolerance, so a
+step can end a hair past a crossing undetected.
 """
 
 from __future__ import annotations

@@ -56,6 +56,19 @@ def test_stability_function_is_l_stable():
         assert np.linalg.norm(_one_step(att, np.array([1.0, 0.0]), 1.0)) <= 1.0 + 1e-12
 
 
+def test_qr_variant_takes_the_same_step():
+    """lu="qr" (CasADi's sparse QR, used above 12 machines) and the SX LU give the same step."""
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
+    xdot = ca.vertcat(x[1], -ca.sin(x[0]) - 0.1 * x[1] + x[2], -50 * (x[2] - 0.1 * x[0] ** 2))
+    f = ca.Function("pend", [x, p], [xdot, x[0], ca.SX(1)])
+    s0 = np.r_[0.5, 0.0, 0.0, 0.0, 0.05, 0.0, 0.0]
+    a = [np.asarray(v) for v in R.rodas4_attempt(f)(s0, 0.0, [1.0, 1e-6, 1e-6, 1.0])]
+    b = [np.asarray(v) for v in R.rodas4_attempt(f, lu="qr")(s0, 0.0, [1.0, 1e-6, 1e-6, 1.0])]
+    np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-14)
+    with pytest.raises(ValueError, match="lu: 'sx' or 'qr'"):
+        R.rodas4_attempt(f, lu="lapack")
+
+
 def test_lu_matches_numpy_solve(rng):
     nx = 12
     sp = ca.Sparsity.diag(nx) + ca.DM(rng.random((nx, nx)) < 0.3).sparsity()

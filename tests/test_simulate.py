@@ -118,6 +118,8 @@ def test_bad_controller_and_scenario(case):
         simulate(case, "nope", "paper")
     with pytest.raises(DataError, match="t_end: must be > 0"):
         simulate(case, "case1", "paper", t_end=-1)
+    with pytest.raises(DataError, match=r"integrator: unknown integrator 'rk45' \(choose from auto, rk4, rodas4\)"):
+        simulate(case, "case1", "paper", method="rk45")
 
 
 def test_robust_controller_uses_design_and_step_bound(case):
