@@ -449,7 +449,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="DIR", default="symdfl-report", help="report directory")
     s.add_argument("--points", type=int, default=10_000, help="audit points per identity")
     s.add_argument("--scenarios", help="comma-separated subset of the scenarios (default: all; the "
-                                       "39-bus case's 66 took 23 min)")
+                                       "39-bus case's 66 took 10.6 min)")
     s.set_defaults(func=cmd_run)
     return p
 
