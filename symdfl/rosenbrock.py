@@ -230,6 +230,13 @@ def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int):
     return Y[-2, ok], starts[:nx], Y[:-3 - nx, ok], Y[-3 - nx:-3, ok]
 
 
+def hermite_basis(s):
+    """The cubic Hermite basis (h00, h10, h01, h11) at s in [0, 1] (numpy or CasADi):
+    x(s) = h00 x0 + h10 h f0 + h01 x1 + h11 h f1 on a step of length h."""
+    return (2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s,
+            -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2)
+
+
 def hermite_fill(t, X, F, Yo, dt_out: float):
     """Samples at most ``dt_out`` apart: between consecutive points (t, X, F = dX/dt, Yo)
     (columns), the states by cubic Hermite interpolation, the outputs Yo linearly.
@@ -242,9 +249,8 @@ def hermite_fill(t, X, F, Yo, dt_out: float):
     j = np.arange(i.size) - np.repeat(np.cumsum(m) - m, m)  # its index inside the interval
     s = (j + 1) / (m[i] + 1)
     h = gaps[i]
-    h00, h10 = 2 * s ** 3 - 3 * s ** 2 + 1, (s ** 3 - 2 * s ** 2 + s) * h
-    h01, h11 = -2 * s ** 3 + 3 * s ** 2, (s ** 3 - s ** 2) * h
-    Xa = X[:, i] * h00 + F[:, i] * h10 + X[:, i + 1] * h01 + F[:, i + 1] * h11
+    h00, h10, h01, h11 = hermite_basis(s)
+    Xa = X[:, i] * h00 + F[:, i] * (h10 * h) + X[:, i + 1] * h01 + F[:, i + 1] * (h11 * h)
     Ya = Yo[:, i] * (1 - s) + Yo[:, i + 1] * s
     # original point k goes after the points added in the intervals before it
     pos_orig = np.arange(t.size) + np.r_[0, np.cumsum(m)]

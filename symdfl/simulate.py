@@ -40,6 +40,7 @@ from .case import Case
 from .codegen import Compiled, compile_function
 from .dfl import derive
 from .model import MACHINE_FIELDS, build_model, infinite_bus_phasor, machine_params
+from .rosenbrock import hermite_basis
 from .stages import PreparedScenario, prepare
 
 #: Step bound (s).  With the limiter switches located, 5 ms keeps the delta error against
@@ -313,9 +314,7 @@ def _locate_and_split(rhs: ca.Function, n: int, depth: int) -> ca.Function:
     a, b = ca.MX(0), h
 
     def hermite(t):                      # cubic Hermite on [0, h]
-        s = t / h
-        h00, h10 = 2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s
-        h01, h11 = -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2
+        h00, h10, h01, h11 = hermite_basis(t / h)
         return h00 * x + h10 * h * f0 + h01 * x1 + h11 * h * f1
 
     # regula falsi on that machine's switching function (one evaluation per iteration)

@@ -35,6 +35,18 @@ def test_simulate_outputs(tmp_path):
     assert png.stat().st_size > 10_000
 
 
+def test_simulate_integrator_flag():
+    """--integrator forces one; the summary names it and counts its steps."""
+    outs = {m: json.loads(run("simulate", "--scenario", "case1", "--controller", "robust",
+                              "--t-end", "1", "--integrator", m, "--json").stdout)
+            for m in ("rk4", "rodas4", "auto")}
+    assert [outs[m]["integrator"] for m in ("rk4", "rodas4", "auto")] == ["rk4", "rodas4", "rodas4"]
+    assert outs["rodas4"]["steps"] < outs["rk4"]["steps"] / 10
+    for m in ("rodas4", "auto"):   # peak swings within 0.05 deg (sampling; measured 0.009)
+        for g, v in outs["rk4"]["max_delta_dev_deg"].items():
+            assert abs(outs[m]["max_delta_dev_deg"][g] - v) < 0.05
+
+
 def test_simulate_needs_scenario():
     p = run("simulate")
     assert p.returncode == 2 and "--scenario: required" in p.stderr
@@ -67,6 +79,8 @@ def test_run_writes_report(tmp_path):
     (["compare", "--scenarios", "nope", "--no-cct"], "no scenario named 'nope'"),
     (["simulate", "--scenario", "case1", "--controller", "avr", "--gains", "x.json"],
      "--gains: not with --controller avr"),
+    (["simulate", "--scenario", "case1", "--integrator", "rk45"],
+     "argument --integrator: invalid choice: 'rk45'"),
 ])
 def test_cli_bad_input_is_one_clear_line(args, message):
     p = run(*args)
