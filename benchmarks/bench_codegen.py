@@ -15,8 +15,8 @@ import numpy as np
 
 def main():
     os.environ["SYMDFL_CACHE"] = tempfile.mkdtemp(prefix="symdfl-bench-")
-    from symdfl.codegen import compile_function
-    from symdfl.simulate import CHUNK, Layout, _closed_loop, switched_step
+    from symdfl.symbolic.codegen import compile_function
+    from symdfl.sim.simulate import CHUNK, Layout, _closed_loop, switched_step
     print(f"{'n':>4s} {'form':>4s} {'codegen+compile (s)':>20s} {'C bytes':>10s} {'us/step':>9s}")
     for n in (2, 10, 39, 100):
         for form in ("MX", "SX"):

@@ -13,7 +13,7 @@ import numpy as np
 
 
 def fresh(n):
-    from symdfl import dfl, model
+    from symdfl.symbolic import dfl, model
     model.build_model.cache_clear()
     model._swing.cache_clear()
     dfl.derive.cache_clear()
@@ -23,7 +23,7 @@ def fresh(n):
 
 
 def evaluate(d, n, rng):
-    from symdfl.model import MACHINE_FIELDS
+    from symdfl.symbolic.model import MACHINE_FIELDS
     B = rng.uniform(0.1, 1.0, (n + 1, n + 1))
     B = (B + B.T) / 2
     np.fill_diagonal(B, -B.sum(axis=1) - 0.5)

@@ -24,11 +24,11 @@ def main():
                     help="the simulation's integrator (default rk4: Rodas4 exists only up to n = 12)")
     args = ap.parse_args()
     os.environ["SYMDFL_CACHE"] = tempfile.mkdtemp(prefix="symdfl-scale-")
-    from symdfl.certify import certification_data
-    from symdfl.lmi import solve_lmi
-    from symdfl.robust import design_case, with_design_v
-    from symdfl.simulate import integrator, simulate
-    from symdfl.synthetic import synthetic_case
+    from symdfl.certification.certify import certification_data
+    from symdfl.certification.lmi import solve_lmi
+    from symdfl.control.robust import design_case, with_design_v
+    from symdfl.sim.simulate import integrator, simulate
+    from symdfl.data.synthetic import synthetic_case
 
     rows = []
     for n in [k for k in (2, 5, 10, 20, 39, 70, 100) if k <= args.max_n]:
@@ -69,11 +69,11 @@ def main():
 def shipped(method: str = "rk4"):
     """The built-in cases: design, certification (with its hypothesis audit: every scenario
     simulated), compile and one run of the first scenario."""
-    from symdfl.case import BUILTIN_CASES, load_case
-    from symdfl.certify import certification_data
-    from symdfl.lmi import solve_lmi
-    from symdfl.robust import design_case
-    from symdfl.simulate import _KIND, integrator, simulate
+    from symdfl.data.load import BUILTIN_CASES, load_case
+    from symdfl.certification.certify import certification_data
+    from symdfl.certification.lmi import solve_lmi
+    from symdfl.control.robust import design_case
+    from symdfl.sim.simulate import _KIND, integrator, simulate
     print(f"\n{'case':>9s} {'n':>3s} {'design (s)':>10s} {'LMI (s)':>8s} {'cert.':>5s} "
           f"{'compile (s)':>11s} {'first scenario':>18s} {'sim (s)':>8s} {'sim length (s)':>14s}")
     for name in BUILTIN_CASES:

@@ -33,10 +33,10 @@ def main():
     ap.add_argument("--no-vm", dest="vm", action="store_false", help="skip CasADi's VM (slow at large n)")
     ap.add_argument("--integrator", default="auto", choices=("auto", "rk4", "rodas4"))
     args = ap.parse_args()
-    from symdfl.case import load_case
-    from symdfl.reference import reference_run
-    from symdfl.simulate import controller_gains, simulate
-    from symdfl.stages import prepare
+    from symdfl.data.load import load_case
+    from symdfl.sim.reference import reference_run
+    from symdfl.sim.simulate import controller_gains, simulate
+    from symdfl.grid.stages import prepare
 
     case = load_case(args.case)
     scen, ctl = args.scenario, args.controller

@@ -1,4 +1,4 @@
-"""Writes symdfl/cases/ieee39.toml from the tables transcribed below.
+"""Writes symdfl/data/cases/ieee39.toml from the tables transcribed below.
 
 The tables are the published data (sources in the header written to the file); this
 script only lays them out in the case format and generates the fault scenarios (a
@@ -214,6 +214,6 @@ def design_section() -> str:
 
 
 if __name__ == "__main__":
-    dest = Path(__file__).resolve().parents[1] / "symdfl" / "cases" / "ieee39.toml"
+    dest = Path(__file__).resolve().parents[1] / "symdfl" / "data" / "cases" / "ieee39.toml"
     dest.write_text(render(design_section()))
     print(f"wrote {dest}")

@@ -12,9 +12,9 @@ import argparse
 import os
 from pathlib import Path
 
-from symdfl.case import load_case
-from symdfl.report import plot_overlay, plot_signal
-from symdfl.simulate import simulate
+from symdfl.data.load import load_case
+from symdfl.report.plots import plot_overlay, plot_signal
+from symdfl.sim.simulate import simulate
 
 SINGLE = [  # (figure, scenario, signal, caption)
     (2, "case1", "delta", "case 1, power angles"),

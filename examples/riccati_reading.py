@@ -11,9 +11,9 @@ import itertools
 
 import numpy as np
 
-from symdfl.case import load_case
-from symdfl.robust import with_design_v
-from symdfl.robust import READINGS, Reading, design_case
+from symdfl.data.load import load_case
+from symdfl.control.robust import with_design_v
+from symdfl.control.robust import READINGS, Reading, design_case
 
 
 def main():

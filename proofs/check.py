@@ -1,7 +1,7 @@
 """Re-verify the certificates in this folder (or those named) in exact rational arithmetic.
 
 Run: python proofs/check.py [CERT.json ...]
-Uses the standard library only: it loads ``symdfl/proofcheck.py`` by path (not the symdfl
+Uses the standard library only: it loads ``symdfl/certification/proofcheck.py`` by path (not the symdfl
 package, so none of casadi, cvxpy or numpy is imported).
 """
 
@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-spec = importlib.util.spec_from_file_location("proofcheck", HERE.parent / "symdfl" / "proofcheck.py")
+spec = importlib.util.spec_from_file_location("proofcheck", HERE.parent / "symdfl" / "certification" / "proofcheck.py")
 proofcheck = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(proofcheck)
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from symdfl.case import load_case
+from symdfl.data.load import load_case
 
 
 @pytest.fixture(scope="session")

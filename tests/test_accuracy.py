@@ -12,15 +12,16 @@ worst 2.0e-7 rad over the twelve scenarios (case1_single), measured the same day
 import numpy as np
 import pytest
 
-from symdfl.reference import reference_run
-from symdfl.simulate import controller_gains, simulate
-from symdfl.stages import prepare
+from symdfl.sim.reference import reference_run
+from symdfl.control.controllers import controller_gains
+from symdfl.sim.simulate import simulate
+from symdfl.grid.stages import prepare
 
 TOL = 1e-6                 # rad, issue 6
 
 
 def _scenarios():
-    from symdfl.case import load_case
+    from symdfl.data.load import load_case
     return [s.name for s in load_case().scenarios]
 
 

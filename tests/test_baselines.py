@@ -3,12 +3,12 @@
 import numpy as np
 import scipy.linalg as sla
 
-from symdfl.baselines import local_linearization, lqr_gains
-from symdfl.simulate import simulate
+from symdfl.control.lqr import local_linearization, lqr_gains
+from symdfl.sim.simulate import simulate
 
 
 def test_lqr_steady_state_is_the_power_flow_point(case):
-    from symdfl.stages import prepare
+    from symdfl.grid.stages import prepare
     tr = simulate(case, "case1", "lqr")
     op = prepare(case, "case1").op
     k = np.searchsorted(tr.t, 0.1)

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from symdfl.case import load_case, loads_case
+from symdfl.data.load import load_case, loads_case
 from symdfl.errors import DataError
 
-BASE = (Path(__file__).resolve().parents[1] / "symdfl" / "cases" / "wang1997.toml").read_text()
+BASE = (Path(__file__).resolve().parents[1] / "symdfl" / "data" / "cases" / "wang1997.toml").read_text()
 
 
 def edited(old: str, new: str, count: int = 1) -> str:
@@ -85,7 +85,7 @@ def test_island_without_infinite_bus():
 
 
 def test_fault_at_infinite_bus_refused(case):
-    from symdfl.stages import prepare
+    from symdfl.grid.stages import prepare
     text = edited('line = "L12a", location = 0.2', 'line = "L13", location = 1.0')
     c = loads_case(text, "case.toml")
     with pytest.raises(DataError, match=r"a fault at the infinite bus 'B3' is not defined"):

@@ -6,10 +6,11 @@ import sys
 
 import pytest
 
-from symdfl.cct import CCT_TOL, batch, critical_clearing_time, with_duration
+from symdfl.analysis.cct import CCT_TOL, batch, critical_clearing_time, with_duration
+from symdfl.report.cct_report import write_cct_table
 from symdfl.errors import DataError
-from symdfl.simulate import simulate
-from symdfl.stages import prepare
+from symdfl.sim.simulate import simulate
+from symdfl.grid.stages import prepare
 
 
 def _stable(case, sc, ctl, d):
@@ -44,7 +45,8 @@ def test_bad_tolerance(case):
 
 
 def test_batch_table_and_cli(case, tmp_path):
-    rows = batch(case, None, ["none"], tmp_path, workers=2, scenarios=["case1", "case4"])
+    rows = batch(case, ["none"], workers=2, scenarios=["case1", "case4"])
+    write_cct_table(rows, tmp_path)
     assert [r["scenario"] for r in rows] == ["case1", "case4"]
     assert (tmp_path / "cct.csv").read_text().splitlines()[0] == "scenario,controller,cct_s,stable_at_scenario,note"
     assert "| case1 | none |" in (tmp_path / "cct.md").read_text()
@@ -62,8 +64,8 @@ def test_batch_table_and_cli(case, tmp_path):
 def test_synthetic_cases_solve_their_power_flow():
     """The scaling benchmark's synthetic networks are solvable at any size it uses."""
     import numpy as np
-    from symdfl.powerflow import solve_power_flow
-    from symdfl.synthetic import synthetic_case
+    from symdfl.grid.powerflow import solve_power_flow
+    from symdfl.data.synthetic import synthetic_case
     for n in (2, 5, 12):
         c = synthetic_case(n)
         op = solve_power_flow(c, c.operating_points[0])

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symdfl import lmi
+from symdfl.certification import lmi
 from symdfl.errors import SolverError
-from symdfl.lmi import Channel, alpha_star, solve_lmi
-from symdfl.proofcheck import Rejected, check, payload_digest
+from symdfl.certification.lmi import Channel, alpha_star, solve_lmi
+from symdfl.certification.proofcheck import Rejected, check, payload_digest
 
 ROOT = Path(__file__).resolve().parents[1]
 PROOFS = ROOT / "proofs"
@@ -71,9 +71,9 @@ def test_clarabel_is_the_solver_and_inaccurate_is_an_error(monkeypatch):
 
 
 def test_builtin_designed_gains_certified_and_paper_gains_not(case):
-    from symdfl.certify import certify
-    d = certify(case, "designed", assumptions=False)
-    p = certify(case, "paper", assumptions=False)
+    from symdfl.certification.certify import certify
+    d = certify(case, "designed")
+    p = certify(case, "paper")
     assert d.feasible and d.alpha_star > 1
     assert not p.feasible and 0 < p.alpha_star < 1
     np.testing.assert_allclose(p.alpha_star, 0.389, atol=2e-3)     # recorded in paper-notes
@@ -84,9 +84,9 @@ def test_builtin_designed_gains_certified_and_paper_gains_not(case):
 
 def test_riccati_P_gives_minus_Q_in_the_strict_inequality(case):
     """With K of (23) and the Riccati P, the proof's inequality (25) has left side -Q_i."""
-    from symdfl.dfl import derive, linear_matrices
-    from symdfl.model import machine_params
-    from symdfl.robust import design_case
+    from symdfl.symbolic.dfl import derive, linear_matrices
+    from symdfl.symbolic.model import machine_params
+    from symdfl.control.robust import design_case
     des = design_case(case, search=False)
     A, B = linear_matrices(derive(case.n), machine_params(case, np.zeros(2), saturation=False))
     for i, m in enumerate(des.machines):
@@ -116,7 +116,7 @@ def _tampered(tmp_path, name, edit, *, redigest=True):
         cert["digest"] = payload_digest(cert)
     p = tmp_path / name
     p.write_text(json.dumps(cert))
-    shutil.copy(ROOT / "symdfl" / "cases" / "wang1997.toml", tmp_path / "wang1997.toml")
+    shutil.copy(ROOT / "symdfl" / "data" / "cases" / "wang1997.toml", tmp_path / "wang1997.toml")
     cert["case"]["file"] = "wang1997.toml"
     if redigest:
         cert["digest"] = payload_digest(cert)
@@ -185,14 +185,14 @@ def test_cli_certify_json_and_exit_codes(tmp_path):
 
 
 def test_alternative_reading_of_printed_gains(case):
-    from symdfl.certify import certify
+    from symdfl.certification.certify import certify
     assert case.paper_gains_alt == ((-40.19, -13.24, 84.58), (-31.07, -12.71, 77.39))
-    r = certify(case, "paper-alt", assumptions=False)
+    r = certify(case, "paper-alt")
     assert not r.feasible and 0 < r.alpha_star < 1
 
 
 def test_gains_file(tmp_path, case):
-    from symdfl.certify import resolve_gains
+    from symdfl.control.controllers import resolve_gains
     from symdfl.errors import DataError
     f = tmp_path / "k.json"
     f.write_text(json.dumps({"K": [[-40, -13, 85], [-31, -12, 78]]}))
@@ -204,7 +204,7 @@ def test_gains_file(tmp_path, case):
 
 
 def test_channels_are_complete(case):
-    from symdfl.certify import certification_data
+    from symdfl.certification.lmi import certification_data
     *_, chans, _, _ = certification_data(case, np.zeros((2, 3)))
     kinds = [(c.kind, c.i, c.j) for c in chans]
     assert kinds == [("unc", 0, None), ("speed", 0, 0), ("flux", 0, 1), ("speed", 0, 1),
@@ -213,7 +213,7 @@ def test_channels_are_complete(case):
 
 
 def test_synthesis_certifies_with_small_gains(case):
-    from symdfl.certify import synthesize
+    from symdfl.certification.certify import synthesize
     r = synthesize(case)                        # smallest gains that certify alpha = 1
     assert r["feasible"] and r["alpha"] == 1.0
     assert max(r["gain_norms"]) <= r["kappa"] + 1e-6
@@ -224,8 +224,8 @@ def test_synthesis_certifies_with_small_gains(case):
 
 
 def test_synthesized_gains_simulate_stable(case):
-    from symdfl.certify import synthesize
-    from symdfl.simulate import simulate
+    from symdfl.certification.certify import synthesize
+    from symdfl.sim.simulate import simulate
     K = np.array(synthesize(case)["K"])
     tr = simulate(case, "case1", "robust", K=K)
     assert tr.stable
@@ -249,7 +249,7 @@ def test_alpha_star_counts_unsettled_trials_as_not_certified(monkeypatch):
     """A trial the solver cannot settle lowers alpha*; at alpha = 1 it is an error."""
     from types import SimpleNamespace
 
-    import symdfl.lmi as lmi
+    import symdfl.certification.lmi as lmi
     from symdfl.errors import SolverError
 
     def fake(Acl, G, Ns, *, alpha, n, full_P=False):

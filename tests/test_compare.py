@@ -6,8 +6,9 @@ import sys
 
 import numpy as np
 
-from symdfl.compare import VT_BAND, run_metrics, verdict
-from symdfl.simulate import simulate
+from symdfl.analysis.compare import VT_BAND, run_metrics
+from symdfl.report.compare_report import verdict
+from symdfl.sim.simulate import simulate
 
 
 def test_metrics_are_those_of_the_trajectory(case):

@@ -7,11 +7,12 @@ import sys
 import numpy as np
 import pytest
 
-from symdfl import audit, handforms
-from symdfl.audit import AUDIT_RTOL, evaluate_stage, run_audit
-from symdfl.dfl import derive, linear_matrices
-from symdfl.model import machine_params
-from symdfl.stages import prepare
+from symdfl.analysis import audit
+from symdfl.symbolic import handforms
+from symdfl.analysis.audit import AUDIT_RTOL, evaluate_stage, run_audit
+from symdfl.symbolic.dfl import derive, linear_matrices
+from symdfl.symbolic.model import machine_params
+from symdfl.grid.stages import prepare
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +125,7 @@ def test_cli_audit_bad_points_is_refused():
 def test_lossy_case_audit(case):
     """Loads and line resistance: the derived 'exact' law linearizes exactly; the paper's
     (lossless) law leaves E'_q G_ii dE'_q, reported."""
-    from symdfl.case import loads_case
+    from symdfl.data.load import loads_case
     from tests.test_case import edited
     text = edited('id = "B1"                   # HV bus 1', 'id = "B1"\nload_p = 0.3\nload_q = 0.1')
     text = text.replace("x = 0.53", "x = 0.53\nr = 0.05")

@@ -5,9 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from symdfl.exciter import gep_functions, lead_lag, pss_tuning
-from symdfl.modes import linearize, modes
-from symdfl.simulate import _KIND, _closed_loop, simulate
+from symdfl.control.exciter import gep_functions, lead_lag, pss_tuning
+from symdfl.analysis.modes import modes
+from symdfl.control.controllers import linearize
+from symdfl.control.controllers import KIND
+from symdfl.sim.simulate import simulate
+from symdfl.symbolic.closedloop import closed_loop
 
 
 @pytest.mark.parametrize("controller", ["avr", "avr_pss", "lqr"])
@@ -15,7 +18,7 @@ def test_baseline_steady_state_is_the_power_flow_point(case, controller):
     """At the power-flow point the closed loop's right-hand side vanishes, and a run on the
     intact network (stopped before the fault) stays there."""
     A, x0, p = linearize(case, controller)       # raises if |xdot(x0)| > 1e-8
-    rhs = _closed_loop(case.n, _KIND[controller])
+    rhs = closed_loop(case.n, KIND[controller])
     f0 = np.asarray(rhs(x0, p, np.full(case.n, 2.0))[0]).ravel()
     assert np.abs(f0).max() < 1e-10
     sc = case.scenarios[0]
@@ -26,9 +29,9 @@ def test_baseline_steady_state_is_the_power_flow_point(case, controller):
 
 def _gep_finite_differences(case, i, s):
     """GEP_i(s) from central differences of the closed loop's rhs (no CasADi Jacobian)."""
-    from symdfl.simulate import EXC_FIELDS, Layout
+    from symdfl.symbolic.closedloop import EXC_FIELDS, Layout
     _, x0, p = linearize(case, "avr")
-    rhs = _closed_loop(case.n, "avr")
+    rhs = closed_loop(case.n, "avr")
     n, m = case.n, np.full(case.n, 2.0)
     f = lambda x, pp: np.asarray(rhs(x, pp, m)[0]).ravel()    # noqa: E731
     pe = lambda x: float(np.asarray(rhs(x, p, m)[1]).ravel()[i])    # noqa: E731
@@ -81,9 +84,9 @@ def test_pss_gain_gives_about_the_stated_damping(case):
 def test_pss_parameters_from_the_case_override_the_rule():
     from importlib import resources
 
-    from symdfl.case import loads_case
+    from symdfl.data.load import loads_case
     from symdfl.errors import DataError
-    text = (resources.files("symdfl.cases") / "wang1997.toml").read_text()
+    text = (resources.files("symdfl.data.cases") / "wang1997.toml").read_text()
     c = loads_case(text + "\n[design.pss]\nzeta = 0.3\nT1 = { G1 = 0.2 }\nK_S = { G2 = 3.0 }\n")
     tun = pss_tuning(c)
     assert tun["G1"]["T1"] == 0.2 and tun["G2"]["K_S"] == 3.0
@@ -97,9 +100,9 @@ def test_pss_lead_out_of_reach_is_a_clear_error():
     """Two lead-lags cannot lead by 90 deg or more each: with T2 = 100 s the rule has no T1."""
     from importlib import resources
 
-    from symdfl.case import loads_case
+    from symdfl.data.load import loads_case
     from symdfl.errors import DataError
-    text = (resources.files("symdfl.cases") / "wang1997.toml").read_text()
+    text = (resources.files("symdfl.data.cases") / "wang1997.toml").read_text()
     c = loads_case(text + "\n[design.pss]\nT2 = 100.0\n")
     with pytest.raises(DataError, match=r"pss: machine G1: the phase lead needed at the local mode "
                                         r".* is outside what two lead-lags with T2 = 100.0 s can give"):

@@ -6,10 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symdfl.case import load_case, loads_case
+from symdfl.data.load import load_case, loads_case
 from symdfl.errors import DataError
-from symdfl.network import bus_index, ybus
-from symdfl.powerflow import solve_power_flow
+from symdfl.grid.network import bus_index, ybus
+from symdfl.grid.powerflow import solve_power_flow
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,7 +30,7 @@ def ieee39():
 def test_case_file_is_the_transcribed_tables():
     """The shipped TOML is what the transcription script writes (nothing edited by hand)."""
     mod = _tables()
-    text = (ROOT / "symdfl" / "cases" / "ieee39.toml").read_text()
+    text = (ROOT / "symdfl" / "data" / "cases" / "ieee39.toml").read_text()
     assert mod.render(mod.design_section()) == text
 
 
@@ -78,7 +78,7 @@ def test_tap_admittance_matches_ideal_transformer_in_series():
 
 
 def _with_scenario(fault: str) -> str:
-    text = (ROOT / "symdfl" / "cases" / "wscc9.toml").read_text()
+    text = (ROOT / "symdfl" / "data" / "cases" / "wscc9.toml").read_text()
     return text + f'\n[[scenario]]\nname = "bad"\noperating_point = "base"\nfault = {fault}\nt_end = 1.0\n'
 
 
@@ -89,7 +89,7 @@ def test_islanding_scenario_is_rejected():
 
 
 def test_fault_inside_tapped_branch_is_rejected():
-    text = (ROOT / "symdfl" / "cases" / "wscc9.toml").read_text().replace(
+    text = (ROOT / "symdfl" / "data" / "cases" / "wscc9.toml").read_text().replace(
         'x = 0.0576\n', 'x = 0.0576\ntap = 1.05\n', 1)
     text += ('\n[[line]]\nname = "T1-4b"\nfrom = "1"\nto = "4"\nx = 0.0576\ntap = 1.05\n'
              '[[scenario]]\nname = "bad"\noperating_point = "base"\n'
@@ -105,9 +105,10 @@ def test_ten_second_fault_run_matches_reference(controller):
     reference: delta within 1e-6 rad (measured 1.5e-7 robust, by Rodas4 since it is stiff for
     RK4 (2.1e-8 with RK4 at 79 us steps); 6.8e-7 AVR + PSS, by RK4; with two located limiter
     switches per step the AVR + PSS run was 3.8e-5)."""
-    from symdfl.reference import reference_run
-    from symdfl.simulate import controller_gains, simulate
-    from symdfl.stages import prepare
+    from symdfl.sim.reference import reference_run
+    from symdfl.control.controllers import controller_gains
+    from symdfl.grid.stages import prepare
+    from symdfl.sim.simulate import simulate
     c = load_case("ieee39")
     prep = prepare(c, "L16-17@16")
     tr = simulate(c, "L16-17@16", controller, prepared=prep)

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from symdfl.case import load_case, loads_case
+from symdfl.data.load import load_case, loads_case
 from symdfl.errors import DataError
-from symdfl.robust import bounds, case_bounds, design_case, required_loss_factor
+from symdfl.control.bounds import bounds, case_bounds, required_loss_factor
+from symdfl.control.robust import design_case
 
 
 def test_loss_factor_scales_both_interconnection_bounds():
@@ -43,7 +44,7 @@ def test_shipped_lossy_cases_cover_their_intact_networks():
 def test_lossy_flux_channel_is_bounded_on_wscc9():
     """With g_1ij = sin(delta_ij + phi_ij) the derived flux channel stays within ~its bound
     along the fault runs (with the lossless g_1 = sin(delta_ij) the ratio was 1.1e4)."""
-    from symdfl.assumptions import audit_assumptions
+    from symdfl.analysis.hypotheses import audit_assumptions
     case = load_case("wscc9")
     rows = {r["name"]: r for r in audit_assumptions(case, design_case(case, search=False).K)}
     r1 = next(v for k, v in rows.items() if k.startswith("Remark 3.4: |gamma_1ij|"))
@@ -54,7 +55,7 @@ def test_checker_uses_the_declared_loss_factor():
     """The exact checker's bounds are the case file's, loss factor included."""
     from fractions import Fraction
 
-    from symdfl.proofcheck import rebuild
+    from symdfl.certification.proofcheck import rebuild
     case = load_case("wscc9")
     K = [[Fraction(0)] * 3 for _ in range(case.n)]
     _, G, _, labels = rebuild(case.raw, K, Fraction(1))
@@ -64,7 +65,7 @@ def test_checker_uses_the_declared_loss_factor():
 
 
 def test_loss_factor_below_one_is_rejected():
-    text = (load_case.__globals__["resources"].files("symdfl.cases") / "wscc9.toml").read_text()
+    text = (__import__("importlib.resources").resources.files("symdfl.data.cases") / "wscc9.toml").read_text()
     bad = text.replace("loss_factor = 1.02          #", "loss_factor = 0.9          #", 1)
     with pytest.raises(DataError, match=r"design\.machine\.G2\.loss_factor: must be >= 1"):
         loads_case(bad)

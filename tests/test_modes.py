@@ -7,8 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from symdfl.modes import linearize, modes
-from symdfl.simulate import integrator
+from symdfl.analysis.modes import modes
+from symdfl.control.controllers import linearize
+from symdfl.sim.integrators import integrator
 
 
 @pytest.mark.parametrize("controller", ["none", "paper", "robust", "lqr", "avr", "avr_pss"])
@@ -18,8 +19,8 @@ def test_eigenvalues_match_finite_differences_of_compiled_step(case, controller)
     A, x0, p = linearize(case, controller)
     lam = np.linalg.eigvals(A)
     h = 0.2 / max(np.abs(lam).max(), 1.0)
-    from symdfl.simulate import _KIND
-    step = integrator(case.n, _KIND[controller]).step.function
+    from symdfl.control.controllers import KIND
+    step = integrator(case.n, KIND[controller]).step.function
     eps = 1e-6
     J = np.zeros((len(x0), len(x0)))
     for k in range(len(x0)):
@@ -45,7 +46,7 @@ def test_open_loop_modes_are_lightly_damped_and_control_adds_damping(case):
 def test_robust_fast_modes_are_the_designs(case):
     """Linearizing the whole nonlinear closed loop recovers the design's fast modes
     A_i - B_i K_i (the DFL law decouples the Pe channel)."""
-    from symdfl.robust import design_case
+    from symdfl.control.robust import design_case
     des = design_case(case, search=False)
     fast_design = sorted(min(m.closed_loop_eig.real) for m in des.machines)
     fast = sorted(m["re"] for m in modes(case, "robust"))[:2]

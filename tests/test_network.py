@@ -4,10 +4,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from symdfl.case import loads_case
+from symdfl.data.load import loads_case
 from symdfl.errors import NetworkError
-from symdfl.network import kron_reduce, stage_networks, ybus
-from symdfl.powerflow import solve_power_flow
+from symdfl.grid.network import kron_reduce, stage_networks, ybus
+from symdfl.grid.powerflow import solve_power_flow
 
 
 def _random_network(seed: int, nb: int, lossy: bool):
@@ -84,7 +84,7 @@ def test_fault_location_limits_are_bus_faults(case):
 
 
 def test_single_line_reading_has_same_prefault(case):
-    from symdfl.stages import prepare
+    from symdfl.grid.stages import prepare
     a, b = prepare(case, "case1"), prepare(case, "case1_single")
     np.testing.assert_allclose(a.stages[0].B, b.stages[0].B, atol=1e-14)
     np.testing.assert_allclose(a.op.delta0, b.op.delta0, atol=1e-12)

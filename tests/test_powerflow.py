@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from symdfl.case import loads_case
+from symdfl.data.load import loads_case
 from symdfl.errors import PowerFlowError
-from symdfl.model import build_model, machine_params, network_args
-from symdfl.network import prefault_network
-from symdfl.powerflow import solve_power_flow
+from symdfl.symbolic.model import build_model, machine_params, network_args
+from symdfl.grid.network import prefault_network
+from symdfl.grid.powerflow import solve_power_flow
 
 # Paper, Section 5: printed delta_10, delta_20 (deg).  Case 1's delta_10 is printed
 # 60.78; the power flow gives 60.87 (read as transposed digits, README table).

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from symdfl.dfl import derive, linear_matrices
+from symdfl.symbolic.dfl import derive, linear_matrices
 from symdfl.errors import RiccatiError
-from symdfl.model import machine_params
-from symdfl.robust import bounds, gain, riccati_matrices, solve_are
+from symdfl.symbolic.model import machine_params
+from symdfl.control.bounds import bounds
+from symdfl.control.riccati import gain, riccati_matrices, solve_are
 
 
 def test_bounds_reproduce_printed_values(case):
@@ -73,7 +74,7 @@ def test_paper_choices_have_no_solution_in_the_spec_reading(case):
 
 
 def test_design_of_builtin_case_is_solved_with_small_residual(case):
-    from symdfl.robust import design_case
+    from symdfl.control.robust import design_case
     res = design_case(case)
     assert res.solved
     for m in res.machines:
@@ -86,8 +87,8 @@ def test_design_of_builtin_case_is_solved_with_small_residual(case):
 
 
 def test_paper_v_has_no_solution_and_nearest_is_found(case):
-    from symdfl.robust import with_design_v
-    from symdfl.robust import design_case
+    from symdfl.control.robust import with_design_v
+    from symdfl.control.robust import design_case
     res = design_case(with_design_v(case, 0.2))
     assert not res.solved
     for m, v_near in zip(res.machines, (0.06743, 0.05337), strict=True):
@@ -100,8 +101,8 @@ def test_paper_v_has_no_solution_and_nearest_is_found(case):
 @pytest.mark.parametrize("reading", ["spec", "spec-2W", "flipped-bbar", "fit-printed"])
 def test_readings_at_paper_choices(case, reading):
     """At the paper's v = 0.2 only the sign-flipped readings solve; fit-printed is within 4 %."""
-    from symdfl.robust import with_design_v
-    from symdfl.robust import design_case
+    from symdfl.control.robust import with_design_v
+    from symdfl.control.robust import design_case
     res = design_case(with_design_v(case, case.design.paper_v), reading=reading, search=False)
     assert res.solved == (reading in ("flipped-bbar", "fit-printed"))
     if reading == "fit-printed":
@@ -142,7 +143,7 @@ BAD_DESIGN = [
 
 @pytest.mark.parametrize("old_new, pattern", BAD_DESIGN)
 def test_design_section_errors(old_new, pattern):
-    from symdfl.case import loads_case
+    from symdfl.data.load import loads_case
     from symdfl.errors import DataError
     from tests.test_case import edited
     with pytest.raises(DataError, match=pattern):

@@ -7,11 +7,15 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from symdfl import rosenbrock as R
+from symdfl.sim import rosenbrock as R
 from symdfl.errors import SolverError
-from symdfl.reference import reference_run
-from symdfl.simulate import RODAS_TOL, controller_gains, simulate
-from symdfl.stages import prepare
+from symdfl.sim.reference import reference_run
+from symdfl.control.controllers import controller_gains
+from symdfl.options import DEFAULT_OPTIONS, SimOptions
+from symdfl.sim.simulate import simulate
+
+RODAS_TOL = DEFAULT_OPTIONS.rodas_tol
+from symdfl.grid.stages import prepare
 
 
 def _linear_attempt(A: np.ndarray, sw_row=None):
@@ -117,8 +121,9 @@ def test_collapsing_step_is_reported():
     """A right-hand side that turns NaN (every later step fails) ends in a SolverError naming
     the time, not in a silent stop or a NaN trajectory.  x2' = -1 + sqrt(x2 - 0.5) from
     x2 = 1 reaches 0.5 at t = 2 (ln(1 / (1 - u)) - u), u = sqrt(0.5): 1.04168 s."""
-    from symdfl.simulate import RodasIntegrator, _run_rodas4
-    from symdfl.codegen import Compiled
+    from symdfl.sim.integrators import RodasIntegrator
+    from symdfl.sim.simulate import _run_rodas4
+    from symdfl.symbolic.codegen import Compiled
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
     xdot = ca.vertcat(0, 0, -1 + ca.sqrt(x[2] - 0.5))             # NaN once x2 < 0.5
     f = ca.Function("nanf", [x, p], [xdot, x[0], ca.SX(1)])
@@ -127,7 +132,7 @@ def test_collapsing_step_is_reported():
                             Compiled(f, "vm", None, False, 0.0, 0))
     with pytest.raises(SolverError, match=r"Rodas4: step size .* at t = 1\.04\d+ s \(stage 1 of 1\)"):
         _run_rodas4(integ, np.array([0.0, 0.0, 1.0]), [0.0, 2.0], [np.zeros(1)], 1,
-                    np.array([1.0, 0.0]))
+                    np.array([1.0, 0.0]), DEFAULT_OPTIONS)
     u = np.sqrt(0.5)
     assert 2 * (np.log(1 / (1 - u)) - u) == pytest.approx(1.04168, abs=1e-5)
 
@@ -146,7 +151,7 @@ def test_builtin_runs_match_reference(case, scenario, controller):
 
 def test_auto_picks_rodas4_only_where_rk4_is_stiff(case):
     """auto: Rodas4 where the fast mode holds RK4 below STIFF_H (1 ms), else RK4."""
-    from symdfl.case import load_case
+    from symdfl.data.load import load_case
     assert simulate(case, "case1", "robust", t_end=0.3).method == "rodas4"   # RK4 step 0.29 ms
     assert simulate(case, "case1", "paper", t_end=0.3).method == "rk4"       # 5 ms
     assert simulate(case, "case1", "avr_pss", t_end=0.3).method == "rk4"
@@ -159,7 +164,7 @@ def test_rodas4_and_rk4_agree_on_the_39_bus_run():
     """The two compiled integrators on the 39-bus robust run (2 s): RK4 at 79 us steps
     (error 2e-8 against Radau), linearly interpolated (error < 1e-7 at that spacing), and
     Rodas4 agree within 10 x RODAS_TOL rad at Rodas4's samples."""
-    from symdfl.case import load_case
+    from symdfl.data.load import load_case
     c = load_case("ieee39")
     prep = prepare(c, "L16-17@16")
     a = simulate(c, "L16-17@16", "robust", prepared=prep, method="rodas4", t_end=2.0)
@@ -174,8 +179,8 @@ def test_kink_retry_makes_progress():
     the same length as the rejected step and was rejected again, forever, at t = 0.8629 s.
     Retries now end short of the crossing; the run ends (it loses synchronism) in about 500
     attempts."""
-    from symdfl.case import load_case
-    from symdfl.cct import with_duration
+    from symdfl.data.load import load_case
+    from symdfl.analysis.cct import with_duration
     c = load_case("ieee39")
     sc = with_duration(c.scenario("L4-5@5"), 0.2561181640625 - 0.1)
     assert sc.fault.t_open == 0.2561181640625
@@ -184,10 +189,9 @@ def test_kink_retry_makes_progress():
 
 
 def test_attempt_cap_is_reported(case, monkeypatch):
-    import symdfl.simulate as S
-    monkeypatch.setattr(S, "RODAS_MAX_ATTEMPTS", 2 * S.RODAS_ROLL)
+    opts = SimOptions(rodas_max_attempts=2 * DEFAULT_OPTIONS.rodas_roll)
     with pytest.raises(SolverError, match=r"Rodas4: no end after 256 step attempts, at t = "):
-        simulate(case, "case1", "robust", method="rodas4")
+        simulate(case, "case1", "robust", method="rodas4", options=opts)
 
 
 def test_hermite_fill_is_exact_for_cubics():

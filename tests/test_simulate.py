@@ -3,9 +3,13 @@
 import numpy as np
 import pytest
 
-from symdfl import codegen
 from symdfl.errors import DataError
-from symdfl.simulate import simulate
+from symdfl.options import DEFAULT_OPTIONS, SimOptions
+from symdfl.sim import integrators
+from symdfl.sim.simulate import simulate
+from symdfl.sim.steps import switched_step
+from symdfl.symbolic import codegen
+from symdfl.symbolic.closedloop import EXC_FIELDS, Layout, closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +33,7 @@ def test_limits_hold_and_are_reached(case, case1_paper):
 
 
 def test_bumpless_start(case, case1_paper):
-    from symdfl.stages import prepare
+    from symdfl.grid.stages import prepare
     op = prepare(case, "case1").op
     np.testing.assert_allclose(case1_paper.Ef[0], op.Ef0, rtol=0, atol=1e-12)
     # until the fault the state does not move (pre-fault steady state)
@@ -48,41 +52,32 @@ def test_paper_outcomes(case, case1_paper):
 
 def test_guard_counts_when_it_acts(case):
     """A raised guard threshold makes it act during the fault, and every act is counted."""
-    from symdfl import simulate as sim
     base = simulate(case, "case3_l005", "paper")
     assert base.guard_events == 0
-    old = sim.IQ_GUARD
-    try:
-        sim.IQ_GUARD = 0.5                   # |I_q| of G1 drops below 0.5 during the fault
-        sim.integrator.cache_clear()
-        tr = simulate(case, "case3_l005", "paper")
-    finally:
-        sim.IQ_GUARD = old
-        sim.integrator.cache_clear()
+    # |I_q| of G1 drops below 0.5 during the fault
+    tr = simulate(case, "case3_l005", "paper", options=SimOptions(iq_guard=0.5))
     assert tr.guard_events > 0
 
 
 def test_second_run_compiles_nothing(case, tmp_path, monkeypatch):
-    from symdfl import simulate as sim
     monkeypatch.setenv("SYMDFL_CACHE", str(tmp_path))
-    sim.integrator.cache_clear()
-    first = sim.integrator(case.n, "const")
+    integrators.clear_cache()
+    first = integrators.integrator(case.n, "const")
     assert first.compiled_now and first.backend == "c"
-    sim.integrator.cache_clear()
-    again = sim.integrator(case.n, "const")
+    integrators.clear_cache()
+    again = integrators.integrator(case.n, "const")
     assert not again.compiled_now and again.libraries == first.libraries
-    assert len(list(tmp_path.glob("*.so"))) == 1 + len(sim.CHUNKS)
-    sim.integrator.cache_clear()
+    assert len(list(tmp_path.glob("*.so"))) == 1 + len(DEFAULT_OPTIONS.chunks)
+    integrators.clear_cache()
 
 
 def test_no_compiler_falls_back_to_vm_with_warning(case, monkeypatch):
-    from symdfl import simulate as sim
     monkeypatch.setattr(codegen, "compiler", lambda: None)
-    sim.integrator.cache_clear()
+    integrators.clear_cache()
     with pytest.warns(RuntimeWarning, match="no C compiler found"):
         tr = simulate(case, "case2", "none", t_end=0.5)
     monkeypatch.undo()
-    sim.integrator.cache_clear()
+    integrators.clear_cache()
     assert tr.backend == "vm"
     ref = simulate(case, "case2", "none", t_end=0.5)
     assert ref.backend == "c"
@@ -90,19 +85,20 @@ def test_no_compiler_falls_back_to_vm_with_warning(case, monkeypatch):
 
 
 def test_generated_code_matches_in_memory_function(case):
-    from symdfl import simulate as sim
-    from symdfl.model import machine_params
-    roll = sim.integrator(case.n, "dfl").rolls[sim.CHUNK]
-    vm = sim.switched_step(sim._closed_loop(case.n, "dfl"), case.n).mapaccum("vm", sim.CHUNK)
+    from symdfl.symbolic.model import machine_params
+    CHUNK = DEFAULT_OPTIONS.chunks[0]
+    roll = integrators.integrator(case.n, "dfl").rolls[CHUNK]
+    vm = switched_step(closed_loop(case.n, "dfl"), case.n,
+                       depth=DEFAULT_OPTIONS.switch_depth_for(case.n)).mapaccum("vm", CHUNK)
     rng = np.random.default_rng(3)
-    lay = sim.Layout(case.n)
+    lay = Layout(case.n)
     p = lay.pack(mach=machine_params(case, np.array([1.0, 1.0])),
                  mach_law=machine_params(case, np.array([1.0, 1.0]), saturation=False),
                  G=np.zeros((3, 3)), B=-np.eye(3) + 0.4, e_inf=[1, 0], K=rng.normal(size=(2, 3)),
                  delta_ref=[1.0, 1.0], v0=[0, 0], u0=[2, 2], Ef_min=[-3, -3], Ef_max=[6, 6],
-                 exc=np.zeros((2, len(sim.EXC_FIELDS))))
+                 exc=np.zeros((2, len(EXC_FIELDS))))
     x = np.r_[1.0, 1.1, 0.1, -0.2, 1.1, 1.2]
-    hv = np.full((1, sim.CHUNK), 5e-3)
+    hv = np.full((1, CHUNK), 5e-3)
     a = np.asarray(roll.function(x, hv, p)[0])
     b = np.asarray(vm(x, hv, p)[0])
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
@@ -123,9 +119,11 @@ def test_bad_controller_and_scenario(case):
 
 
 def test_robust_controller_uses_design_and_step_bound(case):
-    from symdfl.model import machine_params
-    from symdfl.robust import design_case
-    from symdfl.simulate import RK4_STAB, step_bound
+    from symdfl.symbolic.model import machine_params
+    from symdfl.control.robust import design_case
+    from symdfl.options import DEFAULT_OPTIONS
+    from symdfl.sim.simulate import step_bound
+    RK4_STAB = DEFAULT_OPTIONS.rk4_stab
     K = design_case(case, search=False).K
     tr = simulate(case, "case1", "robust", method="rk4")
     assert tr.stable

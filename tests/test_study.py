@@ -4,12 +4,12 @@ import json
 import subprocess
 import sys
 
-from symdfl.study import draw, sample_case, study
+from symdfl.analysis.study import draw, sample_case, study
 
 
 def test_same_seed_same_study(case):
-    a = study(case, None, samples=12, seed=5, controllers=["none", "paper"], workers=2)
-    b = study(case, None, samples=12, seed=5, controllers=["none", "paper"], workers=1)
+    a = study(case, samples=12, seed=5, controllers=["none", "paper"], workers=2)
+    b = study(case, samples=12, seed=5, controllers=["none", "paper"], workers=1)
     def key(r):
         return json.dumps({k: r[k] for k in ("scenario", "load", "location", "line_change")})
     assert sorted(map(key, a["rows"])) == sorted(map(key, b["rows"]))
@@ -17,6 +17,16 @@ def test_same_seed_same_study(case):
     s = a["summary"]
     assert s["simulated"] + s["skipped"] == 12
     assert 0.0 <= s["controllers"]["paper"]["stable_fraction"] <= 1.0
+
+
+def test_study_runs_the_case_it_is_given():
+    """The workers receive the Case object: a study of wscc9 draws wscc9's scenarios (the
+    workers used to reload the built-in wang1997 from a case name of None)."""
+    from symdfl.data.load import load_case
+    c = load_case("wscc9")
+    r = study(c, samples=4, seed=1, controllers=["none"], workers=2)
+    names = {sc.name for sc in c.scenarios}
+    assert len(r["rows"]) == 4 and all(row["scenario"] in names for row in r["rows"])
 
 
 def test_sample_changes_what_it_says(case):

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from symdfl.case import load_case
-from symdfl.powerflow import solve_power_flow
+from symdfl.data.load import load_case
+from symdfl.grid.powerflow import solve_power_flow
 
 # Anderson & Fouad, Fig. 2.19: bus voltage magnitudes (p.u., 3 decimals) and angles (deg, 1 decimal)
 PUBLISHED = {"1": (1.040, 0.0), "2": (1.025, 9.3), "3": (1.025, 4.7), "4": (1.026, -2.2),
@@ -28,8 +28,8 @@ def test_bus_voltages_to_printed_precision(wscc):
 
 def test_steady_state_is_an_equilibrium(wscc):
     """Lossy network with loads and line charging: the power-flow point is an equilibrium."""
-    from symdfl.model import build_model, machine_params, network_args
-    from symdfl.network import prefault_network
+    from symdfl.symbolic.model import build_model, machine_params, network_args
+    from symdfl.grid.network import prefault_network
     c, op = wscc
     net = prefault_network(c, op.V)
     r = build_model(c.n).plant(x=np.r_[op.delta0, 0, 0, op.Eq_p0], u=op.Ef0,
@@ -39,8 +39,8 @@ def test_steady_state_is_an_equilibrium(wscc):
 
 
 def test_pipeline_on_lossy_case():
-    from symdfl.audit import run_audit
-    from symdfl.robust import design_case
+    from symdfl.analysis.audit import run_audit
+    from symdfl.control.robust import design_case
     c = load_case("wscc9")
     r = run_audit(c, points=500)
     assert r.passed and len(r.lossy) == len(r.stages)

@@ -1,0 +1,267 @@
+"""Certification: per-machine inequalities, the whole-system LMI, alpha*, certificates, and
+the synthesis of certified gains.  (The audit of the hypotheses a certificate rests on
+needs simulations: :mod:`symdfl.analysis.hypotheses`.)"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+from ..data.load import builtin_case_path
+from ..data.types import Case
+from ..control.controllers import controller_gains, resolve_gains
+from ..control.robust import design_case
+from ..errors import DataError, SymdflError
+from ..numerics import bisect_boundary, bracket_down, bracket_up
+from .lmi import LMI_VERSION, alpha_star, certification_data, machine_inequality, solve_lmi
+from .proofcheck import payload_digest
+from .synthesis import synthesize_lmi
+
+
+@dataclass
+class CertifyResult:
+    """The outcome of :func:`certify`: the verdict at the stated bounds (alpha = 1), alpha*,
+    the full-P comparison, the per-machine inequalities (25), and the certificate file.
+    ``assumptions`` holds the hypotheses' audit when a caller adds it
+    (:func:`symdfl.analysis.hypotheses.audit_assumptions`)."""
+
+    gains: str
+    K: np.ndarray
+    feasible: bool
+    margin: float | None
+    alpha_star: float
+    full_P: dict
+    machines: list[dict]
+    assumptions: list[dict] = field(default_factory=list)
+    certificate: str | None = None
+
+    def to_json(self) -> dict:
+        """JSON-safe (an infinite worst ratio becomes null; its 'where' says why)."""
+        hyp = [dict(a, worst=a["worst"] if np.isfinite(a["worst"]) else None) for a in self.assumptions]
+        return {"gains": self.gains, "K": self.K.tolist(), "feasible": self.feasible,
+                "alpha_star": self.alpha_star, "margin": self.margin, "full_P": self.full_P,
+                "machines": self.machines, "assumptions": hyp, "certificate": self.certificate}
+
+
+def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: Path | None = None,
+            case_file: Path | None = None) -> CertifyResult:
+    r"""Certify the closed loop with the given gains at the case's [design] bounds.
+
+    The S-procedure LMI of Theorem 3.1 (:mod:`symdfl.certification.lmi`):
+
+    .. math::
+        \begin{bmatrix} A_{cl}^T P + P A_{cl} + \sum_c \tau_c N_c & \alpha P G \\
+        \alpha G^T P & -\mathrm{diag}(\tau) \end{bmatrix} \prec 0, \quad P \succ 0
+
+    with P block diagonal (V = sum_i x_i^T P_i x_i), at alpha = 1 and bisected for alpha*.
+
+    Parameters
+    ----------
+    case : Case
+        A case with a ``[design]`` section.
+    gains : str
+        ``designed``, ``paper``, ``paper-alt`` or a JSON file ``{"K": [[...]]}``.
+    full_P : bool
+        Also bisect alpha* with a full P.
+    out : Path, optional
+        Write a certificate there (at alpha = 1 if certified, else at the largest alpha found).
+    case_file : Path, optional
+        The case file the certificate names (default: the case's own file).
+
+    Returns
+    -------
+    CertifyResult
+    """
+    source, K = resolve_gains(case, gains)
+    Acl, G, Ns, chans, A, B = certification_data(case, K)
+    n = case.n
+    res = solve_lmi(Acl, G, Ns, alpha=1.0, n=n)
+    a_star = alpha_star(Acl, G, Ns, n=n)
+    full = solve_lmi(Acl, G, Ns, alpha=1.0, n=n, full_P=True)
+    full_info = {"feasible": full.feasible, "margin": full.margin,
+                 "alpha_star": alpha_star(Acl, G, Ns, n=n, full_P=True) if full_P else None}
+    # per-machine strict Riccati inequalities (25)-(26) for these gains
+    des = design_case(case, search=False)
+    machines = []
+    for i, m in enumerate(des.machines):
+        holds, lam, _ = machine_inequality(A[i], B[i], K[i], v=m.v, Bbar33=m.Bbar33, W=m.W)
+        entry = {"name": m.name, "inequality_feasible": bool(holds),
+                 "max_eig_normalized": None if np.isnan(lam) else lam}
+        if source == "designed" and m.P is not None:
+            h2, lam2, _ = machine_inequality(A[i], B[i], K[i], v=m.v, Bbar33=m.Bbar33, W=m.W, P=m.P)
+            entry["riccati_P_satisfies"] = bool(h2)
+            entry["riccati_P_max_eig_normalized"] = lam2
+        machines.append(entry)
+    result = CertifyResult(source, K, res.feasible, res.margin, a_star, full_info, machines)
+    if out is not None:
+        cert_alpha = 1.0 if res.feasible else None
+        if cert_alpha is None and a_star > 0:
+            cert_alpha = float(np.floor(a_star * 1000) / 1000)
+            res = solve_lmi(Acl, G, Ns, alpha=cert_alpha, n=n)
+        if cert_alpha is not None and res.feasible:
+            result.certificate = str(write_certificate(case, source, K, res.P, res.tau, chans,
+                                                       cert_alpha, Path(out), case_file))
+    return result
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("symdfl")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _q(x: float) -> str:
+    f = Fraction(float(x))
+    return str(f)
+
+
+def write_certificate(case: Case, source: str, K, P, tau, chans, alpha: float, out: Path,
+                      case_file: Path | None) -> Path:
+    """A certificate JSON: every number an exact rational string; a content digest.
+
+    Parameters
+    ----------
+    case : Case
+        The case certified.
+    source : str
+        The gains' label (:func:`symdfl.control.controllers.resolve_gains`).
+    K : ndarray
+        The gains.
+    P, tau : ndarray
+        The LMI's solution.
+    chans : list of Channel
+        The channels, in the order of tau.
+    alpha : float
+        The bound factor certified.
+    out : Path
+        The certificate file.
+    case_file : Path or None
+        The case file it names (default the case's own).
+
+    Returns
+    -------
+    Path
+    """
+    names = list(case.machine_names)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if case_file is None:
+        if case.source.startswith("<built-in "):
+            case_file = builtin_case_path(case.name)
+        else:
+            case_file = Path(case.source)
+    rel = os.path.relpath(Path(case_file).resolve(), out.parent.resolve())
+    n = case.n
+    Pq = P.copy()
+    if not np.allclose(Pq, Pq.T):
+        raise DataError("certificate: P is not symmetric")
+    Pq = (Pq + Pq.T) / 2
+    block = all(abs(Pq[r, s]) == 0 for r in range(3 * n) for s in range(3 * n) if r // 3 != s // 3)
+    if source == "paper":
+        K_out = [[repr(float(k)) for k in row] for row in K]
+    else:
+        K_out = [[_q(k) for k in row] for row in K]
+    a_str = str(Fraction(repr(alpha)))
+    cert = {
+        "format": "symdfl-certificate", "lmi_version": LMI_VERSION,
+        "claim_short": (f"V = x'Px decreases for case {case.name}, gains {Path(source).name}, "
+                        f"bounds x {alpha:g}"),
+        "claim": (f"For the uncertain interconnected model (16) of case {case.name!r} with the "
+                  f"uncertainty and interconnection bounds of its [design] section scaled by "
+                  f"alpha = {alpha:g}, and v_i = -K_i x_i, V(x) = x'Px "
+                  f"({'block diagonal: sum_i x_i P_i x_i' if block else 'full P'}) decreases "
+                  f"along every trajectory admitted by (17)-(20) and the Assumption (S-procedure "
+                  f"with the listed multipliers; M < 0 and P > 0 exactly)."),
+        "case": {"name": case.name, "file": rel, "sha256": case.sha256},
+        "gains": {"source": "paper" if source == "paper" else
+                  ("designed" if source == "designed" else Path(source).name), "K": K_out,
+                  "machines": names},
+        "alpha": a_str,
+        "structure": "block-diagonal" if block else "full",
+        "P": [[_q(Pq[r, s]) for s in range(3 * n)] for r in range(3 * n)],
+        "multipliers": [{"channel": ch.label(names), "tau": _q(t)} for ch, t in zip(chans, tau, strict=True)],
+        "symdfl_version": _version(),
+    }
+    cert["digest"] = payload_digest(cert)
+    out.write_text(json.dumps(cert, indent=1) + "\n")
+    return out
+
+
+def _synthesize_for_kappa(A, B, chans, kappa: float):
+    """(largest alpha, its synthesis result) for gains with ||K_i|| <= kappa, or (0.0, None)."""
+    found = {}
+
+    def ok(a):
+        r = synthesize_lmi(A, B, chans, alpha=a, kappa=kappa)
+        if r.feasible:
+            found[a] = r
+        return r.feasible
+    lo, hi = bracket_up(ok, 1.0, tries=10)            # 1, 2, ..., 512
+    if hi is not None and lo == 0.0:                  # 1 fails: halve down to 1e-4
+        lo, hi = bracket_down(ok, 1.0, tries=14)
+        if lo is None:
+            return 0.0, None
+    if hi is not None:
+        lo, _ = bisect_boundary(ok, lo, hi, tol=1e-3, relative=True, floor=1e-3)
+    return lo, found[lo]
+
+
+def synthesize(case: Case, *, kappa: float | None = None, alpha: float = 1.0) -> dict:
+    """Decentralized gains from the synthesis LMI (:func:`symdfl.certification.synthesis.synthesize_lmi`).
+
+    With ``kappa``: the largest alpha (bisection) for gains with ||K_i|| <= kappa.  Without:
+    the smallest gain bound that certifies ``alpha``.  The gains are then re-certified by the
+    primal LMI (the analysis of :func:`certify`), and compared with the Riccati design.
+
+    Parameters
+    ----------
+    case : Case
+        A case with a ``[design]`` section.
+    kappa : float, optional
+        The bound on every ||K_i||.
+    alpha : float
+        The bound factor to certify (without ``kappa``).
+
+    Returns
+    -------
+    dict
+        ``feasible``, ``alpha``, ``kappa``, ``K`` and, when feasible, ``gain_norms``,
+        ``alpha_star``, ``primal_margin`` and ``riccati_design``.
+    """
+    if kappa is not None and not kappa > 0:
+        raise DataError(f"kappa: must be > 0, got {kappa}")
+    if not alpha > 0:
+        raise DataError(f"alpha: must be > 0, got {alpha}")
+    _, _, _, chans, A, B = certification_data(case, np.zeros((case.n, 3)))
+    if kappa is None:
+        r = synthesize_lmi(A, B, chans, alpha=alpha, kappa=None)
+        if not r.feasible:
+            return {"feasible": False, "alpha": alpha, "kappa": None, "K": None,
+                    "reason": f"no decentralized gains certify alpha = {alpha:g} ({r.status})"}
+        K, a_used, kap = r.K, alpha, r.kappa
+    else:
+        a_used, best = _synthesize_for_kappa(A, B, chans, kappa)
+        if best is None:
+            return {"feasible": False, "alpha": 0.0, "kappa": kappa, "K": None,
+                    "reason": f"no gains with ||K_i|| <= {kappa:g} certify any alpha"}
+        K, kap = best.K, kappa
+    Acl, G, Ns, _, _, _ = certification_data(case, K)
+    check = solve_lmi(Acl, G, Ns, alpha=a_used, n=case.n)
+    a_star = alpha_star(Acl, G, Ns, n=case.n)
+    out = {"feasible": bool(check.feasible), "alpha": a_used, "kappa": kap, "K": K.tolist(),
+           "gain_norms": np.linalg.norm(K, axis=1).tolist(), "alpha_star": a_star,
+           "primal_margin": check.margin}
+    try:
+        Kd = controller_gains(case, "robust")
+        Ad, Gd, Nd, _, _, _ = certification_data(case, Kd)
+        out["riccati_design"] = {"K": Kd.tolist(), "gain_norms": np.linalg.norm(Kd, axis=1).tolist(),
+                                 "alpha_star": alpha_star(Ad, Gd, Nd, n=case.n)}
+    except SymdflError as exc:        # a design without solution: say so, keep the synthesis
+        out["riccati_design"] = {"error": str(exc)}
+    return out

@@ -1,0 +1,315 @@
+r"""LMI certification of the decentralized Lyapunov function (Theorem 3.1), cvxpy + Clarabel.
+
+The closed loop of the uncertain interconnected model (16) with v_i = -K_i x_i is written
+with one scalar input per uncertainty or interconnection *channel* c,
+
+.. math::
+    \dot x = A_{cl} x + \sum_c \alpha\, G_c u_c, \qquad u_c^2 \le x^T N_c x,
+
+where ``G_c`` is the channel's L vector (|mu_i|max, |gamma_1ij|max or |gamma_2ij|max along
+ΔPe_i), ``alpha`` scales every bound, and ``N_c`` encodes the Assumption:
+
+* uncertainty of machine i: ``u = F_i (E_1i - E_2i K_i) x_i`` with ``F F^T <= I`` (17):
+  ``N = (E_1 - E_2 K_i)^T (E_1 - E_2 K_i)`` on block i;
+* flux channel (i, j): ``|g_1ij| <= |Δδ_i| + |Δδ_j|``, squared with (a+b)^2 <= 2a^2 + 2b^2:
+  ``N = 2 (e_δi e_δi^T + e_δj e_δj^T)``;
+* speed channel (i, j) (j = i: the self term): ``|g_2ij| = |ω_j|``: ``N = e_ωj e_ωj^T``.
+
+V = x^T P x decreases along every admissible trajectory if, for multipliers tau_c >= 0
+(S-procedure),
+
+.. math::
+    M = \begin{bmatrix} A_{cl}^T P + P A_{cl} + \sum_c \tau_c N_c & \alpha P G \\
+        \alpha G^T P & -\mathrm{diag}(\tau) \end{bmatrix} \prec 0, \qquad P \succ 0.
+
+P is block diagonal (decentralized, V = Σ x_i^T P_i x_i) or, for comparison, full.
+This is definition version :data:`LMI_VERSION`; ``symdfl/certify/proofcheck.py`` rebuilds the same
+blocks from the case file alone and checks them in exact rational arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+import scipy.linalg as sla
+
+from ..control.bounds import case_bounds
+from ..control.controllers import check_gains
+from ..errors import DataError, SolverError
+from ..numerics import bisect_boundary, bracket_down, bracket_up
+from ..symbolic.dfl import derive, linear_matrices
+from ..symbolic.model import machine_params
+
+LMI_VERSION = "wgh97-sproc-v1"
+SOLVER = "CLARABEL"
+#: A solution is a certificate candidate when the recomputed M has
+#: lambda_max(M) < -EIG_MARGIN * max|M| (well above float rounding of M; the exact
+#: rational check in proofcheck.py is the final judge).
+EIG_MARGIN = 1e-12
+#: Clarabel settings: more iterations than the default 200.  (On the unscaled problem it
+#: returned 'optimal_inaccurate' near the feasibility boundary; with the exact scaling of
+#: :func:`scaling` the defaults are accurate, and a smaller static regularization made the
+#: full-P problem fail.)
+SOLVER_OPTS = {"max_iter": 1000}
+
+
+@dataclass(frozen=True)
+class Channel:
+    kind: str           # "unc", "flux" or "speed"
+    i: int              # machine whose ΔPe-equation the channel enters
+    j: int | None       # the other machine (None for "unc")
+    bound: float        # |mu|max, |gamma_1ij|max or |gamma_2ij|max
+
+    def label(self, names) -> str:
+        return (f"{self.kind} {names[self.i]}" if self.j is None
+                else f"{self.kind} {names[self.i]}<-{names[self.j]}")
+
+
+def channels(case, bounds_list) -> list[Channel]:
+    """Every channel of (16) with complete coupling between machines (lossless model)."""
+    names = list(case.machine_names)
+    out = []
+    for i in range(case.n):
+        b = bounds_list[i]
+        out.append(Channel("unc", i, None, b.mu))
+        for j in range(case.n):
+            if j != i:
+                out.append(Channel("flux", i, j, b.gamma1[names[j]]))
+            out.append(Channel("speed", i, j, b.gamma2[names[j]]))
+    return out
+
+
+def blocks(A: np.ndarray, B: np.ndarray, K: np.ndarray, chans: list[Channel]):
+    """(A_cl, G, [N_c]) for n machines: A (n,3,3), B (n,3), K (n,3)."""
+    n = A.shape[0]
+    Acl = np.zeros((3 * n, 3 * n))
+    for i in range(n):
+        Acl[3 * i:3 * i + 3, 3 * i:3 * i + 3] = A[i] - np.outer(B[i], K[i])
+    G = np.zeros((3 * n, len(chans)))
+    Ns = []
+    for c, ch in enumerate(chans):
+        G[3 * ch.i + 2, c] = ch.bound
+        N = np.zeros((3 * n, 3 * n))
+        if ch.kind == "unc":
+            C = np.zeros((3, 3 * n))
+            C[:, 3 * ch.i:3 * ch.i + 3] = np.eye(3) + np.outer([0, 0, 1.0], K[ch.i])  # E1 - E2 K
+            N = C.T @ C
+        elif ch.kind == "flux":
+            N[3 * ch.i, 3 * ch.i] = N[3 * ch.j, 3 * ch.j] = 2.0
+        else:
+            N[3 * ch.j + 1, 3 * ch.j + 1] = 1.0
+        Ns.append(N)
+    return Acl, G, Ns
+
+
+def lmi_matrix(Acl, G, Ns, P, tau, alpha):
+    """The numeric M of the module docstring (numpy)."""
+    M11 = Acl.T @ P + P @ Acl + sum(t * N for t, N in zip(tau, Ns, strict=True))
+    PG = alpha * P @ G
+    return np.block([[M11, PG], [PG.T, -np.diag(tau)]])
+
+
+@dataclass
+class LMIResult:
+    feasible: bool
+    alpha: float
+    margin: float | None         # -lambda_max(M) / max|M| at the solution (scale-free)
+    t: float | None
+    P: np.ndarray | None
+    tau: np.ndarray | None
+    status: str
+
+
+def _pow2(x: np.ndarray) -> np.ndarray:
+    return np.exp2(np.round(np.log2(np.maximum(x, 1e-300))))
+
+
+def scaling(Acl: np.ndarray, Ns: list[np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (power-of-2) scalings that condition the LMI: a state scaling ``d`` (x = d z,
+    from balancing each machine's closed-loop block) and a channel scaling ``s`` (= 4^k,
+    so that sqrt(s) is exact too).  The scaled LMI is congruent to the original one, so
+    definiteness carries over exactly; P = D^-1 P_z D^-1 and tau = tau' / s map back."""
+    d = np.ones(3 * n)
+    for i in range(n):
+        blk = Acl[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+        _, (sc, _) = sla.matrix_balance(blk, permute=False, separate=True)
+        d[3 * i:3 * i + 3] = sc
+    d = _pow2(d)
+    s = np.array([np.exp2(2 * np.round(np.log2(max(np.abs(d[:, None] * N * d[None, :]).max(), 1e-300)) / 2))
+                  for N in Ns])
+    return d, s
+
+
+def solve_lmi(Acl, G, Ns, *, alpha: float, n: int, full_P: bool = False) -> LMIResult:
+    """Maximize t: M' <= -t I, P_z >= t I, tr P_z + sum tau' = 1 on the scaled LMI.
+
+    The LMI is homogeneous in (P, tau); the equality normalization excludes the trivial
+    P = 0, tau = 0 (so that an uncertifiable case has a strictly negative optimum rather
+    than a degenerate t = 0) and keeps the problem bounded.  The problem is solved in the
+    exactly scaled coordinates of :func:`scaling` (high-gain designs put 8 orders of
+    magnitude into M otherwise).  A solution counts when the scaled M' is negative definite
+    by more than float rounding (:data:`EIG_MARGIN`); the exact rational check in
+    ``proofcheck.py`` is the final judge.  ``margin`` is -lambda_max(M')/max|M'|.
+
+    Raises
+    ------
+    SolverError
+        Clarabel failed or returned a status other than optimal or infeasible.
+    """
+    m = len(Ns)
+    d, s = scaling(Acl, Ns, n)
+    Az = Acl * d[None, :] / d[:, None]                       # D^-1 A D
+    Gz = (G / d[:, None]) * np.sqrt(s)[None, :]              # D^-1 G sqrt(s)
+    Nz = [d[:, None] * N * d[None, :] / sc for N, sc in zip(Ns, s, strict=True)]
+    if full_P:
+        Pm = cp.Variable((3 * n, 3 * n), symmetric=True)
+    else:
+        Ps = [cp.Variable((3, 3), symmetric=True) for _ in range(n)]
+        Z = np.zeros((3, 3))
+        Pm = cp.bmat([[Ps[i] if i == j else Z for j in range(n)] for i in range(n)])
+    tau = cp.Variable(m, nonneg=True)
+    t = cp.Variable()
+    N3 = 3 * n
+    Nflat = np.stack([N.ravel(order="F") for N in Nz], axis=1)        # vectorized sum tau_c N_c
+    M11 = Az.T @ Pm + Pm @ Az + cp.reshape(Nflat @ tau, (N3, N3), order="F")
+    PG = alpha * (Pm @ Gz)
+    M = cp.bmat([[M11, PG], [PG.T, -cp.diag(tau)]])
+    # cvxpy's >> constrains the symmetric part; M is symmetric by construction (checked below)
+    cons = [(M + M.T) / 2 << -t * np.eye(3 * n + m), Pm >> t * np.eye(3 * n),
+            cp.trace(Pm) + cp.sum(tau) == 1]
+    prob = cp.Problem(cp.Maximize(t), cons)
+    try:
+        prob.solve(solver=SOLVER, **SOLVER_OPTS)
+    except cp.error.SolverError as exc:
+        raise SolverError(f"LMI: {SOLVER} failed (alpha = {alpha:g}): {exc}") from None
+    if prob.status in ("infeasible", "unbounded"):
+        return LMIResult(False, alpha, None, None, None, None, prob.status)
+    if prob.status != "optimal":
+        raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} (only 'optimal' is "
+                          f"accepted; alpha = {alpha:g})")
+    Pz = np.asarray(Pm.value, dtype=float)
+    Pz = (Pz + Pz.T) / 2
+    tz = np.asarray(tau.value, dtype=float).clip(min=0)
+    Mz = lmi_matrix(Az, Gz, Nz, Pz, tz, alpha)
+    if not np.allclose(Mz, Mz.T, rtol=0, atol=1e-9 * np.abs(Mz).max()):
+        raise SolverError("LMI: the assembled matrix is not symmetric (a formulation error)")
+    lam = np.linalg.eigvalsh((Mz + Mz.T) / 2).max()
+    margin = float(-lam / np.abs(Mz).max())
+    ok = lam < -EIG_MARGIN * np.abs(Mz).max() and np.linalg.eigvalsh(Pz).min() > 0
+    P = Pz / d[:, None] / d[None, :]                          # exact: powers of 2
+    return LMIResult(bool(ok), alpha, margin, float(t.value), P, tz / s, prob.status)
+
+
+def alpha_star(Acl, G, Ns, *, n: int, full_P: bool = False, rel_tol: float = 1e-3,
+                 alpha_max: float = 1e3) -> float:
+    """Largest alpha with a certificate (bisection; 0 if none even for tiny alpha).  A trial
+    the solver cannot settle (status other than optimal, e.g. 'optimal_inaccurate' near the
+    boundary) counts as not certified, so the result is a lower bound; at alpha = 1 (the
+    certificate itself) such a failure is raised.
+
+    Parameters
+    ----------
+    Acl, G, Ns
+        The LMI's blocks (:func:`certification_data`).
+    n : int
+        Machines.
+    full_P : bool
+        A full P instead of block-diagonal.
+    rel_tol : float
+        Relative width of the final bracket.
+    alpha_max : float
+        Doubling stops past this.
+
+    Returns
+    -------
+    float
+    """
+    def ok(a):
+        try:
+            return solve_lmi(Acl, G, Ns, alpha=a, n=n, full_P=full_P).feasible
+        except SolverError:
+            if a == 1.0:
+                raise
+            return False
+    if ok(1.0):                                  # double from 2 while alpha_max is not passed
+        lo, hi = bracket_up(ok, 2.0, tries=math.ceil(math.log2(alpha_max)))
+        lo = max(lo, 1.0)
+        if hi is None:
+            return lo
+    else:                                        # halve down to 1e-6
+        lo, hi = bracket_down(ok, 1.0, tries=20)
+        if lo is None:
+            return 0.0
+    return bisect_boundary(ok, lo, hi, tol=rel_tol, relative=True, floor=1e-12)[0]
+
+
+def certification_data(case, K: np.ndarray):
+    """(A_cl, G, N_c, channels, A, B) for the case's design bounds and the gains K.
+
+    Parameters
+    ----------
+    case : Case
+        A case with a ``[design]`` section.
+    K : ndarray
+        Gains (n x 3).
+
+    Returns
+    -------
+    tuple
+    """
+    if case.design is None:
+        raise DataError(f"{case.source}: design: certification needs the [design] bounds")
+    K = check_gains(case, K, "gains")
+    A, B = linear_matrices(derive(case.n), machine_params(case, np.zeros(case.n), saturation=False))
+    bl = case_bounds(case)
+    chans = channels(case, bl)
+    Acl, G, Ns = blocks(A, B, K, chans)
+    return Acl, G, Ns, chans, A, B
+
+
+def machine_inequality(A: np.ndarray, B: np.ndarray, K: np.ndarray, *, v: float, Bbar33: float,
+                       W: np.ndarray, P: np.ndarray | None = None) -> tuple[bool, float, np.ndarray | None]:
+    r"""The strict Riccati inequality of the proof ((25)-(26)) for one machine and given K_i:
+
+    .. math::
+        (A - BK)^T P + P (A - BK) + P \bar B P + v^2 (E_1 - E_2 K)^T (E_1 - E_2 K) + W \prec 0
+
+    as an LMI by a Schur complement on ``P B̄ P`` (B̄ = B̄_33 e3 e3^T in this model).  With
+    the Riccati solution and K of (23) the left side equals -Q_i.  Given P it is checked
+    (eigenvalues); with ``P=None`` a P >= 1e-6 I is searched for with Clarabel.  Returns
+    (holds, largest eigenvalue of the left side normalized by its largest entry, P).
+    """
+    Acl = A - np.outer(B, K)
+    C = np.eye(3) + np.outer([0, 0, 1.0], K)                  # E_1 - E_2 K
+    base = v ** 2 * C.T @ C + W
+    l_bar = np.sqrt(max(Bbar33, 0.0)) * np.array([0, 0, 1.0])
+
+    def lhs(Pv):
+        return Acl.T @ Pv + Pv @ Acl + np.outer(Pv @ l_bar, Pv @ l_bar) + base
+
+    if P is not None:
+        R = lhs(P)
+        lam = float(np.linalg.eigvalsh((R + R.T) / 2).max())
+        return lam < 0 and np.linalg.eigvalsh(P).min() > 0, lam / np.abs(R).max(), P
+    # exact power-of-2 state scaling x = D z (as in solve_lmi): high gains otherwise make
+    # Clarabel return 'optimal_inaccurate'
+    d, _ = scaling(Acl, [base], 1)
+    Az = Acl * d[None, :] / d[:, None]
+    bz = d[:, None] * base * d[None, :]
+    lz = l_bar / d
+    X = cp.Variable((3, 3), symmetric=True)
+    t = cp.Variable()
+    col = cp.reshape(X @ lz, (3, 1), order="F")
+    M = cp.bmat([[Az.T @ X + X @ Az + bz, col], [col.T, -np.ones((1, 1))]])
+    prob = cp.Problem(cp.Maximize(t), [(M + M.T) / 2 << -t * np.eye(4), X >> t * np.eye(3),
+                                       cp.trace(X) <= 1e6, t <= 1])
+    prob.solve(solver=SOLVER, **SOLVER_OPTS)
+    if prob.status == "infeasible" or (prob.status == "optimal" and t.value <= 0):
+        return False, float("nan"), None
+    if prob.status != "optimal":
+        raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} for a machine inequality")
+    P = np.asarray(X.value) / d[:, None] / d[None, :]
+    return machine_inequality(A, B, K, v=v, Bbar33=Bbar33, W=W, P=(P + P.T) / 2)

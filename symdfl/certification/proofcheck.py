@@ -1,0 +1,222 @@
+"""Stand-alone checker of symdfl certificates: the standard library only (no numpy, casadi,
+cvxpy, nor any other symdfl module), so that the verdict depends on nothing that produced it.
+
+It rebuilds the LMI of definition version ``wgh97-sproc-v1`` (``symdfl/certify/lmi.py``) from the
+case file alone, in exact rational arithmetic:
+
+* A_i, B_i of the compensated model (12)-(14) from H, D, T'd0 and omega0;
+* the bounds of Remarks 3.3-3.4 from the case's [design] section;
+* every channel's L vector and the Assumption's weights N_c;
+
+then, with the certificate's P, multipliers tau and gains K (all rationals), it proves
+P > 0 and M < 0 by exact Gaussian elimination (every pivot of -M and of P strictly
+positive: the LDL^T form of Sylvester's criterion).  Usage:
+
+    python proofs/check.py proofs/*.json          (or: symdfl check-proof FILE)
+
+Exit status 0 when every certificate is valid, 1 otherwise; each failure says which check.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import tomllib
+from fractions import Fraction
+from pathlib import Path
+
+VERSION = "wgh97-sproc-v1"
+
+
+class Rejected(Exception):
+    """A certificate check failed (the message says which)."""
+
+
+def frac(x) -> Fraction:
+    """A rational from a certificate string "p/q", an int, or a TOML number as written."""
+    if isinstance(x, str):
+        return Fraction(x)
+    if isinstance(x, bool):
+        raise Rejected(f"expected a number, got {x!r}")
+    if isinstance(x, int):
+        return Fraction(x)
+    if isinstance(x, float):
+        return Fraction(repr(x))        # the decimal as written in the TOML file
+    raise Rejected(f"expected a number, got {x!r}")
+
+
+def payload_digest(cert: dict) -> str:
+    body = {k: v for k, v in cert.items() if k != "digest"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _zeros(r, c):
+    return [[Fraction(0)] * c for _ in range(r)]
+
+
+def _is_positive_definite(M) -> tuple[bool, int]:
+    """Exact: all pivots of Gaussian elimination without pivoting positive (M symmetric)."""
+    A = [row[:] for row in M]
+    n = len(A)
+    for k in range(n):
+        piv = A[k][k]
+        if piv <= 0:
+            return False, k
+        for i in range(k + 1, n):
+            f = A[i][k] / piv
+            if f:
+                Ai, Ak = A[i], A[k]
+                for j in range(k, n):
+                    Ai[j] -= f * Ak[j]
+    return True, -1
+
+
+def rebuild(case_data: dict, K: list[list[Fraction]], alpha: Fraction):
+    """(A_cl, G, [N_c], channel labels) in exact arithmetic from the case file's data."""
+    machines = case_data["machine"]
+    names = [m["name"] for m in machines]
+    n = len(machines)
+    w0 = frac(case_data["system"]["omega0"])
+    d = case_data["design"]
+    e, c = frac(d["Td0_uncertainty"]), frac(d["Ef_ceiling_factor"])
+    Pe_max = [frac(d["machine"][nm]["Pe_max"]) for nm in names]
+    rho = [frac(d["machine"][nm].get("loss_factor", 1)) for nm in names]      # lossy networks
+    Td0 = [frac(m["Td0_p"]) for m in machines]
+    N3 = 3 * n
+    Acl = _zeros(N3, N3)
+    for i, m in enumerate(machines):
+        H, D = frac(m["H"]), frac(m["D"])
+        A = [[0, 1, 0], [0, -D / (2 * H), -w0 / (2 * H)], [0, 0, -1 / Td0[i]]]   # (12)-(14)
+        B = [0, 0, 1 / Td0[i]]
+        for r in range(3):
+            for s in range(3):
+                Acl[3 * i + r][3 * i + s] = Fraction(A[r][s]) - B[r] * K[i][s]
+    chans = []
+    for i in range(n):
+        mu = 1 / Td0[i] - 1 / ((1 + e) * Td0[i])                     # Remark 3.3
+        chans.append(("unc", i, None, mu))
+        for j in range(n):
+            if j != i:
+                chans.append(("flux", i, j, rho[i] * (c - 1) * Pe_max[i] / ((1 - e) * Td0[j])))  # 3.4
+            chans.append(("speed", i, j, rho[i] * Pe_max[i]))        # Remark 3.4
+    G = _zeros(N3, len(chans))
+    Ns = []
+    for col, (kind, i, j, bound) in enumerate(chans):
+        G[3 * i + 2][col] = alpha * bound
+        N = _zeros(N3, N3)
+        if kind == "unc":
+            Cm = [[Fraction(int(r == s)) + (K[i][s] if r == 2 else 0) for s in range(3)] for r in range(3)]
+            for a in range(3):
+                for b in range(3):
+                    N[3 * i + a][3 * i + b] = sum(Cm[r][a] * Cm[r][b] for r in range(3))
+        elif kind == "flux":
+            N[3 * i][3 * i] += 2
+            N[3 * j][3 * j] += 2
+        else:
+            N[3 * j + 1][3 * j + 1] = Fraction(1)
+        Ns.append(N)
+    labels = [f"{k} {names[i]}" if j is None else f"{k} {names[i]}<-{names[j]}" for k, i, j, _ in chans]
+    return Acl, G, Ns, labels
+
+
+def lmi(Acl, G, Ns, P, tau):
+    N3, m = len(Acl), len(Ns)
+    M = _zeros(N3 + m, N3 + m)
+    for r in range(N3):
+        for s in range(N3):
+            v = sum(Acl[k][r] * P[k][s] + P[r][k] * Acl[k][s] for k in range(N3))
+            v += sum(tau[c] * Ns[c][r][s] for c in range(m))
+            M[r][s] = v
+    for r in range(N3):
+        for c in range(m):
+            v = sum(P[r][k] * G[k][c] for k in range(N3))
+            M[r][N3 + c] = v
+            M[N3 + c][r] = v
+    for c in range(m):
+        M[N3 + c][N3 + c] = -tau[c]
+    return M
+
+
+def check(cert_path: str | Path, *, case_path: str | Path | None = None) -> str:
+    """Verify one certificate; return a one-line verdict or raise Rejected."""
+    cert_path = Path(cert_path)
+    try:
+        cert = json.loads(cert_path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise Rejected(f"{cert_path}: not a readable JSON certificate ({exc})") from None
+    if cert.get("format") != "symdfl-certificate" or cert.get("lmi_version") != VERSION:
+        raise Rejected(f"{cert_path}: unknown format or LMI version "
+                       f"({cert.get('format')!r}, {cert.get('lmi_version')!r}; expected {VERSION!r})")
+    if cert.get("digest") != payload_digest(cert):
+        raise Rejected(f"{cert_path}: integrity check failed: the digest does not match the "
+                       f"content (the file was edited after it was issued)")
+    cp = Path(case_path) if case_path else (cert_path.parent / cert["case"]["file"])
+    try:
+        raw = cp.read_bytes()
+    except OSError:
+        raise Rejected(f"{cert_path}: case file {cp} not found") from None
+    if hashlib.sha256(raw).hexdigest() != cert["case"]["sha256"]:
+        raise Rejected(f"{cert_path}: case check failed: sha256 of {cp} differs from the certificate's")
+    case_data = tomllib.loads(raw.decode())
+    n = len(case_data["machine"])
+    K = [[frac(k) for k in row] for row in cert["gains"]["K"]]
+    if len(K) != n or any(len(r) != 3 for r in K):
+        raise Rejected(f"{cert_path}: gains check failed: K must be {n} x 3")
+    if cert["gains"]["source"] == "paper":
+        names = [m["name"] for m in case_data["machine"]]
+        printed = [[frac(k) for k in case_data["paper_gains"][nm]] for nm in names]
+        if printed != K:
+            raise Rejected(f"{cert_path}: gains check failed: K differs from the case's "
+                           f"[paper_gains] although the certificate says 'paper'")
+    alpha = frac(cert["alpha"])
+    Acl, G, Ns, labels = rebuild(case_data, K, alpha)
+    if [c["channel"] for c in cert["multipliers"]] != labels:
+        raise Rejected(f"{cert_path}: channel check failed: the multipliers do not list exactly "
+                       f"the channels of {VERSION}")
+    tau = [frac(c["tau"]) for c in cert["multipliers"]]
+    if any(t < 0 for t in tau):
+        raise Rejected(f"{cert_path}: multiplier check failed: a multiplier is negative")
+    P = [[frac(x) for x in row] for row in cert["P"]]
+    N3 = 3 * n
+    if len(P) != N3 or any(len(r) != N3 for r in P):
+        raise Rejected(f"{cert_path}: P check failed: P must be {N3} x {N3}")
+    if any(P[r][s] != P[s][r] for r in range(N3) for s in range(N3)):
+        raise Rejected(f"{cert_path}: P check failed: P is not symmetric")
+    if cert["structure"] == "block-diagonal":
+        for r in range(N3):
+            for s in range(N3):
+                if r // 3 != s // 3 and P[r][s] != 0:
+                    raise Rejected(f"{cert_path}: P check failed: P is not block diagonal "
+                                   f"although the certificate says so")
+    ok, k = _is_positive_definite(P)
+    if not ok:
+        raise Rejected(f"{cert_path}: P check failed: P is not positive definite (pivot {k})")
+    M = lmi(Acl, G, Ns, P, tau)
+    negM = [[-x for x in row] for row in M]
+    ok, k = _is_positive_definite(negM)
+    if not ok:
+        what = "state" if k < N3 else f"channel '{labels[k - N3]}'"
+        raise Rejected(f"{cert_path}: LMI check failed: M is not negative definite (pivot {k}, "
+                       f"{what} row): V = x'Px is not proved to decrease")
+    return (f"{cert_path}: VALID: {cert['claim_short']} (exact rational check, "
+            f"{N3 + len(tau)} x {N3 + len(tau)} LMI)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if not args:
+        print("usage: check.py CERT.json [CERT.json ...]", file=sys.stderr)
+        return 2
+    bad = 0
+    for a in args:
+        try:
+            print(check(a))
+        except Rejected as exc:
+            print(f"REJECTED: {exc}")
+            bad += 1
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

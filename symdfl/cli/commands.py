@@ -1,0 +1,296 @@
+"""The commands of the command line: each reads its arguments, calls the library and prints.
+
+No computation lives here.  Exit status: 0 success, 1 audit failed or a certificate
+rejected, 2 bad input, 3 design without solution, 4 not certified, 5 solver failure.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.audit import run_audit
+from ..analysis.cct import batch, critical_clearing_time
+from ..analysis.compare import compare
+from ..analysis.hypotheses import audit_assumptions
+from ..analysis.modes import modes
+from ..analysis.study import study
+from ..certification.certify import certify, synthesize
+from ..certification.proofcheck import main as check_main
+from ..data.load import load_case
+from ..control.controllers import CONTROLLERS, applicable_controllers, resolve_gains
+from ..control.robust import design_case, with_design_v
+from ..errors import DataError
+from ..grid.powerflow import solve_power_flow
+from ..report.audit_report import summary_lines, write_report
+from ..report.cct_report import write_cct_table
+from ..report.compare_report import progress_line, verdict, write_outputs
+from ..report.mainjob import run
+from ..report.plots import plot_trajectory
+from ..report.study_report import write_study
+from ..report.tables import fmt, write_csv
+from ..sim.simulate import simulate
+from .text import certify_lines, design_lines, synthesize_lines
+
+
+def _progress(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _names(arg: str) -> list[str]:
+    """A comma-separated option value as a list of names."""
+    return [x.strip() for x in arg.split(",") if x.strip()]
+
+
+def _controller_list(case, arg: str | None) -> list[str]:
+    """--controllers: a comma-separated subset (checked), default every applicable one."""
+    if not arg:
+        return applicable_controllers(case)
+    ctls = _names(arg)
+    for c in ctls:
+        if c not in CONTROLLERS:
+            raise DataError(f"--controllers: unknown controller {c!r} (choose from {', '.join(CONTROLLERS)})")
+    return ctls
+
+
+def cmd_powerflow(args) -> int:
+    case = load_case(args.case)
+    ops = [solve_power_flow(case, spec) for spec in case.operating_points]
+    if args.json:
+        print(json.dumps({"case": case.name, "operating_points": [
+            {"name": op.name, "machines": [
+                {"name": m.name, "delta0_deg": float(np.degrees(op.delta0[i])),
+                 "Eq_p0": float(op.Eq_p0[i]), "Ef0": float(op.Ef0[i]), "Pe0": float(op.Pe0[i]),
+                 "Qe0": float(op.Qe0[i]), "Vt": float(op.Vt[i])}
+                for i, m in enumerate(case.machines)]} for op in ops]}, indent=1))
+        return 0
+    print(f"Operating points of {case.name} (delta in degrees from the infinite bus; p.u.)")
+    print(f"{'point':<10s} {'machine':<8s} {'delta0':>9s} {'Eq_p0':>8s} {'Ef0':>8s} "
+          f"{'Pe0':>8s} {'Qe0':>8s} {'Vt':>7s}")
+    for op in ops:
+        for i, m in enumerate(case.machines):
+            print(f"{op.name:<10s} {m.name:<8s} {np.degrees(op.delta0[i]):9.3f} {op.Eq_p0[i]:8.4f} "
+                  f"{op.Ef0[i]:8.4f} {op.Pe0[i]:8.4f} {op.Qe0[i]:8.4f} {op.Vt[i]:7.4f}")
+    return 0
+
+
+def cmd_audit(args) -> int:
+    if args.points < 1:
+        raise DataError(f"--points: must be at least 1, got {args.points}")
+    case = load_case(args.case)
+    result = run_audit(case, points=args.points, seed=args.seed)
+    paths = write_report(result, Path(args.out)) if args.out else None
+    if args.json:
+        print(json.dumps(result.to_json(), indent=1))
+    else:
+        print("\n".join(summary_lines(result)))
+        if paths:
+            print(f"report: {paths[0]}  data: {paths[1]}")
+    return 0 if result.passed else 1
+
+
+def cmd_design(args) -> int:
+    case = load_case(args.case)
+    if args.v is not None:
+        if not args.v > 0:
+            raise DataError(f"--v: must be > 0, got {args.v}")
+        case = with_design_v(case, args.v)
+    res = design_case(case, reading=args.reading)
+    if args.json:
+        out = res.to_json()
+        if case.paper_gains:
+            for m, k in zip(out["machines"], case.paper_gains, strict=True):
+                m["paper_K"] = list(k)
+        print(json.dumps(out, indent=1))
+    else:
+        print("\n".join(design_lines(case, res)))
+    return 0 if res.solved else 3
+
+
+def cmd_certify(args) -> int:
+    case = load_case(args.case)
+    res = certify(case, args.gains, full_P=args.full_P, out=Path(args.out) if args.out else None)
+    res.assumptions = audit_assumptions(case, res.K)
+    if args.json:
+        print(json.dumps(res.to_json(), indent=1))
+    else:
+        print("\n".join(certify_lines(case, res)))
+    return 0 if res.feasible else 4
+
+
+def cmd_synthesize(args) -> int:
+    if args.kappa is not None and not args.kappa > 0:
+        raise DataError(f"--kappa: must be > 0, got {args.kappa}")
+    if not args.alpha > 0:
+        raise DataError(f"--alpha: must be > 0, got {args.alpha}")
+    case = load_case(args.case)
+    r = synthesize(case, kappa=args.kappa, alpha=args.alpha)
+    if args.out and r["feasible"]:
+        Path(args.out).write_text(json.dumps({"K": r["K"], "alpha": r["alpha"], "kappa": r["kappa"]}, indent=1))
+    if args.json:
+        print(json.dumps(r, indent=1))
+        return 0 if r["feasible"] else 4
+    print("\n".join(synthesize_lines(case, r, args.out)))
+    return 0 if r["feasible"] else 4
+
+
+def _cct_progress(k: int, total: int, r: dict) -> None:
+    cct = "-" if r["cct_s"] is None else f"{r['cct_s']:.3f} s"
+    _progress(f"  [{k}/{total}] {r['scenario']} / {r['controller']}: {cct}")
+
+
+def cmd_cct(args) -> int:
+    case = load_case(args.case)
+    if args.all:
+        ctls = _controller_list(case, args.controllers)
+        print(f"CCT of {len(case.scenarios)} scenarios x {len(ctls)} controllers", file=sys.stderr)
+        rows = batch(case, ctls, progress=_cct_progress)
+        if args.out:
+            write_cct_table(rows, Path(args.out))
+    else:
+        if args.scenario is None:
+            raise DataError(f"{case.source}: --scenario: required unless --all")
+        if args.controller not in CONTROLLERS:
+            raise DataError(f"--controller: unknown controller {args.controller!r}")
+        rows = [critical_clearing_time(case, args.scenario, args.controller)]
+    if args.json:
+        print(json.dumps({"cct": rows}, indent=1))
+    else:
+        for r in rows:
+            cct = "beyond range / none" if r["cct_s"] is None else f"{r['cct_s']:.3f} s"
+            print(f"{r['scenario']:<20s} {r['controller']:<8s} CCT {cct:<20s} ({r['note']})")
+        if args.all and args.out:
+            print(f"tables: {Path(args.out) / 'cct.csv'}, {Path(args.out) / 'cct.md'}")
+    return 0
+
+
+def _compare_progress(k: int, total: int, res) -> None:
+    _progress(progress_line(k, total, res))
+
+
+def _compare_table(rows: list[dict]) -> list[str]:
+    out = [f"{'scenario':<16s} {'controller':<9s} {'stable':<7s} {'CCT (s)':>8s} {'swing':>7s} "
+           f"{'settle':>7s} {'Ef lim':>7s} {'Vt rec':>8s}"]
+    for r in rows:
+        out.append(f"{r['scenario']:<16s} {r['controller']:<9s} {'yes' if r['stable'] else 'NO':<7s} "
+                   f"{fmt(r['cct_s']):>8s} {fmt(r['peak_swing_deg'], '{:.1f}'):>7s} "
+                   f"{fmt(r['settling_time_s'], '{:.2f}'):>7s} {fmt(r['Ef_time_at_limit_s'], '{:.2f}'):>7s} "
+                   f"{fmt(r['Vt_recovery_s'], '{:.2f}', 'not back'):>8s}")
+    return out
+
+
+def cmd_compare(args) -> int:
+    case = load_case(args.case)
+    ctls = _controller_list(case, args.controllers)
+    names = _names(args.scenarios) if args.scenarios else None
+    for nm in names or []:
+        case.scenario(nm)
+    out = Path(args.out) if args.out else None
+    print(f"comparison of {len(names or case.scenarios)} scenarios x {len(ctls)} controllers"
+          + ("" if args.no_cct else " (with CCT bisection)"), file=sys.stderr)
+    cmp = compare(case, ctls, scenarios=names, with_cct=not args.no_cct, progress=_compare_progress)
+    if out is not None:
+        write_outputs(case, cmp, out)
+    if args.json:
+        print(json.dumps({"rows": cmp.rows}, indent=1))
+        return 0
+    print("\n".join(_compare_table(cmp.rows)))
+    print()
+    print("\n".join(verdict(cmp.rows, ctls)))
+    if out:
+        print(f"\ntables and plots: {out / 'compare.md'}, {out / 'compare.csv'}, {out / 'figures'}")
+    return 0
+
+
+def cmd_modes(args) -> int:
+    case = load_case(args.case)
+    ms = modes(case, args.controller, operating_point=args.operating_point)
+    point = args.operating_point or case.operating_points[0].name
+    if args.json:
+        print(json.dumps({"controller": args.controller, "operating_point": point, "modes": ms}, indent=1))
+        return 0
+    print(f"Closed-loop modes of {case.name}, controller {args.controller}, operating point "
+          f"{point} (pre-fault network)")
+    print(f"{'real (1/s)':>12s} {'imag (rad/s)':>13s} {'damping':>8s} {'freq (Hz)':>10s}")
+    for m in ms:
+        if m["im"] < 0:
+            continue
+        d = "-" if m["damping"] is None else f"{m['damping']:.3f}"
+        print(f"{m['re']:12.4f} {m['im']:13.4f} {d:>8s} {m['freq_hz']:10.4f}")
+    return 0
+
+
+def cmd_study(args) -> int:
+    if args.samples < 1:
+        raise DataError(f"--samples: must be at least 1, got {args.samples}")
+    case = load_case(args.case)
+    res = study(case, samples=args.samples, seed=args.seed,
+                progress=lambda k, n: _progress(f"  study: {k}/{n} samples"))
+    paths = write_study(res, Path(args.out)) if args.out else []
+    s = res["summary"]
+    if args.json:
+        print(json.dumps(s, indent=1))
+        return 0
+    print(f"Robustness study of {case.name}: {s['samples']} samples (seed {s['seed']}), "
+          f"{s['simulated']} simulated, {s['skipped']} skipped")
+    for c, v in s["controllers"].items():
+        pk = v["peak_swing_deg_percentiles"]
+        print(f"  {c:<8s} stable {v['stable_fraction']:.3f}" + ("" if pk is None else
+              f"; peak swing median {pk[50]:.1f} deg (90 %: {pk[90]:.1f})"))
+    for p in paths:
+        print(f"  wrote {p}")
+    return 0
+
+
+def cmd_check_proof(args) -> int:
+    return check_main(args.files)
+
+
+def _simulate_text(case, s: dict) -> list[str]:
+    out = [f"{case.name} / {s['scenario']} / controller {s['controller']}: "
+           f"{'stable' if s['stable'] else 'NOT stable'} ({s['reason']}), t_end {s['t_end']:.3f} s, "
+           f"{s['guard_events']} guard events, {s['steps']} {s['integrator']} steps, "
+           f"{s['wall_time_s'] * 1e3:.1f} ms ({s['backend']})"]
+    for m in case.machine_names:
+        st = s["settling_time_s"][m]
+        out.append(f"  {m}: max |delta - delta0| {s['max_delta_dev_deg'][m]:.2f} deg, settling "
+                   f"{'-' if st is None else f'{st:.2f} s'}, E_f at limit {s['Ef_at_limit_s'][m]:.2f} s")
+    return out
+
+
+def cmd_simulate(args) -> int:
+    case = load_case(args.case)
+    if args.scenario is None:
+        raise DataError(f"{case.source}: --scenario: required (known: "
+                        f"{', '.join(s.name for s in case.scenarios)})")
+    K = None
+    if args.gains:
+        if args.controller in ("none", "avr", "avr_pss"):
+            raise DataError(f"--gains: not with --controller {args.controller} (it has no gains)")
+        _, K = resolve_gains(case, args.gains)
+    tr = simulate(case, args.scenario, args.controller, t_end=args.t_end, K=K,
+                  method=args.integrator)
+    if args.gains:
+        tr = replace(tr, controller=f"DFL law + gains {args.gains}")
+    if args.out:
+        write_csv(tr, Path(args.out))
+    if args.plot:
+        plot_trajectory(tr, Path(args.plot))
+    s = tr.summary(case)
+    print(json.dumps(s, indent=1) if args.json else "\n".join(_simulate_text(case, s)))
+    return 0
+
+
+def cmd_run(args) -> int:
+    case = load_case(args.case)
+    if args.scenarios:
+        case = replace(case, scenarios=tuple(case.scenario(x) for x in _names(args.scenarios)))
+    if args.points < 1:
+        raise DataError(f"--points: must be >= 1, got {args.points}")
+    path = run(case, Path(args.out), audit_points=args.points)
+    print(f"report: {path}")
+    return 0

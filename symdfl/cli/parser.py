@@ -1,0 +1,162 @@
+"""The argument parser of the command line, one function per command."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..data.load import BUILTIN_CASES
+from ..control.controllers import CONTROLLERS
+from ..control.robust import READINGS
+from ..sim.simulate import METHODS
+from .commands import (cmd_audit, cmd_cct, cmd_check_proof, cmd_compare, cmd_certify, cmd_design,
+                       cmd_modes, cmd_powerflow, cmd_run, cmd_simulate, cmd_study, cmd_synthesize)
+
+
+def _add_powerflow(sub, case_help: str) -> None:
+    s = sub.add_parser("powerflow", help="operating points of every [[operating_point]]")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_powerflow)
+
+
+def _add_audit(sub, case_help: str) -> None:
+    s = sub.add_parser("audit", help="check the symbolic DFL derivation against the paper")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--json", action="store_true", help="print the full result as JSON")
+    s.add_argument("--out", metavar="DIR", help="write audit.md and audit.json into DIR")
+    s.add_argument("--points", type=int, default=10_000, help="sampled points per identity")
+    s.add_argument("--seed", type=int, default=1997, help="sampling seed")
+    s.set_defaults(func=cmd_audit)
+
+
+def _add_design(sub, case_help: str) -> None:
+    s = sub.add_parser("design", help="robust decentralized design: bounds, Riccati, gains")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--reading", choices=list(READINGS), default="spec",
+                   help="reading of (21)-(23): " + "; ".join(f"{k}: {r.description}" for k, r in READINGS.items()))
+    s.add_argument("--v", type=float, help="use this v_i for every machine (e.g. the paper's 0.2)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_design)
+
+
+def _add_certify(sub, case_help: str) -> None:
+    s = sub.add_parser("certify", help="LMI certification of V = sum x_i' P_i x_i (cvxpy + Clarabel)")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--gains", default="designed",
+                   help="designed (symdfl design), paper (the printed gains), paper-alt (the other OCR "
+                        "reading of k_Pe2) or a JSON file {\"K\": [[...]]}")
+    s.add_argument("--full-P", action="store_true", dest="full_P",
+                   help="also bisect alpha* with a full (not block-diagonal) P")
+    s.add_argument("--out", metavar="FILE.json", help="write a certificate (at alpha = 1 if "
+                   "certified, else at the largest certified alpha)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_certify)
+
+
+def _add_synthesize(sub, case_help: str) -> None:
+    s = sub.add_parser("synthesize", help="decentralized gains from the synthesis LMI")
+    s.add_argument("case", nargs="?", help=case_help)
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--kappa", type=float, help="bound on ||K_i||: find the largest certified alpha")
+    g.add_argument("--alpha", type=float, default=1.0,
+                   help="bound factor to certify with the smallest gains (default 1)")
+    s.add_argument("--out", metavar="GAINS.json", help="write the gains as {\"K\": ...}")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_synthesize)
+
+
+def _add_cct(sub, case_help: str) -> None:
+    s = sub.add_parser("cct", help="critical clearing time by bisection (to 1 ms)")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--scenario", help="scenario name")
+    s.add_argument("--controller", default="paper", help="one of: " + ", ".join(CONTROLLERS))
+    s.add_argument("--all", action="store_true", help="every scenario with every controller, on all cores")
+    s.add_argument("--controllers", help="with --all: comma-separated subset")
+    s.add_argument("--out", metavar="DIR", help="with --all: write cct.csv and cct.md")
+    s.add_argument("--json", action="store_true", help="print {\"cct\": [...]}")
+    s.set_defaults(func=cmd_cct)
+
+
+def _add_compare(sub, case_help: str) -> None:
+    s = sub.add_parser("compare", help="every scenario x controller: stability, CCT, swing, "
+                                       "settling, E_f use, V_t recovery; table and plots")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--controllers", help="comma-separated subset (default: every applicable one)")
+    s.add_argument("--scenarios", help="comma-separated subset (default: all)")
+    s.add_argument("--no-cct", dest="no_cct", action="store_true", help="skip the CCT bisections")
+    s.add_argument("--out", metavar="DIR", help="write compare.md/.csv/.json and figures/")
+    s.add_argument("--json", action="store_true", help="print {\"rows\": [...]}")
+    s.set_defaults(func=cmd_compare)
+
+
+def _add_modes(sub, case_help: str) -> None:
+    s = sub.add_parser("modes", help="small-signal eigenvalues, damping, frequencies")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--controller", default="paper", choices=CONTROLLERS)
+    s.add_argument("--operating-point", dest="operating_point", help="default: the first")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_modes)
+
+
+def _add_study(sub, case_help: str) -> None:
+    s = sub.add_parser("study", help="robustness study over random conditions, every controller")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--samples", type=int, default=200)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", metavar="DIR", help="write study.json, study.md, study.png")
+    s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.set_defaults(func=cmd_study)
+
+
+def _add_check_proof(sub, case_help: str) -> None:
+    s = sub.add_parser("check-proof", help="re-verify certificates in exact arithmetic (no solver)")
+    s.add_argument("files", nargs="+", metavar="FILE.json")
+    s.set_defaults(func=cmd_check_proof)
+
+
+def _add_simulate(sub, case_help: str) -> None:
+    s = sub.add_parser("simulate", help="simulate a fault scenario with generated C code")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--scenario", help="scenario name (see the case file)")
+    s.add_argument("--controller", choices=CONTROLLERS, default="paper",
+                   help="robust: DFL law + designed gains; paper: DFL law + printed gains; "
+                        "none: constant E_f")
+    s.add_argument("--t-end", type=float, dest="t_end", help="override the scenario's end time (s)")
+    s.add_argument("--gains", metavar="GAINS.json", help="use these gains {\"K\": ...} with the DFL law")
+    s.add_argument("--out", metavar="FILE.csv", help="write the trajectory as CSV")
+    s.add_argument("--plot", metavar="FILE.png", help="write a plot")
+    s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.add_argument("--integrator", choices=METHODS, default="auto",
+                   help="rk4: fixed-step RK4, limiter switches located; rodas4: stiff, adaptive "
+                        "Rodas4; auto (default): rodas4 where RK4's step would be below 1 ms")
+    s.set_defaults(func=cmd_simulate)
+
+
+def _add_run(sub, case_help: str) -> None:
+    s = sub.add_parser("run", help="the main job: the whole pipeline and a report")
+    s.add_argument("case", nargs="?", help=case_help)
+    s.add_argument("--out", metavar="DIR", default="symdfl-report", help="report directory")
+    s.add_argument("--points", type=int, default=10_000, help="audit points per identity")
+    s.add_argument("--scenarios", help="comma-separated subset of the scenarios (default: all; the "
+                                       "39-bus case's 66 took 10.6 min)")
+    s.set_defaults(func=cmd_run)
+
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``symdfl`` parser with every command.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
+    p = argparse.ArgumentParser(
+        prog="symdfl",
+        description="Derive, audit, design and simulate the robust decentralized DFL excitation "
+                    "controller of Wang, Guo & Hill (Automatica 1997).")
+    sub = p.add_subparsers(dest="command", required=True)
+    case_help = (f"case: a built-in name ({', '.join(BUILTIN_CASES)}; wang1997 is the default) "
+                 f"or a TOML file")
+    for add in (_add_powerflow, _add_audit, _add_design, _add_certify, _add_synthesize, _add_cct, _add_compare, _add_modes, _add_study, _add_check_proof, _add_simulate, _add_run):
+        add(sub, case_help)
+    return p

@@ -1,0 +1,148 @@
+"""Numbers of a closed loop at an operating point: parameters, initial state, linearization.
+
+Given the gains and the exciter table, this fills the packed parameter vector of
+:func:`symdfl.symbolic.closedloop.closed_loop` and its steady state; the controller
+registry (:mod:`symdfl.control.controllers`) supplies the gains and tables by controller name.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..data.types import Case
+from ..errors import DataError
+from ..grid.network import prefault_network
+from ..grid.powerflow import solve_power_flow
+from ..symbolic.closedloop import EXTRA_STATES, Layout, bumpless_v0, closed_loop
+from ..symbolic.model import infinite_bus_phasor, machine_params
+
+
+def controller_states0(case: Case, op, kind: str) -> np.ndarray:
+    """Steady-state controller states of a compiled kind: v_m = V_t0 (and zero PSS states).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    op : OperatingPoint
+        The operating point (its V_t).
+    kind : str
+        The compiled kind (:data:`symdfl.symbolic.closedloop.KINDS`).
+
+    Returns
+    -------
+    ndarray
+        The controller part of x0 (empty for kinds without states).
+    """
+    k = EXTRA_STATES[kind]
+    if k == 0:
+        return np.zeros(0)
+    return np.r_[np.asarray(op.Vt, dtype=float), np.zeros((k - 1) * case.n)]
+
+
+def loop_parameters(case: Case, op, prefault, kind: str, K: np.ndarray, exc: np.ndarray, *,
+                    saturation: bool = True, Td0_scale=1.0, sx_max_n: int = 12):
+    """(the Layout fields but the network and v0, x0, v0) of a closed loop at an operating point.
+
+    ``v0`` makes the start bumpless: the law gives E_f0 at x0 on the pre-fault network.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    op : OperatingPoint
+        The operating point.
+    prefault : ReducedNetwork
+        The pre-fault reduced network (for v0).
+    kind : str
+        The compiled kind.
+    K : ndarray
+        Gains (n x 3).
+    exc : ndarray
+        The exciter table (n x len(EXC_FIELDS)).
+    saturation : bool
+        Saturation in the plant (the law ignores it).
+    Td0_scale : float or ndarray
+        Plant T'd0 scaled by this (the law keeps the nominal values).
+    sx_max_n : int
+        Up to this many machines the law is expanded to SX for v0.
+
+    Returns
+    -------
+    (common, x0, v0) : tuple
+    """
+    n = case.n
+    mach = machine_params(case, op.Pm0, saturation=saturation, Td0_scale=Td0_scale)
+    mach_law = machine_params(case, op.Pm0, saturation=False)
+    kc = np.array([m.kc for m in case.machines])
+    common = dict(mach=mach, mach_law=mach_law, e_inf=infinite_bus_phasor(case), K=K,
+                  delta_ref=op.delta0, u0=op.Ef0 / kc,
+                  Ef_min=[m.Ef_min for m in case.machines], Ef_max=[m.Ef_max for m in case.machines],
+                  exc=exc)
+    x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0, controller_states0(case, op, kind)]
+    v0 = (bumpless_v0(case, op, prefault, mach_law, x0[:3 * n], sx_max_n=sx_max_n)
+          if kind == "dfl" else np.zeros(n))
+    return common, x0, v0
+
+
+def design_point(case: Case, operating_point: str | None = None):
+    """(spec, operating point, pre-fault network) at a named operating point (default the first).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    operating_point : str, optional
+        The operating point's name.
+
+    Returns
+    -------
+    (spec, op, net) : tuple
+    """
+    spec = case.operating_point(operating_point) if operating_point else case.operating_points[0]
+    op = solve_power_flow(case, spec)
+    return spec, op, prefault_network(case, op.V, spec.line_x)
+
+
+def linearize_loop(case: Case, spec, op, net, kind: str, K: np.ndarray, exc: np.ndarray):
+    """(A, x0, p): CasADi's Jacobian of the closed loop at the operating point, limiter inactive.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    spec : OperatingPointSpec
+        The operating point's specification (errors name it).
+    op : OperatingPoint
+        The solved operating point.
+    net : ReducedNetwork
+        The pre-fault network.
+    kind : str
+        The compiled kind.
+    K : ndarray
+        Gains (n x 3).
+    exc : ndarray
+        The exciter table.
+
+    Returns
+    -------
+    (A, x0, p) : tuple
+        The Jacobian, the equilibrium and the packed parameters.
+
+    Raises
+    ------
+    DataError
+        The operating point is not an equilibrium of the closed loop.
+    """
+    n = case.n
+    common, x0, v0 = loop_parameters(case, op, net, kind, K, exc)
+    p = Layout(n).pack(G=net.G, B=net.B, v0=v0, **common)
+    rhs = closed_loop(n, kind)
+    x = ca.MX.sym("x", x0.size)
+    J = ca.Function("J", [x], [ca.jacobian(rhs(x, p, ca.DM.ones(n) * 2)[0], x)])
+    f0 = np.asarray(rhs(x0, p, ca.DM.ones(n) * 2)[0]).ravel()
+    if np.abs(f0).max() > 1e-8:
+        raise DataError(f"modes: the operating point {spec.name!r} is not an equilibrium of the "
+                        f"closed loop (|xdot| = {np.abs(f0).max():.2e})")
+    return np.asarray(J(x0)), x0, p

@@ -1,0 +1,102 @@
+"""Tunables of the simulator as one frozen, hashable options object.
+
+:class:`SimOptions` replaces module globals: it is passed to :func:`symdfl.simulate`
+(and through it to the integrator factories), and the fields that are baked into
+generated C code (:meth:`SimOptions.codegen_key`) are part of the code-cache key.
+Every default is the value measured in BENCHMARKS.md / the tests named beside it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from .errors import DataError
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Integrator tolerances, guards and step bounds.
+
+    Parameters
+    ----------
+    h_max : float
+        RK4 step bound (s).  With the limiter switches located, 5 ms keeps the delta error
+        against Radau (rtol 1e-10) below 2.6e-7 rad on every built-in scenario and
+        controller (tests/test_accuracy.py); 10 ms gives 4.1e-6 in case 1 without control.
+    h_max_exc : float
+        RK4 step bound (s) with the conventional exciters (``avr``, ``avr_pss``): in case 3
+        (line 0.05) the error is 1.2e-6 rad at 5 ms, 6.1e-7 at 4 ms, 2.5e-7 at 2.5 ms.
+    rk4_stab : float
+        h |fastest closed-loop eigenvalue| is kept at or below this (RK4 is stable to
+        2.785; on case 1 with the robust design the error is 2.5e-6 rad at 1.0, 1.8e-7 at 0.5).
+    stiff_h : float
+        ``method="auto"`` integrates with Rodas4 when RK4's stability-limited step is below
+        this (s): the robust designs.
+    rodas_tol : float
+        Rodas4's rtol = atol: delta error <= 1.1e-7 rad against Radau (tests/test_rosenbrock.py).
+    rodas_h_max, rodas_h0, rodas_h_min : float
+        Rodas4's largest step, first step of a stage, and the step below which it gives up (s).
+    rodas_dt_out : float
+        Output spacing of Rodas4 runs (s): longer steps get cubic Hermite samples in between.
+    rodas_roll : int
+        Rodas4 attempts per compiled roll-out (baked into generated code).
+    rodas_max_attempts : int
+        Rodas4 gives up (SolverError) after this many attempts in one run.
+    chunks : tuple of int
+        Sizes of the compiled RK4 roll-outs (baked into generated code).
+    sx_max_n : int
+        Up to this many machines the right-hand side is expanded to SX (baked).
+    switch_iter : int
+        Regula falsi iterations locating a limiter switch inside an RK4 step (baked).
+    switch_depth : int
+        Limiter switches located per RK4 step, at most; the depth used is
+        ``min(switch_depth, max(2, n))`` (baked; 39-bus AVR+PSS error 3.8e-5 rad with 2,
+        6.8e-7 with 8).
+    iq_guard : float
+        Guard of the law's singularity: |I_q| is kept at least this (p.u.; baked).
+    los_deg : float
+        Loss of synchronism: the run stops when two internal nodes are more than this apart (deg).
+    """
+
+    h_max: float = 5.0e-3
+    h_max_exc: float = 2.5e-3
+    rk4_stab: float = 0.4
+    stiff_h: float = 1.0e-3
+    rodas_tol: float = 1.0e-7
+    rodas_h_max: float = 0.1
+    rodas_dt_out: float = 0.02
+    rodas_h0: float = 1.0e-4
+    rodas_h_min: float = 1.0e-10
+    rodas_roll: int = 128
+    rodas_max_attempts: int = 1_000_000
+    chunks: tuple[int, ...] = (400, 40)
+    sx_max_n: int = 12
+    switch_iter: int = 3
+    switch_depth: int = 8
+    iq_guard: float = 1e-3
+    los_deg: float = 180.0
+
+    #: The fields that generated code depends on.
+    CODEGEN_FIELDS = ("rodas_roll", "chunks", "sx_max_n", "switch_iter", "switch_depth",
+                      "iq_guard")
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            vals = v if isinstance(v, tuple) else (v,)
+            if not vals or not all(isinstance(x, (int, float)) and x == x and x > 0
+                                   and x != float("inf") for x in vals):
+                raise DataError(f"options: {f.name}: must be finite and > 0, got {v!r}")
+
+    def codegen_key(self) -> str:
+        """The baked fields as text, for the code-cache key."""
+        d = asdict(self)
+        return ";".join(f"{k}={d[k]!r}" for k in self.CODEGEN_FIELDS)
+
+    def switch_depth_for(self, n: int) -> int:
+        """Limiter switches located per RK4 step for ``n`` machines."""
+        return min(self.switch_depth, max(2, n))
+
+
+#: The defaults.
+DEFAULT_OPTIONS = SimOptions()

@@ -1,0 +1,167 @@
+"""PNG plots of trajectories, comparisons and studies.  Degrees appear only in reports.
+
+matplotlib is imported inside each function: it is heavy (about 0.3 s) and only the
+plotting paths need it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..data.types import Case
+
+from ..sim.trajectory import Trajectory
+
+
+PANELS = (("delta", r"$\delta_i$ (deg)"), ("omega", r"$\omega_i$ (rad/s)"),
+          ("Pe", r"$P_{ei}$ (p.u.)"), ("Vt", r"$V_{ti}$ (p.u.)"), ("Ef", r"$E_{fi}$ (p.u.)"))
+
+
+def _series(tr: Trajectory, key: str) -> np.ndarray:
+    if key == "delta":
+        return np.degrees(tr.delta - tr.angle_ref)
+    return getattr(tr, key)
+
+
+def plot_trajectory(tr: Trajectory, path: Path, *, title: str | None = None,
+                    panels: tuple[str, ...] = ("delta", "omega", "Pe", "Vt", "Ef")) -> Path:
+    """One panel per signal, every machine; event times dashed."""
+    import matplotlib            # heavy: imported only where a plot is drawn
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    labels = dict(PANELS)
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7, 1.9 * len(panels) + 0.6), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, key in zip(axes, panels, strict=True):
+        y = _series(tr, key)
+        for i, m in enumerate(tr.machines):
+            ax.plot(tr.t, y[:, i], label=m)
+        for te in tr.events:
+            ax.axvline(te, color="0.6", lw=0.7, ls="--")
+        ax.set_ylabel(labels[key])
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    status = "stable" if tr.stable else tr.reason
+    fig.suptitle(title or f"{tr.case}: {tr.scenario}, controller {tr.controller} ({status})",
+                 fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_signal(tr: Trajectory, key: str, path: Path, *, title: str) -> Path:
+    """One signal of one run, every machine on shared axes (the paper's figure style)."""
+    import matplotlib            # heavy: imported only where a plot is drawn
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    y = _series(tr, key)
+    for i, m in enumerate(tr.machines):
+        ax.plot(tr.t, y[:, i], label=m)
+    for te in tr.events:
+        ax.axvline(te, color="0.6", lw=0.7, ls="--")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(dict(PANELS)[key])
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_overlay(trs: list[Trajectory], key: str, path: Path, *, title: str,
+                 labels: list[str]) -> Path:
+    """One signal of several runs on shared axes (e.g. case 3's fault locations)."""
+    import matplotlib            # heavy: imported only where a plot is drawn
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    n = len(trs[0].machines)
+    fig, axes = plt.subplots(n, 1, figsize=(7, 2.4 * n + 0.6), sharex=True)
+    axes = np.atleast_1d(axes)
+    for i, ax in enumerate(axes):
+        for tr, lab in zip(trs, labels, strict=True):
+            ax.plot(tr.t, _series(tr, key)[:, i], label=lab)
+        ax.set_ylabel(f"{dict(PANELS)[key]}, {trs[0].machines[i]}")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_comparison(case: Case, scenario: str, runs: dict, path: Path) -> Path:
+    """delta of the machine that swings most, its V_t and E_f, one line per controller."""
+    import matplotlib            # heavy: imported only where a plot is drawn
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    swing = {c: np.abs(r["delta"] - r["delta"][0]).max(axis=0) for c, r in runs.items()}
+    i = int(np.argmax(np.max(np.vstack(list(swing.values())), axis=0)))
+    m = case.machine_names[i]
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.6), sharex=True)
+    for c, r in runs.items():
+        lab = c if r["stable"] else f"{c} (unstable)"
+        axes[0].plot(r["t"], r["delta"][:, i], label=lab)
+        axes[1].plot(r["t"], r["Vt"][:, i], label=lab)
+        axes[2].plot(r["t"], r["Ef"][:, i], label=lab)
+    for ax, lab in zip(axes, (rf"$\delta$ {m} (deg)", rf"$V_t$ {m} (p.u.)", rf"$E_f$ {m} (p.u.)"),
+                       strict=True):
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+        for te in next(iter(runs.values()))["events"]:
+            ax.axvline(te, color="0.6", lw=0.7, ls="--")
+    axes[0].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(f"{case.name}: {scenario}, machine {m} (largest swing)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_study(result: dict, path: Path) -> Path:
+    """Histograms of the peak swing and settling time of a study, one line per controller.
+
+    Parameters
+    ----------
+    result : dict
+        The study (:func:`symdfl.analysis.study.study`).
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+    """
+    import matplotlib            # heavy: imported only where a plot is drawn
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    s = result["summary"]
+    ok = [r for r in result["rows"] if r["status"] == "ok"]
+    ctls = list(s["controllers"])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for c in ctls:
+        pk = [r["results"][c]["peak_swing_deg"] for r in ok if r["results"][c]["stable"]]
+        st = [r["results"][c]["settling_s"] for r in ok if r["results"][c]["settling_s"] is not None]
+        frac = s["controllers"][c]["stable_fraction"]
+        axes[0].hist(pk, bins=30, histtype="step", label=f"{c} (stable {frac:.0%})")
+        axes[1].hist(st, bins=30, histtype="step", label=c)
+    axes[0].set_xlabel("peak swing |delta - delta0| (deg), stable runs")
+    axes[1].set_xlabel("settling time (s), stable runs")
+    for ax in axes:
+        ax.set_ylabel("samples")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Robustness study: {s['samples']} samples, seed {s['seed']}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,177 @@
+"""The compiled integrators of the closed loop: RK4 roll-outs and Rodas4 roll-outs.
+
+Each factory builds the symbolic step once per (n, kind, options, backend), generates C,
+compiles it (or loads it from the cache: :mod:`symdfl.symbolic.codegen`) and returns
+callables taking and returning numpy arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property, lru_cache
+
+import casadi as ca
+
+from ..options import DEFAULT_OPTIONS, SimOptions
+from ..symbolic.closedloop import Layout, closed_loop
+from ..symbolic.codegen import Compiled, compile_function, numpy_call
+from . import rosenbrock
+from .steps import rk4_step, switched_step
+
+#: Kinds whose E_f can reach its limits (their steps locate limiter switches).
+SWITCHED = ("dfl", "lin", "avr", "pss")
+
+
+@dataclass(frozen=True)
+class Integrator:
+    """Compiled RK4 roll-outs (one per size in ``SimOptions.chunks``) and the single step."""
+
+    rolls: dict[int, Compiled]
+    step: Compiled
+
+    @property
+    def backend(self) -> str:
+        return self.step.backend
+
+    @property
+    def compiled_now(self) -> bool:
+        return self.step.compiled_now or any(r.compiled_now for r in self.rolls.values())
+
+    @property
+    def libraries(self) -> list:
+        return [self.step.library] + [r.library for r in self.rolls.values()]
+
+    @cached_property
+    def step_call(self):
+        return self.step.native() or numpy_call(self.step.function)
+
+    @cached_property
+    def calls(self) -> dict:
+        """Per roll size, a callable (x, h, p) -> (X, Y) as numpy arrays: the C entry point
+        directly (ctypes) for compiled code, the CasADi Function on the VM."""
+        return {c: r.native() or numpy_call(r.function) for c, r in self.rolls.items()}
+
+
+def _roll(step: ca.Function, c: int, n: int) -> ca.Function:
+    """c steps of ``step`` (mapaccum).  The parameter vector p is the same for every step;
+    mapaccum maps every non-accumulated input, and a Python-side broadcast of p costs about
+    1 us per step, so the repetition is done inside the generated code instead."""
+    acc = step.mapaccum(f"{step.name()}_acc{c}", c)
+    x0, hv, p = ca.MX.sym("x0", step.size1_in(0)), ca.MX.sym("h", 1, c), ca.MX.sym("p", Layout(n).size)
+    return ca.Function(f"{step.name()}_roll{c}", [x0, hv, p], acc(x0, hv, ca.repmat(p, 1, c)),
+                       ["x0", "h", "p"], ["x", "y"])
+
+
+@lru_cache(maxsize=32)
+def _integrator(n: int, kind: str, options: SimOptions, backend: str) -> Integrator:
+    rhs = closed_loop(n, kind, iq_guard=options.iq_guard)
+    if n <= options.sx_max_n:
+        rhs = rhs.expand()
+    step = (switched_step(rhs, n, depth=options.switch_depth_for(n), iters=options.switch_iter)
+            if kind in SWITCHED else rk4_step(rhs, n))
+    rolls = {c: _roll(step, c, n) for c in options.chunks}
+    if backend == "vm":
+        return Integrator({c: Compiled(r, "vm", None, False, 0.0, 0) for c, r in rolls.items()},
+                          Compiled(step, "vm", None, False, 0.0, 0))
+    key = options.codegen_key()
+    return Integrator({c: compile_function(r, key_extra=key) for c, r in rolls.items()},
+                      compile_function(step, key_extra=key))
+
+
+def integrator(n: int, kind: str, *, backend: str = "c",
+               options: SimOptions = DEFAULT_OPTIONS) -> Integrator:
+    """The RK4 step and its roll-outs for ``n`` machines and a compiled kind.
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    kind : str
+        The compiled kind (:data:`symdfl.symbolic.closedloop.KINDS`).
+    backend : {"c", "vm"}
+        Generated C (compiled once, cached) or CasADi's virtual machine.
+    options : SimOptions
+        The baked tunables (roll sizes, switch depth, guards).
+
+    Returns
+    -------
+    Integrator
+    """
+    return _integrator(n, kind, options, backend)
+
+
+def _rodas_rhs(n: int, kind: str, options: SimOptions) -> ca.Function:
+    """The closed loop as Rodas4 needs it: f(x, p) -> (xdot, [Pe; Vt; Ef; guard], sw), with
+    the physical (clipped) limiter and its switching functions sw = [Ef_raw - Ef_min;
+    Ef_raw - Ef_max]."""
+    rhs, lay = closed_loop(n, kind, iq_guard=options.iq_guard), Layout(n)
+    sym = ca.SX.sym if n <= options.sx_max_n else ca.MX.sym
+    if n <= options.sx_max_n:
+        rhs = rhs.expand()
+    x, p = sym("x", rhs.size1_in(0)), sym("p", lay.size)
+    xdot, Pe, Vt, Ef, guard, Ef_raw = rhs(x, p, ca.DM.ones(n) * 2)
+    lo, hi = lay.offset("Ef_min"), lay.offset("Ef_max")
+    sw = ca.vertcat(Ef_raw - p[lo:lo + n], Ef_raw - p[hi:hi + n])
+    return ca.Function(f"cl_{kind}_{n}", [x, p], [xdot, ca.vertcat(Pe, Vt, Ef, guard), sw])
+
+
+@dataclass(frozen=True)
+class RodasIntegrator:
+    """The compiled Rodas4 roll-out and the closed loop's outputs (for the last sample)."""
+
+    roll: Compiled
+    f: Compiled
+
+    @property
+    def backend(self) -> str:
+        return self.roll.backend
+
+    @cached_property
+    def call(self):
+        return self.roll.native() or numpy_call(self.roll.function)
+
+    @cached_property
+    def f_call(self):
+        """(x, p) -> [xdot, y, sw] as numpy arrays."""
+        return self.f.native() or numpy_call(self.f.function)
+
+
+@lru_cache(maxsize=32)
+def _rodas_integrator(n: int, kind: str, options: SimOptions, backend: str) -> RodasIntegrator:
+    f = _rodas_rhs(n, kind, options)
+    att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "qr")
+    roll = rosenbrock.roll(att, options.rodas_roll)
+    if backend == "vm":
+        return RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
+                               Compiled(f, "vm", None, False, 0.0, 0))
+    key = options.codegen_key()
+    return RodasIntegrator(compile_function(roll, key_extra=key), compile_function(f, key_extra=key))
+
+
+def rodas_integrator(n: int, kind: str, *, backend: str = "c",
+                     options: SimOptions = DEFAULT_OPTIONS) -> RodasIntegrator:
+    """Rodas4 attempts for ``n`` machines and a compiled kind, rolled out
+    ``options.rodas_roll`` at a time.
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    kind : str
+        The compiled kind.
+    backend : {"c", "vm"}
+        Generated C or CasADi's virtual machine.
+    options : SimOptions
+        The baked tunables.
+
+    Returns
+    -------
+    RodasIntegrator
+    """
+    return _rodas_integrator(n, kind, options, backend)
+
+
+def clear_cache() -> None:
+    """Forget the integrators built in this process (the compiled libraries stay on disk)."""
+    _integrator.cache_clear()
+    _rodas_integrator.cache_clear()

@@ -1,0 +1,289 @@
+"""Closed-loop transient simulation with generated C code.
+
+The plant is the *original* model (1)-(10) with saturation where the case has
+it; the controller is the derived DFL law (15) fed by the plant's outputs and
+the linear loop v = v0 - K z (23), z = [delta - delta0, omega, Pe - Pm0],
+with E_f = k_c u clipped to [Ef_min, Ef_max].  ``v0`` makes the start
+bumpless: it is the constant that gives E_f = E_f0 at the pre-fault steady
+state (zero without saturation; with saturation it is the part of E_f0 that
+the law, which ignores saturation, would otherwise miss).
+
+Integration, per stage (every event lands on a stage boundary), by one of:
+
+- ``rk4``: classical Runge-Kutta 4 with a fixed step, the stage length divided into
+  whole steps, limiter switches located inside a step (:mod:`.steps`).  The step and
+  roll-outs of ``options.chunks`` steps (``mapaccum``) are generated to C and compiled once.
+  Padding steps have h = 0 and leave the state unchanged.
+- ``rodas4``: the stiff, adaptive Rodas4 of :mod:`.rosenbrock` (rtol = atol =
+  ``options.rodas_tol``, steps of at most ``options.rodas_h_max``), also generated to C.
+- ``auto`` (default): ``rodas4`` where the closed loop is stiff for RK4 (its fastest
+  mode would hold RK4 below ``options.stiff_h``) and n <= ``options.sx_max_n``, else ``rk4``.
+
+Rodas4's samples are its accepted steps, with cubic Hermite points (``options.rodas_dt_out``)
+inside longer steps; RK4's are its steps.  Every tunable is a field of
+:class:`symdfl.options.SimOptions`.
+
+Loss of synchronism: the run stops when two internal nodes (machines or the
+infinite bus) are more than ``options.los_deg`` apart.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from functools import lru_cache
+
+import numpy as np
+
+from ..data.types import Case
+from ..control.controllers import KIND, check_controller, closed_loop_parameters, linearize
+from ..errors import DataError, SolverError
+from ..grid.stages import PreparedScenario, prepare
+from ..options import DEFAULT_OPTIONS, SimOptions
+from ..symbolic.closedloop import Layout
+from ..symbolic.dfl import derive, linear_matrices
+from ..symbolic.model import infinite_bus_phasor
+from .integrators import Integrator, RodasIntegrator, integrator, rodas_integrator
+from .rosenbrock import accepted_rows, hermite_fill
+from .trajectory import Trajectory
+
+#: The integrators ``simulate`` knows.
+METHODS = ("auto", "rk4", "rodas4")
+
+
+def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None = None,
+             t_end: float | None = None, backend: str = "c",
+             prepared: PreparedScenario | None = None,
+             Td0_scale: np.ndarray | float = 1.0, saturation: bool = True,
+             method: str = "auto", options: SimOptions = DEFAULT_OPTIONS) -> Trajectory:
+    r"""Simulate one scenario with one controller through its fault stages.
+
+    The plant is the original model (1)-(10) with saturation; the DFL controllers apply the
+    derived law (15) with :math:`v = v_0 - K z` (23), :math:`z = [\delta - \delta_0, \omega,
+    P_e - P_{m0}]`, and :math:`E_f = k_c u` clipped to :math:`[E_{f,min}, E_{f,max}]`.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    scenario : str
+        The scenario's name (ignored when ``prepared`` is given).
+    controller : str
+        One of :data:`symdfl.control.controllers.CONTROLLERS`.
+    K : ndarray (n, 3), optional
+        Gains that replace the controller's own (the DFL law is kept).
+    t_end : float, optional
+        End time (s); default the scenario's.
+    backend : {"c", "vm"}
+        Generated C (default) or CasADi's virtual machine.
+    prepared : PreparedScenario, optional
+        The scenario already prepared (its power flow and stage networks).
+    Td0_scale : float or ndarray
+        The plant's T'd0 scaled by this (the law keeps the nominal T'd0).
+    saturation : bool
+        Saturation in the plant (the law ignores it).
+    method : {"auto", "rk4", "rodas4"}
+        The integrator (module docstring).
+    options : SimOptions
+        Tolerances, guards and step bounds.
+
+    Returns
+    -------
+    Trajectory
+    """
+    check_controller(controller)
+    if method not in METHODS:
+        raise DataError(f"integrator: unknown integrator {method!r} (choose from {', '.join(METHODS)})")
+    prep = prepared or prepare(case, scenario)
+    sc, op, stages = prep.scenario, prep.op, prep.stages
+    t_end = sc.t_end if t_end is None else float(t_end)
+    if not t_end > 0:
+        raise DataError(f"t_end: must be > 0, got {t_end}")
+    n, kind, lay, opt = case.n, KIND[controller], Layout(case.n), options
+    Kc, common, x0, v0 = closed_loop_parameters(case, op, stages[0], controller, K=K,
+                                                saturation=saturation, Td0_scale=Td0_scale,
+                                                sx_max_n=opt.sx_max_n)
+    h_stab = math.inf
+    if kind == "dfl":
+        h_stab = step_bound(case, Kc, common["mach_law"], rk4_stab=opt.rk4_stab)
+    elif kind != "const":
+        h_stab = opt.rk4_stab / _linear_fastest_mode(case, controller, tuple(map(tuple, Kc)))
+    if method == "auto":
+        method = "rodas4" if (h_stab < opt.stiff_h and n <= opt.sx_max_n) else "rk4"
+    h_max = min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
+    e_inf = infinite_bus_phasor(case)
+    bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
+    packed = [lay.pack(G=st.G, B=st.B, v0=v0, **common) for st in stages[:len(bounds) - 1]]
+    integ = (rodas_integrator(n, kind, backend=backend, options=opt) if method == "rodas4"
+             else integrator(n, kind, backend=backend, options=opt))  # compiled (or loaded) untimed
+    t0 = time.perf_counter()
+    if method == "rodas4":
+        run = _run_rodas4(integ, x0, bounds, packed, n, e_inf, opt)
+    else:
+        run = _run_rk4(integ, x0, bounds, packed, n, e_inf, h_max, opt)
+    ts, xs, ys, stable, reason, guard = run
+    wall = time.perf_counter() - t0
+    t = np.concatenate(ts)
+    X = np.hstack(xs).T
+    Y = np.hstack(ys).T
+    if not stable:        # cut at the first sample past the threshold
+        k = _first_lost_index(X, n, e_inf, opt.los_deg)
+        t, X, Y = t[:k + 1], X[:k + 1], Y[:k + 1]
+    return Trajectory(case.name, sc.name, controller, t, X[:, :n], X[:, n:2 * n], X[:, 2 * n:],
+                      Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:3 * n], case.machine_names, stable,
+                      reason, guard, float(t[-1]), wall, integ.backend, v0,
+                      case.infinite_bus.angle, tuple(bounds[1:-1]), method)
+
+
+def step_bound(case: Case, K: np.ndarray, mach_law: np.ndarray, *,
+               rk4_stab: float = DEFAULT_OPTIONS.rk4_stab) -> float:
+    """Largest RK4 step for the linear DFL loop: h |lambda_max(A_i - B_i K_i)| <= ``rk4_stab``.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    K : ndarray
+        Gains (n x 3).
+    mach_law : ndarray
+        The law's machine parameters.
+    rk4_stab : float
+        The bound on h |lambda|.
+
+    Returns
+    -------
+    float
+        The step bound (s).
+    """
+    K, mach_law = np.asarray(K, dtype=float), np.asarray(mach_law, dtype=float)
+    return rk4_stab / _fastest_mode(case.n, K.tobytes(), K.shape, mach_law.tobytes(), mach_law.shape)
+
+
+@lru_cache(maxsize=256)
+def _fastest_mode(n: int, K_bytes: bytes, K_shape, mach_bytes: bytes, mach_shape) -> float:
+    """|lambda_max| of the linear DFL loops, cached (a CCT bisection asks it a dozen times)."""
+    K = np.frombuffer(K_bytes).reshape(K_shape)
+    mach_law = np.frombuffer(mach_bytes).reshape(mach_shape)
+    A, B = linear_matrices(derive(n), mach_law)
+    rho = max(np.abs(np.linalg.eigvals(A[i] - np.outer(B[i], K[i]))).max() for i in range(n))
+    return float(rho)
+
+
+def _run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float,
+             opt: SimOptions):
+    """Fixed-step RK4 over the stages: (t, x, y chunks, stable, reason, guard events)."""
+    calls = integ.calls
+    ts, xs, ys = [], [], []
+    x = x0.copy()
+    stable, reason, guard = True, "stable to t_end", 0
+    for k, p in enumerate(packed):
+        ta, tb = bounds[k], bounds[k + 1]
+        N = max(1, math.ceil((tb - ta) / h_max - 1e-9))
+        h = (tb - ta) / N
+        done = 0
+        while done < N:
+            size = opt.chunks[0] if N - done >= opt.chunks[0] else opt.chunks[-1]
+            m = min(size, N - done)
+            hv = np.zeros((1, size))
+            hv[0, :m] = h
+            X, Y = calls[size](x, hv, p)
+            X, Y = X[:, :m], Y[:, :m]
+            ts.append(ta + h * np.arange(done, done + m))
+            xs.append(np.column_stack([x, X[:, :-1]]))
+            ys.append(Y)
+            guard += int(Y[-1].sum())
+            x = X[:, -1]
+            done += m
+            bad = _lost(xs[-1], n, e_inf, opt.los_deg)
+            if bad:
+                stable, reason = False, bad
+                break
+        if not stable:
+            break
+    # the last state reached (t_end, or where the run stopped)
+    ts.append(np.array([ta + h * done]))
+    xs.append(x[:, None])
+    ys.append(integ.step_call(x, 0.0, p)[1].ravel()[:, None])
+    return ts, xs, ys, stable, reason, guard
+
+
+def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf, opt: SimOptions):
+    """Adaptive Rodas4 over the stages: (t, x, y chunks, stable, reason, guard events).
+
+    The samples are the accepted steps' starts, with cubic Hermite points added where a step
+    is longer than ``opt.rodas_dt_out`` (the last sample of a stage closes its last step).
+    Raises SolverError if the step size collapses (below ``opt.rodas_h_min``) or the run does
+    not end."""
+    nx = x0.size
+    ts, xs, ys = [], [], []
+    x, h = x0.copy(), opt.rodas_h0
+    stable, reason, guard, attempts = True, "stable to t_end", 0, 0
+    for k, p in enumerate(packed):
+        ta, tb = bounds[k], bounds[k + 1]
+        s = np.r_[x, ta, min(h, opt.rodas_h0), 0.0, 0.0]
+        c = np.array([tb, opt.rodas_tol, opt.rodas_tol, opt.rodas_h_max])
+        T, X, Yo, F = [], [], [], []
+        while s[nx] < tb:
+            attempts += opt.rodas_roll
+            if attempts > opt.rodas_max_attempts:
+                raise SolverError(f"Rodas4: no end after {opt.rodas_max_attempts:,} step attempts, at "
+                                  f"t = {s[nx]:.6f} s with h = {s[nx + 1]:.3g} s (stage {k + 1} of "
+                                  f"{len(packed)})")
+            S, Y = integ.call(s, p, c)
+            for lst, v in zip((T, X, Yo, F), accepted_rows(S, Y, s, nx), strict=True):
+                lst.append(v)
+            guard += int(Yo[-1][-1].sum())
+            s = S[:, -1]
+            bad = _lost(np.column_stack([X[-1], s[:nx]]), n, e_inf, opt.los_deg)
+            if bad:
+                stable, reason = False, bad
+                break
+            if not s[nx + 1] >= opt.rodas_h_min:
+                raise SolverError(f"Rodas4: step size {s[nx + 1]:.3g} s below {opt.rodas_h_min:g} s at "
+                                  f"t = {s[nx]:.6f} s (stage {k + 1} of {len(packed)}): the error "
+                                  f"test keeps failing there")
+        x, h = s[:nx], s[nx + 1]
+        f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p))
+        t, Xs, Ys, real = hermite_fill(np.r_[np.concatenate(T), s[nx]],
+                                       np.column_stack([*X, x]), np.column_stack([*F, f_end]),
+                                       np.column_stack([*Yo, y_end]), opt.rodas_dt_out)
+        Ys[-1][~real] = 0.0                         # the guard flag: only at real steps
+        last = not stable or k == len(packed) - 1   # a stage's end is the next one's start
+        ts.append(t if last else t[:-1])
+        xs.append(Xs if last else Xs[:, :-1])
+        ys.append(Ys if last else Ys[:, :-1])
+        if not stable:
+            break
+    return ts, xs, ys, stable, reason, guard
+
+
+@lru_cache(maxsize=64)
+def _linear_fastest_mode(case: Case, controller: str, K: tuple) -> float:
+    """|fastest eigenvalue| of the closed loop linearized at the design point (cached: a CCT
+    bisection runs the same loop a dozen times)."""
+    A, _, _ = linearize(case, controller, K=np.array(K))
+    return max(np.abs(np.linalg.eigvals(A)).max(), 1e-9)
+
+
+def _spread_deg(delta_rows: np.ndarray, e_inf: np.ndarray) -> np.ndarray:
+    """Largest angle between two internal nodes (machines and infinite bus), per row (deg)."""
+    ang = np.column_stack([delta_rows, np.full(delta_rows.shape[0], math.atan2(e_inf[1], e_inf[0]))])
+    return np.degrees(ang.max(axis=1) - ang.min(axis=1))
+
+
+def _lost(Xcols: np.ndarray, n: int, e_inf: np.ndarray, los_deg: float) -> str:
+    if not np.all(np.isfinite(Xcols)):
+        return "integration produced a non-finite state (run stopped)"
+    spread = _spread_deg(Xcols[:n].T, e_inf)
+    if spread.max() > los_deg:
+        k = int(np.argmax(spread > los_deg))
+        return f"loss of synchronism: angle spread {spread[k]:.0f} deg > {los_deg:.0f} deg"
+    return ""
+
+
+def _first_lost_index(X: np.ndarray, n: int, e_inf: np.ndarray, los_deg: float) -> int:
+    spread = _spread_deg(X[:, :n], e_inf)
+    bad = ~np.isfinite(spread) | (spread > los_deg)
+    return int(np.argmax(bad)) if bad.any() else X.shape[0] - 1
+
+

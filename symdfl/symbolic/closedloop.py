@@ -1,0 +1,179 @@
+"""The closed loop as one CasADi Function: plant (1)-(10), controller, limiter.
+
+:func:`closed_loop` builds ``rhs(x, p, m)`` for a compiled *kind* of controller; every
+number it needs is in the packed parameter vector ``p`` (:class:`Layout`), so one Function
+(and one compiled library) serves every fault stage, operating point and gain.  Kinds:
+
+- ``dfl``: the derived DFL law (15) with v = v0 - K z (23), z = [delta - delta0, omega, Pe - Pm0];
+- ``lin``: E_f = E_f0 - K z (the LQR baseline);
+- ``const``: constant E_f = E_f0;
+- ``avr`` / ``pss``: a static exciter on V_t, without and with a speed-input PSS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ..data.types import Case
+from .codegen import compile_function, numpy_call
+from .dfl import derive
+from .model import MACHINE_FIELDS, build_model, infinite_bus_phasor
+
+#: The compiled kinds of controller.
+KINDS = ("dfl", "lin", "const", "avr", "pss")
+#: Controller states per machine of each compiled kind: the AVR's voltage transducer v_m;
+#: with the PSS also its washout and two lead-lag states.
+EXTRA_STATES = {"dfl": 0, "const": 0, "lin": 0, "avr": 1, "pss": 4}
+#: Columns of the exciter parameters in ``p`` (``symdfl.exciter``).
+EXC_FIELDS = ("K_A", "T_R", "V_ref", "K_S", "T_W", "T1", "T2")
+
+
+def n_states(n: int, kind: str) -> int:
+    """State dimension of the closed loop: [delta, omega, E'_q] and the controller's states."""
+    return (3 + EXTRA_STATES[kind]) * n
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Positions of the parameters in the packed vector ``p`` of the step function."""
+
+    n: int
+
+    @property
+    def parts(self) -> tuple[tuple[str, tuple[int, int]], ...]:
+        n, m = self.n, len(MACHINE_FIELDS)
+        return (("mach", (n, m)), ("mach_law", (n, m)), ("G", (n + 1, n + 1)),
+                ("B", (n + 1, n + 1)), ("e_inf", (2, 1)), ("K", (n, 3)), ("delta_ref", (n, 1)),
+                ("v0", (n, 1)), ("u0", (n, 1)), ("Ef_min", (n, 1)), ("Ef_max", (n, 1)),
+                ("exc", (n, len(EXC_FIELDS))))
+
+    @property
+    def size(self) -> int:
+        return sum(r * c for _, (r, c) in self.parts)
+
+    def unpack(self, p: ca.MX) -> dict[str, ca.MX]:
+        out, k = {}, 0
+        for name, (r, c) in self.parts:
+            out[name] = ca.reshape(p[k:k + r * c], r, c)
+            k += r * c
+        return out
+
+    def offset(self, name: str) -> int:
+        """Index in p of the first entry of block ``name`` (blocks are column-major)."""
+        k = 0
+        for nm, (r, c) in self.parts:
+            if nm == name:
+                return k
+            k += r * c
+        raise KeyError(name)
+
+    def pack(self, **vals: np.ndarray) -> np.ndarray:
+        chunks = []
+        for name, (r, c) in self.parts:
+            a = np.asarray(vals[name], dtype=float).reshape(r, c)
+            chunks.append(a.reshape(-1, order="F"))     # CasADi is column-major
+        return np.concatenate(chunks)
+
+
+def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Function:
+    """rhs(x, p, m) -> (xdot, Pe, Vt, Ef, guard, Ef_raw) for a compiled kind: 'dfl', 'lin',
+    'const', 'avr' or 'pss' (:data:`KINDS`).
+
+    ``Ef_raw = k_c u`` before the limiter; ``iq_guard`` bounds |I_q| away from 0 in the law
+    (15) (the guard flag says where it acted).  The mode vector ``m`` selects, per machine,
+    ``Ef = Ef_max`` (m = 1), ``Ef = Ef_min`` (m = -1), ``Ef = Ef_raw`` unclipped (m = 0,
+    the smooth extension used inside a step) or the clipped value (m = 2, the physical limiter).
+    """
+    model, deriv, lay = build_model(n), derive(n), Layout(n)
+    x = ca.MX.sym("x", n_states(n, controller))
+    p, m = ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
+    P = lay.unpack(p)
+    delta, omega, Eq_p, xc = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+    I_re, I_im = model.network(delta, Eq_p, P["G"], P["B"], P["e_inf"])
+    kc = P["mach"][:, MACHINE_FIELDS.index("kc")]
+    guard_any = ca.MX(0)
+    xc_dot = []
+    if controller in ("dfl", "lin"):
+        # the measured signals of both feedbacks: z = [delta - delta0, omega, Pe - Pm0]
+        Pe = Eq_p * (I_re * ca.cos(delta) + I_im * ca.sin(delta))
+        Pm = P["mach_law"][:, MACHINE_FIELDS.index("Pm")]
+        z = ca.horzcat(delta - P["delta_ref"], omega, Pe - Pm)
+    if controller == "dfl":
+        v = P["v0"] - ca.sum2(P["K"] * z)                         # (23)
+        _, b_loc, numer = deriv.law_local(delta, omega, Eq_p, I_re, I_im, v, P["mach_law"])
+        kc_l = P["mach_law"][:, MACHINE_FIELDS.index("kc")]
+        Td0_l = P["mach_law"][:, MACHINE_FIELDS.index("Td0_p")]
+        b_min = kc_l * iq_guard / Td0_l                           # b = k_c I_q / T'd0
+        guard = ca.fabs(b_loc) < b_min
+        b_g = ca.if_else(guard, ca.if_else(b_loc >= 0, b_min, -b_min), b_loc)
+        u_raw = numer / b_g                                       # (15), guarded
+        guard_any = ca.mmax(guard)
+    elif controller == "lin":                                     # E_f = E_f0 - K z
+        u_raw = P["u0"] - ca.sum2(P["K"] * z) / kc
+    elif controller in ("avr", "pss"):
+        E = {f: P["exc"][:, k] for k, f in enumerate(EXC_FIELDS)}
+        v_m, v_s = xc[:n], ca.MX.zeros(n)
+        if controller == "pss":                                   # washout, two lead-lags
+            x_w, x_1, x_2 = xc[n:2 * n], xc[2 * n:3 * n], xc[3 * n:]
+            u_p = E["K_S"] * omega / P["mach"][:, MACHINE_FIELDS.index("omega0")]
+            y_w = u_p - x_w
+            a = E["T1"] / E["T2"]
+            y_1 = a * y_w + (1 - a) * x_1
+            v_s = a * y_1 + (1 - a) * x_2
+            xc_dot = [y_w / E["T_W"], (y_w - x_1) / E["T2"], (y_1 - x_2) / E["T2"]]
+        u_raw = E["K_A"] * (E["V_ref"] - v_m + v_s) / kc          # static exciter (ST1A)
+    else:
+        u_raw = P["u0"]
+    Ef_raw = kc * u_raw
+    Ef_clip = ca.fmin(ca.fmax(Ef_raw, P["Ef_min"]), P["Ef_max"])  # excitation limits
+    Ef = ca.if_else(m > 1.5, Ef_clip, ca.if_else(m > 0.5, P["Ef_max"],
+                                                 ca.if_else(m < -0.5, P["Ef_min"], Ef_raw)))
+    xdot, Pe, _, _, _, Vt = model.plant(x[:3 * n], Ef / kc, P["mach"], P["G"], P["B"], P["e_inf"])
+    if controller in ("avr", "pss"):
+        xc_dot = [(Vt - v_m) / E["T_R"], *xc_dot]                 # voltage transducer
+        xdot = ca.vertcat(xdot, *xc_dot)
+    return ca.Function(f"rhs_{controller}_{n}", [x, p, m], [xdot, Pe, Vt, Ef, guard_any, Ef_raw],
+                       ["x", "p", "m"], ["xdot", "Pe", "Vt", "Ef", "guard", "Ef_raw"])
+
+
+@lru_cache(maxsize=16)
+def _law_call(n: int, sx_max_n: int):
+    """The derived law, expanded to SX and compiled (a VM call through CasADi's DM types cost
+    about 0.35 ms; it is evaluated twice per run for v0)."""
+    law = derive(n).law.expand() if n <= sx_max_n else derive(n).law
+    return compile_function(law).native() or numpy_call(law)
+
+
+def bumpless_v0(case: Case, op, net, mach_law, x0, *, sx_max_n: int = 12) -> np.ndarray:
+    """v such that the law (15) gives E_f0 at the pre-fault state (the law is affine in v).
+
+    Parameters
+    ----------
+    case : Case
+        The case (its machines' k_c and the infinite bus).
+    op : OperatingPoint
+        The operating point (its E_f0).
+    net : ReducedNetwork
+        The pre-fault reduced network.
+    mach_law : ndarray
+        The law's machine parameters (:data:`MACHINE_FIELDS` columns).
+    x0 : ndarray
+        The pre-fault state [delta; omega; E'_q].
+    sx_max_n : int
+        Up to this many machines the law is expanded to SX before compiling.
+
+    Returns
+    -------
+    ndarray
+        v0 per machine, with u(x0, v0) = E_f0 / k_c.
+    """
+    law = _law_call(case.n, sx_max_n)
+    args = [x0, None, mach_law, np.asarray(net.G), np.asarray(net.B), infinite_bus_phasor(case)]
+    u_0 = np.asarray(law(args[0], np.zeros(case.n), *args[2:])[0]).ravel()
+    u_1 = np.asarray(law(args[0], np.ones(case.n), *args[2:])[0]).ravel()
+    kc = np.array([m.kc for m in case.machines])
+    return (op.Ef0 / kc - u_0) / (u_1 - u_0)
