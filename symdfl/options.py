@@ -94,7 +94,13 @@ class SimOptions:
         return ";".join(f"{k}={d[k]!r}" for k in self.CODEGEN_FIELDS)
 
     def switch_depth_for(self, n: int) -> int:
-        """Limiter switches located per RK4 step for ``n`` machines."""
+        """Limiter switches located per RK4 step for ``n`` machines.
+
+        Parameters
+        ----------
+        n : int
+            Machines.
+        """
         return min(self.switch_depth, max(2, n))
 
 

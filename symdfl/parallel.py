@@ -22,7 +22,13 @@ def _call(job):
 
 
 def default_workers(jobs: int) -> int:
-    """Workers for ``jobs`` jobs: one per core, no more than jobs."""
+    """Workers for ``jobs`` jobs: one per core, no more than jobs.
+
+    Parameters
+    ----------
+    jobs : int
+        The number of jobs.
+    """
     return max(1, min(jobs, os.cpu_count() or 1))
 
 

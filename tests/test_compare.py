@@ -61,7 +61,7 @@ def test_cli_compare_json(tmp_path):
     assert "| case1 | avr |" in md
     # each run says which integrator ran it: the robust design is stiff for RK4, the AVR is not
     assert [r["integrator"] for r in rows] == ["rodas4", "rk4"]
-    assert "Integrators (symdfl/simulate.py, `auto`: Rodas4 where the loop is stiff for RK4): " \
+    assert "Integrators (symdfl/sim/simulate.py, `auto`: Rodas4 where the loop is stiff for RK4): " \
            "robust: rodas4; avr: rk4." in md
 
 

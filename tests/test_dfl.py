@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from symdfl.analysis import audit
+from symdfl.analysis import audit, identities
 from symdfl.symbolic import handforms
 from symdfl.analysis.audit import AUDIT_RTOL, evaluate_stage, run_audit
 from symdfl.symbolic.dfl import derive, linear_matrices
@@ -61,7 +61,7 @@ def test_linear_part_matches_printed_A2(case):
 def _one_stage(case, points=2000):
     prep = prepare(case, "case1")
     net = prep.stages[1]
-    S, _ = audit._sample(case, prep.op, net, points, np.random.default_rng(0))
+    S, _ = audit.sample_points(case, prep.op, net, points, np.random.default_rng(0))
     return prep, net, S
 
 
@@ -71,7 +71,7 @@ def test_audit_fails_when_network_changes_after_derivation(case):
     B_changed[0, 1] = B_changed[1, 0] = B_changed[0, 1] * 1.001
     res = evaluate_stage(case, derive(case.n), prep.op, net, S, np.array(case.paper_gains),
                          hand_B=B_changed)
-    rel = {k: audit._residual(d, h)[1].max() for k, (d, h) in res.items()}
+    rel = {k: identities.residual(d, h)[1].max() for k, (d, h) in res.items()}
     assert rel["(15) DFL law"] > 1e-6
     assert rel["Pe_dot (Lie derivative of (6))"] > 1e-6
 

@@ -136,5 +136,5 @@ def test_robust_controller_uses_design_and_step_bound(case):
 
 
 def test_bad_gain_matrix(case):
-    with pytest.raises(DataError, match=r"K: expected a finite 2 x 3 gain matrix"):
+    with pytest.raises(DataError, match=r"K: expected a finite 2 x 3 matrix"):
         simulate(case, "case1", "paper", K=np.ones((2, 2)))

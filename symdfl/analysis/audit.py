@@ -2,7 +2,7 @@
 
 For every machine and every distinct fault-stage network of a case, each
 derived expression is evaluated at many points sampled over the operating
-region and compared with the hand form of ``symdfl.handforms``.  Sampling is
+region and compared with the hand form of ``symdfl.symbolic.handforms``.  Sampling is
 evidence, not proof; the structural checks (affinity, decentralization) are
 exact statements about the expression graphs.
 
@@ -20,11 +20,12 @@ import numpy as np
 
 from ..symbolic import handforms as hf
 from ..data.types import Case
-from ..symbolic.dfl import DFLDerivation, derive
+from ..symbolic.dfl import derive
 from ..symbolic.model import infinite_bus_phasor, machine_params
 from ..grid.network import ReducedNetwork
 from ..grid.powerflow import OperatingPoint
 from ..grid.stages import prepare
+from .identities import evaluate_lossy_stage, evaluate_stage, mapped, residual
 
 #: Tolerance on max_rel for every identity (lossless, no saturation).
 AUDIT_RTOL = 1e-10
@@ -84,11 +85,29 @@ class AuditResult:
         return d
 
 
-def _sample(case: Case, op: OperatingPoint, net: ReducedNetwork, N: int,
-            rng: np.random.Generator) -> tuple[dict[str, np.ndarray], int]:
+def sample_points(case: Case, op: OperatingPoint, net: ReducedNetwork, N: int,
+                  rng: np.random.Generator) -> tuple[dict[str, np.ndarray], int]:
     """N points of the region; points with some |I_q| < IQ_EXCLUDE are redrawn, at most
     SAMPLE_ROUNDS times the sample; if a stage keeps I_q small (a fault next to a machine),
-    the sample is completed with the points of largest min |I_q| and the count says so."""
+    the sample is completed with the points of largest min |I_q| and the count says so.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    op : OperatingPoint
+        The operating point (the region's centre).
+    net : ReducedNetwork
+        The stage's network.
+    N : int
+        Points.
+    rng : numpy.random.Generator
+        The seeded generator.
+
+    Returns
+    -------
+    (points, redrawn) : tuple
+    """
     n, e_inf = case.n, infinite_bus_phasor(case)
     Ef_min = np.array([m.Ef_min / m.kc for m in case.machines])
     Ef_max = np.array([m.Ef_max / m.kc for m in case.machines])
@@ -127,140 +146,6 @@ def _iq_min(case, d, E, net) -> np.ndarray:
     Ec = np.hstack([E * np.exp(1j * d), np.full((d.shape[0], 1), complex(*e_inf))])
     I = (Ec @ Y.T)[:, :n] * np.exp(-1j * d)
     return np.abs(I.real).min(axis=1)
-
-
-def _residual(d: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per machine (axis 1; samples on axis 0, any further axes pooled): max_abs, max_rel.
-
-    The scale floor is the root-mean-square of h pooled over all machines and
-    samples (1 p.u. if the identity is identically zero on this network, e.g. a
-    channel between machines that the stage decouples)."""
-    n = d.shape[1]
-    err = np.abs(d - h).swapaxes(0, 1).reshape(n, -1)
-    ah = np.abs(h).swapaxes(0, 1).reshape(n, -1)
-    s = float(np.sqrt(np.mean(ah ** 2)))
-    scale = np.maximum(ah, s if s > 0 else 1.0)
-    return err.max(axis=1), (err / scale).max(axis=1)
-
-
-#: Up to this many machines the audit evaluates SX-expanded copies of the
-#: derived Functions (the MX virtual machine is ~10x slower per point).
-EXPAND_MAX_N = 40
-
-
-def _mapped(fun, N: int):
-    return (fun.expand() if fun.is_a("MXFunction") and fun.size1_in(0) <= 3 * EXPAND_MAX_N
-            else fun).map(N)
-
-
-def _eval(fun, N: int, **kw) -> dict[str, np.ndarray]:
-    r = _mapped(fun, N)(**kw)
-    return {k: np.asarray(v, dtype=float) for k, v in r.items()}
-
-
-def evaluate_stage(case: Case, deriv: DFLDerivation, op: OperatingPoint, net: ReducedNetwork,
-                   S: dict[str, np.ndarray], K: np.ndarray, *,
-                   hand_B: np.ndarray | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Derived vs hand values of every identity on one network.
-
-    ``hand_B`` lets a test give the hand forms a different network than the
-    derivation (the audit must then fail).  Returns ``{name: (derived, hand)}``
-    with arrays of shape (N, n) or (N, n, n) (machine i on axis 1).
-    """
-    n, N = case.n, S["delta"].shape[0]
-    e_inf = infinite_bus_phasor(case)
-    Bh = np.asarray(net.B) if hand_B is None else hand_B
-    mach = machine_params(case, op.Pm0, saturation=False)
-    p = hf.Params(op.Pm0, *(np.array([getattr(m, f) for m in case.machines])
-                            for f in ("xd", "xd_p", "Td0_p", "kc")))
-    X = np.hstack([S["delta"], S["omega"], S["Eq_p"]]).T        # (3n, N)
-    net_kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": e_inf}
-    res: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    d, w, E, u, v = (S[k] for k in ("delta", "omega", "Eq_p", "u", "v"))
-
-    lie = _eval(deriv.lie, N, x=X, u=u.T, mach=mach, **net_kw)
-    res["Pe_dot (Lie derivative of (6))"] = (lie["Pe_dot"].T, hf.Pe_dot(d, w, E, u, p, Bh, e_inf))
-    Iq = hf.currents(d, E, Bh, e_inf)[0]
-    res["b = dPe_dot/du = k_c I_q / T'd0 (singular set)"] = (lie["b"].T, p.kc * Iq / p.Td0_p)
-
-    v11 = hf.v_of_u(d, w, E, u, p, Bh, e_inf)
-    u_back = _eval(deriv.law, N, x=X, v=v11.T, mach=mach, **net_kw)["u"].T
-    res["(11) inverted by the derived law: u(v(u)) = u"] = (u_back, u)
-
-    u15 = _eval(deriv.law, N, x=X, v=v.T, mach=mach, **net_kw)["u"].T
-    res["(15) DFL law"] = (u15, hf.law(d, w, E, v, p, Bh, e_inf))
-
-    comp = _eval(deriv.compensated, N, x=X, v=v.T, mach_plant=mach, mach_law=mach, **net_kw)
-    dE_h = hf.Eq_p_dot(d, E, hf.law(d, w, E, v, p, Bh, e_inf), p, Bh, e_inf)
-    res["(14) remote terms of the compensated model"] = (
-        comp["remainder"].T, hf.remote_terms(d, w, E, dE_h, Bh, e_inf))
-    g2_h, g1_h = hf.channels(d, E, Bh, e_inf)
-    G2 = comp["Gamma_delta"].T.reshape(N, n, n).transpose(0, 2, 1)
-    G1 = comp["Gamma_E"].T.reshape(N, n, n).transpose(0, 2, 1)
-    res["(16) channel gamma_2ij (coefficient of omega_j)"] = (G2, g2_h)
-    res["(16) channel E'_qi B_ij sin(delta_ij) (coefficient of dE'_qj)"] = (G1, g1_h)
-    rem_from_channels = (np.einsum("kij,kj->ki", G2, w) + np.einsum("kij,kj->ki", G1, comp["dEq_p"].T))
-    res["remainder = Gamma_delta omega + Gamma_E dE'_q"] = (comp["remainder"].T, rem_from_channels)
-
-    u27_h, v27 = hf.law_closed(d, w, E, K, op.delta0, p, Bh, e_inf)
-    z_Pe = lie_Pe(deriv, X, mach, net_kw, N)
-    z = np.stack([d - op.delta0, w, z_Pe - op.Pm0], axis=-1)
-    v_d = -np.einsum("ik,nik->ni", K, z)
-    u27 = _eval(deriv.law, N, x=X, v=v_d.T, mach=mach, **net_kw)["u"].T
-    res["(27)-(28) closed-loop law with v = -K x"] = (u27, u27_h)
-    return res
-
-
-def evaluate_lossy_stage(case: Case, deriv: DFLDerivation, op: OperatingPoint, net: ReducedNetwork,
-                         S: dict[str, np.ndarray]):
-    """Identities on a lossy network (the paper's hand forms are lossless and do not apply):
-
-    * the remainder of the paper-form law equals its derived channels (all of them, the self
-      flux term E'_qi G_ii dE'_qi included);
-    * with the 'exact' law the remainder equals the remote channels only: the derived law
-      linearizes exactly;
-
-    and the size of the term the paper's law leaves, E'_qi G_ii dE'_qi.
-    """
-    n, N = case.n, S["delta"].shape[0]
-    e_inf = infinite_bus_phasor(case)
-    mach = machine_params(case, op.Pm0, saturation=False)
-    X = np.hstack([S["delta"], S["omega"], S["Eq_p"]]).T
-    kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": e_inf}
-    comp = _eval(deriv.compensated, N, x=X, v=S["v"].T, mach_plant=mach, mach_law=mach, **kw)
-    G2 = comp["Gamma_delta"].T.reshape(N, n, n).transpose(0, 2, 1)
-    G1 = comp["Gamma_E"].T.reshape(N, n, n).transpose(0, 2, 1)
-    w = S["omega"]
-    chans = np.einsum("kij,kj->ki", G2, w) + np.einsum("kij,kj->ki", G1, comp["dEq_p"].T)
-    ex = _eval(deriv.exact_check, N, x=X, v=S["v"].T, mach_plant=mach, mach_law=mach, **kw)
-    res = {"remainder = Gamma_delta omega + Gamma_E dE'_q (lossy)": (comp["remainder"].T, chans),
-           "exact law: remainder = remote channels only (lossy)": (ex["remainder"].T,
-                                                                  ex["remote_channels"].T)}
-    # the self term with the field voltage the exciter can deliver (law output clipped to the
-    # limits): the unclipped law asks for huge E_f near I_q = 0, which no machine sees
-    u = _eval(deriv.law, N, x=X, v=S["v"].T, mach=mach, **kw)["u"]
-    kc = np.array([m.kc for m in case.machines])[:, None]
-    lo = np.array([m.Ef_min for m in case.machines])[:, None]
-    hi = np.array([m.Ef_max for m in case.machines])[:, None]
-    u_c = np.clip(kc * u, lo, hi) / kc
-    dE = _eval(deriv.model.plant, N, x=X, u=u_c, mach=mach, **kw)["xdot"][2 * n:]
-    self_term = np.abs(np.einsum("kii->ki", G1) * dE.T)
-    Td0 = np.array([m.Td0_p for m in case.machines])
-    scale = np.abs(S["v"]).mean(axis=0) / Td0          # typical size of v/T'd0 in (14)
-    info = {"paper_law_error_max": {m.name: float(self_term[:, i].max()) for i, m in enumerate(case.machines)},
-            "paper_law_error_rms_over_v_scale": {
-                m.name: float(np.sqrt(np.mean(self_term[:, i] ** 2)) / scale[i])
-                for i, m in enumerate(case.machines)},
-            "unclipped_max": {m.name: float(np.abs(ex["self_flux_term_paper_law"][i]).max())
-                              for i, m in enumerate(case.machines)},
-            "G_ii": {m.name: float(net.G[i, i]) for i, m in enumerate(case.machines)}}
-    return res, info
-
-
-def lie_Pe(deriv: DFLDerivation, X: np.ndarray, mach: np.ndarray, net_kw: dict, N: int) -> np.ndarray:
-    """Pe from the symbolic plant at sampled states, (N, n)."""
-    r = _mapped(deriv.model.plant, N)(x=X, u=np.zeros((deriv.n, N)), mach=mach, **net_kw)
-    return np.asarray(r["Pe"], dtype=float).T
 
 
 def _stage_list(case: Case):
@@ -315,7 +200,7 @@ def run_audit(case: Case, *, points: int = 10_000, seed: int = 1997,
     affine_max = 0.0
     for label, op, net in stages:
         result.stages.append(label)
-        S, extra = _sample(case, op, net, points, rng)
+        S, extra = sample_points(case, op, net, points, rng)
         result.resampled += extra
         if net.lossless:
             identities = evaluate_stage(case, deriv, op, net, S, K)
@@ -323,7 +208,7 @@ def run_audit(case: Case, *, points: int = 10_000, seed: int = 1997,
             identities, info = evaluate_lossy_stage(case, deriv, op, net, S)
             result.lossy.append(dict(info, stage=label))
         for name, (dv, hv) in identities.items():
-            mabs, mrel = _residual(dv, hv)
+            mabs, mrel = residual(dv, hv)
             for i, m in enumerate(case.machines):
                 result.identities.append(Identity(name, m.name, label, float(mabs[i]),
                                                   float(mrel[i]), bool(mrel[i] < AUDIT_RTOL), points))
@@ -339,7 +224,7 @@ def _affinity_sampled(case, deriv, op, net, S) -> float:
     X = np.hstack([S["delta"], S["omega"], S["Eq_p"]]).T
     mach = machine_params(case, op.Pm0, saturation=False)
     kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": infinite_bus_phasor(case)}
-    F = _mapped(deriv.lie, N)
+    F = mapped(deriv.lie, N)
     u = S["u"].T
     f = [np.asarray(F(x=X, u=u + s, mach=mach, **kw)["Pe_dot"]) for s in (-1.0, 0.0, 1.0)]
     scale = np.abs(f[1]).max() + 1e-300
@@ -353,7 +238,7 @@ def _saturation_residual(case, deriv, op, net, S, label) -> dict:
     kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": infinite_bus_phasor(case)}
     m_law = machine_params(case, op.Pm0, saturation=False)
     m_sat = machine_params(case, op.Pm0, saturation=True)
-    F = _mapped(deriv.compensated, N)
+    F = mapped(deriv.compensated, N)
     r0 = np.asarray(F(x=X, v=S["v"].T, mach_plant=m_law, mach_law=m_law, **kw)["remainder"])
     r1 = np.asarray(F(x=X, v=S["v"].T, mach_plant=m_sat, mach_law=m_law, **kw)["remainder"])
     err = np.abs(r1 - r0)

@@ -2,7 +2,7 @@
 
 The fault duration is ``t_open - t_fault``; moving ``t_open`` moves ``t_reclose`` with it
 (the line stays open as long as in the scenario).  Each trial is a compiled simulation
-(``symdfl.simulate``) to the scenario's ``t_end`` (or at least ``t_open + 3 s``).
+(``symdfl.sim.simulate``) to the scenario's ``t_end`` (or at least ``t_open + 3 s``).
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ Metrics of one run (the scenario as written, fault cleared at its ``t_open``):
   within :data:`VT_BAND` of its pre-fault value for good; None if not back by t_end (the
   DFL loop has no voltage reference: this is what that costs); ``Vt_final_dev_pu`` the
   largest |V_t(t_end) - V_t(0)|;
-* ``cct_s``: :func:`symdfl.cct.critical_clearing_time` (None: stable up to 1 s, or not even
+* ``cct_s``: :func:`symdfl.analysis.cct.critical_clearing_time` (None: stable up to 1 s, or not even
   for 1 ms; ``cct_note`` says which).
 """
 

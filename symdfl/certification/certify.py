@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+from importlib.metadata import PackageNotFoundError, version
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -18,7 +19,8 @@ from ..control.controllers import controller_gains, resolve_gains
 from ..control.robust import design_case
 from ..errors import DataError, SymdflError
 from ..numerics import bisect_boundary, bracket_down, bracket_up
-from .lmi import LMI_VERSION, alpha_star, certification_data, machine_inequality, solve_lmi
+from .lmi import LMI_VERSION, alpha_star, certification_data, solve_lmi
+from .machine import machine_inequality
 from .proofcheck import payload_digest
 from .synthesis import synthesize_lmi
 
@@ -110,7 +112,6 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
     try:
         return version("symdfl")
     except PackageNotFoundError:

@@ -64,12 +64,27 @@ class Channel:
     bound: float        # |mu|max, |gamma_1ij|max or |gamma_2ij|max
 
     def label(self, names) -> str:
+        """The channel as certificates name it (``flux G1<-G2``).
+
+        Parameters
+        ----------
+        names : sequence of str
+            Machine names.
+        """
         return (f"{self.kind} {names[self.i]}" if self.j is None
                 else f"{self.kind} {names[self.i]}<-{names[self.j]}")
 
 
 def channels(case, bounds_list) -> list[Channel]:
-    """Every channel of (16) with complete coupling between machines (lossless model)."""
+    """Every channel of (16) with complete coupling between machines (lossless model).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    bounds_list : list of Bounds
+        Every machine's bounds.
+    """
     names = list(case.machine_names)
     out = []
     for i in range(case.n):
@@ -83,7 +98,19 @@ def channels(case, bounds_list) -> list[Channel]:
 
 
 def blocks(A: np.ndarray, B: np.ndarray, K: np.ndarray, chans: list[Channel]):
-    """(A_cl, G, [N_c]) for n machines: A (n,3,3), B (n,3), K (n,3)."""
+    """(A_cl, G, [N_c]) for n machines: A (n,3,3), B (n,3), K (n,3).
+
+    Parameters
+    ----------
+    A : ndarray
+        Linear parts (n, 3, 3).
+    B : ndarray
+        Input vectors (n, 3).
+    K : ndarray
+        Gains (n, 3).
+    chans : list of Channel
+        The channels.
+    """
     n = A.shape[0]
     Acl = np.zeros((3 * n, 3 * n))
     for i in range(n):
@@ -106,7 +133,23 @@ def blocks(A: np.ndarray, B: np.ndarray, K: np.ndarray, chans: list[Channel]):
 
 
 def lmi_matrix(Acl, G, Ns, P, tau, alpha):
-    """The numeric M of the module docstring (numpy)."""
+    """The numeric M of the module docstring (numpy).
+
+    Parameters
+    ----------
+    Acl : ndarray
+        The closed loop's A_cl (3n x 3n).
+    G : ndarray
+        The channels' input columns (3n x channels).
+    Ns : list of ndarray
+        Each channel's N_c (3n x 3n).
+    P : ndarray
+        The Lyapunov matrix.
+    tau : ndarray
+        The S-procedure multipliers.
+    alpha : float
+        The bound factor.
+    """
     M11 = Acl.T @ P + P @ Acl + sum(t * N for t, N in zip(tau, Ns, strict=True))
     PG = alpha * P @ G
     return np.block([[M11, PG], [PG.T, -np.diag(tau)]])
@@ -131,7 +174,17 @@ def scaling(Acl: np.ndarray, Ns: list[np.ndarray], n: int) -> tuple[np.ndarray, 
     """Exact (power-of-2) scalings that condition the LMI: a state scaling ``d`` (x = d z,
     from balancing each machine's closed-loop block) and a channel scaling ``s`` (= 4^k,
     so that sqrt(s) is exact too).  The scaled LMI is congruent to the original one, so
-    definiteness carries over exactly; P = D^-1 P_z D^-1 and tau = tau' / s map back."""
+    definiteness carries over exactly; P = D^-1 P_z D^-1 and tau = tau' / s map back.
+
+    Parameters
+    ----------
+    Acl : ndarray
+        The closed loop's A_cl.
+    Ns : list of ndarray
+        Each channel's N_c.
+    n : int
+        Machines.
+    """
     d = np.ones(3 * n)
     for i in range(n):
         blk = Acl[3 * i:3 * i + 3, 3 * i:3 * i + 3]
@@ -158,6 +211,25 @@ def solve_lmi(Acl, G, Ns, *, alpha: float, n: int, full_P: bool = False) -> LMIR
     ------
     SolverError
         Clarabel failed or returned a status other than optimal or infeasible.
+
+    Parameters
+    ----------
+    Acl : ndarray
+        The closed loop's A_cl (3n x 3n).
+    G : ndarray
+        The channels' input columns (3n x channels).
+    Ns : list of ndarray
+        Each channel's N_c (3n x 3n).
+    alpha : float
+        The bound factor.
+    n : int
+        Machines.
+    full_P : bool
+        A full P instead of block-diagonal.
+
+    Returns
+    -------
+    LMIResult
     """
     m = len(Ns)
     d, s = scaling(Acl, Ns, n)
@@ -268,48 +340,3 @@ def certification_data(case, K: np.ndarray):
     chans = channels(case, bl)
     Acl, G, Ns = blocks(A, B, K, chans)
     return Acl, G, Ns, chans, A, B
-
-
-def machine_inequality(A: np.ndarray, B: np.ndarray, K: np.ndarray, *, v: float, Bbar33: float,
-                       W: np.ndarray, P: np.ndarray | None = None) -> tuple[bool, float, np.ndarray | None]:
-    r"""The strict Riccati inequality of the proof ((25)-(26)) for one machine and given K_i:
-
-    .. math::
-        (A - BK)^T P + P (A - BK) + P \bar B P + v^2 (E_1 - E_2 K)^T (E_1 - E_2 K) + W \prec 0
-
-    as an LMI by a Schur complement on ``P B̄ P`` (B̄ = B̄_33 e3 e3^T in this model).  With
-    the Riccati solution and K of (23) the left side equals -Q_i.  Given P it is checked
-    (eigenvalues); with ``P=None`` a P >= 1e-6 I is searched for with Clarabel.  Returns
-    (holds, largest eigenvalue of the left side normalized by its largest entry, P).
-    """
-    Acl = A - np.outer(B, K)
-    C = np.eye(3) + np.outer([0, 0, 1.0], K)                  # E_1 - E_2 K
-    base = v ** 2 * C.T @ C + W
-    l_bar = np.sqrt(max(Bbar33, 0.0)) * np.array([0, 0, 1.0])
-
-    def lhs(Pv):
-        return Acl.T @ Pv + Pv @ Acl + np.outer(Pv @ l_bar, Pv @ l_bar) + base
-
-    if P is not None:
-        R = lhs(P)
-        lam = float(np.linalg.eigvalsh((R + R.T) / 2).max())
-        return lam < 0 and np.linalg.eigvalsh(P).min() > 0, lam / np.abs(R).max(), P
-    # exact power-of-2 state scaling x = D z (as in solve_lmi): high gains otherwise make
-    # Clarabel return 'optimal_inaccurate'
-    d, _ = scaling(Acl, [base], 1)
-    Az = Acl * d[None, :] / d[:, None]
-    bz = d[:, None] * base * d[None, :]
-    lz = l_bar / d
-    X = cp.Variable((3, 3), symmetric=True)
-    t = cp.Variable()
-    col = cp.reshape(X @ lz, (3, 1), order="F")
-    M = cp.bmat([[Az.T @ X + X @ Az + bz, col], [col.T, -np.ones((1, 1))]])
-    prob = cp.Problem(cp.Maximize(t), [(M + M.T) / 2 << -t * np.eye(4), X >> t * np.eye(3),
-                                       cp.trace(X) <= 1e6, t <= 1])
-    prob.solve(solver=SOLVER, **SOLVER_OPTS)
-    if prob.status == "infeasible" or (prob.status == "optimal" and t.value <= 0):
-        return False, float("nan"), None
-    if prob.status != "optimal":
-        raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} for a machine inequality")
-    P = np.asarray(X.value) / d[:, None] / d[None, :]
-    return machine_inequality(A, B, K, v=v, Bbar33=Bbar33, W=W, P=(P + P.T) / 2)

@@ -34,7 +34,13 @@ class Rejected(Exception):
 
 
 def frac(x) -> Fraction:
-    """A rational from a certificate string "p/q", an int, or a TOML number as written."""
+    """A rational from a certificate string "p/q", an int, or a TOML number as written.
+
+    Parameters
+    ----------
+    x : str, int or float
+        The value.
+    """
     if isinstance(x, str):
         return Fraction(x)
     if isinstance(x, bool):
@@ -47,6 +53,13 @@ def frac(x) -> Fraction:
 
 
 def payload_digest(cert: dict) -> str:
+    """sha256 of the certificate without its ``digest`` field (canonical JSON).
+
+    Parameters
+    ----------
+    cert : dict
+        The certificate.
+    """
     body = {k: v for k, v in cert.items() if k != "digest"}
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
@@ -73,7 +86,17 @@ def _is_positive_definite(M) -> tuple[bool, int]:
 
 
 def rebuild(case_data: dict, K: list[list[Fraction]], alpha: Fraction):
-    """(A_cl, G, [N_c], channel labels) in exact arithmetic from the case file's data."""
+    """(A_cl, G, [N_c], channel labels) in exact arithmetic from the case file's data.
+
+    Parameters
+    ----------
+    case_data : dict
+        The parsed case file.
+    K : list of list of Fraction
+        The gains.
+    alpha : Fraction
+        The bound factor.
+    """
     machines = case_data["machine"]
     names = [m["name"] for m in machines]
     n = len(machines)
@@ -121,6 +144,17 @@ def rebuild(case_data: dict, K: list[list[Fraction]], alpha: Fraction):
 
 
 def lmi(Acl, G, Ns, P, tau):
+    """The exact M of the LMI (alpha already in G).
+
+    Parameters
+    ----------
+    Acl, G, Ns
+        The blocks of :func:`rebuild`.
+    P : list of list of Fraction
+        The Lyapunov matrix.
+    tau : list of Fraction
+        The multipliers.
+    """
     N3, m = len(Acl), len(Ns)
     M = _zeros(N3 + m, N3 + m)
     for r in range(N3):
@@ -139,7 +173,15 @@ def lmi(Acl, G, Ns, P, tau):
 
 
 def check(cert_path: str | Path, *, case_path: str | Path | None = None) -> str:
-    """Verify one certificate; return a one-line verdict or raise Rejected."""
+    """Verify one certificate; return a one-line verdict or raise Rejected.
+
+    Parameters
+    ----------
+    cert_path : str or Path
+        The certificate.
+    case_path : str or Path, optional
+        The case file (default the one the certificate names).
+    """
     cert_path = Path(cert_path)
     try:
         cert = json.loads(cert_path.read_text())
@@ -204,6 +246,13 @@ def check(cert_path: str | Path, *, case_path: str | Path | None = None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Check each certificate named; print one verdict line each; exit 0 if all are valid.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The certificate files (default ``sys.argv[1:]``).
+    """
     args = sys.argv[1:] if argv is None else argv
     if not args:
         print("usage: check.py CERT.json [CERT.json ...]", file=sys.stderr)

@@ -22,6 +22,27 @@ def _channel_rows(ch: Channel, n: int):
     return None
 
 
+def _channel_columns(chans: list[Channel], Ys, Zs, n: int):
+    """The off-diagonal columns Y C_c^T of the Schur form, one block per channel, and sizes."""
+    cols, sizes = [], []
+    zero = np.zeros((3, 1))
+    for ch in chans:
+        if ch.kind == "unc":                                  # (E1 - E2 K_i) Y_i = Y_i - E2 Z_i
+            E2 = np.array([[0.0], [0.0], [-1.0]])
+            CY_T = (Ys[ch.i] - E2 @ Zs[ch.i]).T                # 3 x 3, on machine i's block
+            cols.append(cp.vstack([CY_T if j == ch.i else np.zeros((3, 3)) for j in range(n)]))
+            sizes.append(3)
+            continue
+        rows = _channel_rows(ch, n)                           # [(machine, w)], C row = w on it
+        col_parts = []
+        for mj, w in rows:                                    # column for row (mj, w): Y_mj w
+            col_parts.append(cp.vstack([Ys[j] @ w.reshape(3, 1) if j == mj else zero
+                                        for j in range(n)]))
+        cols.append(cp.hstack(col_parts))
+        sizes.append(len(rows))
+    return cols, sizes
+
+
 #: Margin of the synthesis LMI when the gain norm is minimized (Y_i >= I fixes the scale).
 SYN_MARGIN = 1e-6
 
@@ -47,6 +68,23 @@ def synthesize_lmi(A: np.ndarray, B: np.ndarray, chans: list[Channel], *, alpha:
     (the Schur form of the primal LMI of this module multiplied by P^-1; sigma_c = 1/tau_c),
     so ||K_i|| <= ||Z_i|| ||Y_i^-1|| <= kappa.  With ``kappa=None`` the gain bound is
     minimized instead (kappa^2 a variable).  A is (n,3,3), B (n,3).
+
+    Parameters
+    ----------
+    A : ndarray
+        Linear parts (n, 3, 3).
+    B : ndarray
+        Input vectors (n, 3).
+    chans : list of Channel
+        The channels.
+    alpha : float
+        The bound factor.
+    kappa : float or None
+        The gain bound (None: minimize it).
+
+    Returns
+    -------
+    SynthesisResult
     """
     n = A.shape[0]
     Ys = [cp.Variable((3, 3), symmetric=True) for _ in range(n)]
@@ -64,22 +102,7 @@ def synthesize_lmi(A: np.ndarray, B: np.ndarray, chans: list[Channel], *, alpha:
         g = np.zeros((N3, 1))
         g[3 * ch.i + 2, 0] = ch.bound
         top = top + alpha ** 2 * sig[c] * (g @ g.T)
-    cols, sizes = [], []
-    zero = np.zeros((3, 1))
-    for ch in chans:
-        if ch.kind == "unc":                                  # (E1 - E2 K_i) Y_i = Y_i - E2 Z_i
-            E2 = np.array([[0.0], [0.0], [-1.0]])
-            CY_T = (Ys[ch.i] - E2 @ Zs[ch.i]).T                # 3 x 3, on machine i's block
-            cols.append(cp.vstack([CY_T if j == ch.i else np.zeros((3, 3)) for j in range(n)]))
-            sizes.append(3)
-            continue
-        rows = _channel_rows(ch, n)                           # [(machine, w)], C row = w on it
-        col_parts = []
-        for mj, w in rows:                                    # column for row (mj, w): Y_mj w
-            col_parts.append(cp.vstack([Ys[j] @ w.reshape(3, 1) if j == mj else zero
-                                        for j in range(n)]))
-        cols.append(cp.hstack(col_parts))
-        sizes.append(len(rows))
+    cols, sizes = _channel_columns(chans, Ys, Zs, n)
     right = cp.hstack(cols)
     D = cp.bmat([[(-sig[c]) * np.eye(sizes[c]) if c == d else np.zeros((sizes[c], sizes[d]))
                   for d in range(m)] for c in range(m)])

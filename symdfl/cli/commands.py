@@ -58,6 +58,13 @@ def _controller_list(case, arg: str | None) -> list[str]:
 
 
 def cmd_powerflow(args) -> int:
+    """Operating points of every [[operating_point]] (text or ``--json``).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     case = load_case(args.case)
     ops = [solve_power_flow(case, spec) for spec in case.operating_points]
     if args.json:
@@ -79,6 +86,13 @@ def cmd_powerflow(args) -> int:
 
 
 def cmd_audit(args) -> int:
+    """The derivation audit; exit 1 when it fails.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     if args.points < 1:
         raise DataError(f"--points: must be at least 1, got {args.points}")
     case = load_case(args.case)
@@ -94,6 +108,13 @@ def cmd_audit(args) -> int:
 
 
 def cmd_design(args) -> int:
+    """The robust design; exit 3 when a machine has no solution.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     case = load_case(args.case)
     if args.v is not None:
         if not args.v > 0:
@@ -112,6 +133,13 @@ def cmd_design(args) -> int:
 
 
 def cmd_certify(args) -> int:
+    """LMI certification with the hypotheses' audit; exit 4 when not certified.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     case = load_case(args.case)
     res = certify(case, args.gains, full_P=args.full_P, out=Path(args.out) if args.out else None)
     res.assumptions = audit_assumptions(case, res.K)
@@ -123,6 +151,13 @@ def cmd_certify(args) -> int:
 
 
 def cmd_synthesize(args) -> int:
+    """Certified decentralized gains from the synthesis LMI; exit 4 when none.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     if args.kappa is not None and not args.kappa > 0:
         raise DataError(f"--kappa: must be > 0, got {args.kappa}")
     if not args.alpha > 0:
@@ -144,6 +179,13 @@ def _cct_progress(k: int, total: int, r: dict) -> None:
 
 
 def cmd_cct(args) -> int:
+    """Critical clearing times: one scenario, or ``--all`` on every core.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     case = load_case(args.case)
     if args.all:
         ctls = _controller_list(case, args.controllers)
@@ -184,6 +226,13 @@ def _compare_table(rows: list[dict]) -> list[str]:
 
 
 def cmd_compare(args) -> int:
+    """Every scenario x controller, with tables and plots under ``--out``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     case = load_case(args.case)
     ctls = _controller_list(case, args.controllers)
     names = _names(args.scenarios) if args.scenarios else None
@@ -207,6 +256,13 @@ def cmd_compare(args) -> int:
 
 
 def cmd_modes(args) -> int:
+    """Small-signal modes of a closed loop.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     case = load_case(args.case)
     ms = modes(case, args.controller, operating_point=args.operating_point)
     point = args.operating_point or case.operating_points[0].name
@@ -225,6 +281,13 @@ def cmd_modes(args) -> int:
 
 
 def cmd_study(args) -> int:
+    """The robustness study.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     if args.samples < 1:
         raise DataError(f"--samples: must be at least 1, got {args.samples}")
     case = load_case(args.case)
@@ -247,6 +310,13 @@ def cmd_study(args) -> int:
 
 
 def cmd_check_proof(args) -> int:
+    """Re-verify certificates with the stand-alone checker.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     return check_main(args.files)
 
 
@@ -263,6 +333,13 @@ def _simulate_text(case, s: dict) -> list[str]:
 
 
 def cmd_simulate(args) -> int:
+    """One scenario with one controller: summary, CSV, plot.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     case = load_case(args.case)
     if args.scenario is None:
         raise DataError(f"{case.source}: --scenario: required (known: "
@@ -286,6 +363,13 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_run(args) -> int:
+    """The main job: the whole pipeline and ``report.md``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    """
     case = load_case(args.case)
     if args.scenarios:
         case = replace(case, scenarios=tuple(case.scenario(x) for x in _names(args.scenarios)))

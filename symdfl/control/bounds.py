@@ -33,6 +33,25 @@ def bounds(names: list[str], Td0: np.ndarray, Pe_max: np.ndarray, *, Td0_uncerta
     gamma_1ij = E'_qi dE'_qj |Y_ij|, and the speed channel's coefficient is
     E'_qi E'_qj (B_ij cos d_ij - G_ij sin d_ij), at most E'_qi E'_qj |Y_ij| in size: both
     paper bounds, stated for |B_ij|, grow by |Y_ij| / |B_ij| <= rho_i.
+
+    Parameters
+    ----------
+    names : list of str
+        Machine names.
+    Td0 : ndarray
+        Nominal T'd0 per machine (s).
+    Pe_max : ndarray
+        |Pe_i|max per machine (p.u.).
+    Td0_uncertainty : float
+        e: T'd0 within [(1 - e), (1 + e)] x nominal.
+    Ef_ceiling_factor : float
+        c: E_f may reach c E_q.
+    loss_factor : ndarray, optional
+        rho_i per machine (default 1, lossless).
+
+    Returns
+    -------
+    list of Bounds
     """
     e, c = Td0_uncertainty, Ef_ceiling_factor
     rho = np.ones(len(names)) if loss_factor is None else np.asarray(loss_factor, dtype=float)
@@ -53,7 +72,13 @@ def bounds(names: list[str], Td0: np.ndarray, Pe_max: np.ndarray, *, Td0_uncerta
 
 
 def case_bounds(case) -> list[Bounds]:
-    """:func:`bounds` with the case's machine data and ``[design]`` section."""
+    """:func:`bounds` with the case's machine data and ``[design]`` section.
+
+    Parameters
+    ----------
+    case : Case
+        A case with a ``[design]`` section.
+    """
     ds = case.design
     return bounds(list(case.machine_names), np.array([m.Td0_p for m in case.machines]),
                   np.array([m.Pe_max for m in ds.machines]), Td0_uncertainty=ds.Td0_uncertainty,
@@ -63,7 +88,15 @@ def case_bounds(case) -> list[Bounds]:
 
 def required_loss_factor(G: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
     """max_j |Y_ij| / |B_ij| over the other internal nodes (infinite bus included), per machine:
-    the smallest loss factor that covers this network (1 when G = 0)."""
+    the smallest loss factor that covers this network (1 when G = 0).
+
+    Parameters
+    ----------
+    G, B : ndarray
+        The reduced network's conductance and susceptance (internal nodes, infinite bus last).
+    n : int
+        Machines.
+    """
     Y = np.abs(np.asarray(G) + 1j * np.asarray(B))
     with np.errstate(divide="ignore", invalid="ignore"):
         R = np.where(Y > 0, Y / np.abs(np.asarray(B)), 1.0)

@@ -66,9 +66,9 @@ def check_gains(case: Case, K, where: str = "K") -> np.ndarray:
     try:
         A = np.array(K, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise DataError(f"{where}: expected a finite {case.n} x 3 gain matrix ({exc})") from None
+        raise DataError(f"{where}: expected a finite {case.n} x 3 matrix ({exc})") from None
     if A.shape != (case.n, 3) or not np.all(np.isfinite(A)):
-        raise DataError(f"{where}: expected a finite {case.n} x 3 gain matrix, got shape {A.shape}"
+        raise DataError(f"{where}: expected a finite {case.n} x 3 matrix, got shape {A.shape}"
                         + ("" if A.shape != (case.n, 3) else " with non-finite entries"))
     return A
 

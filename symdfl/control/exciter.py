@@ -21,7 +21,7 @@ the design operating point (the first one), on the pre-fault network:
    omega0 D / (4 H_i w_n) to the mode's damping ratio: K_S gives the stated ``zeta``.
 
 K_A, T_R, T_W, T_2 and zeta are case data (``[design.avr]``, ``[design.pss]``) with the
-defaults of :class:`symdfl.case.ExciterSpec` (K_A = 200, T_R = 0.02 s: typical ST1A values;
+defaults of :class:`symdfl.data.types.ExciterSpec` (K_A = 200, T_R = 0.02 s: typical ST1A values;
 T_W = 10 s, T_2 = 0.05 s, zeta = 0.15).  ``K_S`` or ``T1`` given per machine override the rule.
 """
 
@@ -103,7 +103,15 @@ def _avr_linearization(case: Case):
 
 
 def local_modes(case: Case, A: np.ndarray) -> dict[str, complex]:
-    """Per machine, the electromechanical eigenvalue with the largest omega_i participation."""
+    """Per machine, the electromechanical eigenvalue with the largest omega_i participation.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    A : ndarray
+        The AVR closed loop's Jacobian.
+    """
     n = case.n
     ev, R = np.linalg.eig(A)
     L = np.linalg.inv(R)
@@ -121,7 +129,13 @@ def local_modes(case: Case, A: np.ndarray) -> dict[str, complex]:
 
 
 def gep_functions(case: Case) -> tuple[dict[str, GEP], dict[str, complex]]:
-    """GEP_i and the local mode of every machine at the design operating point."""
+    """GEP_i and the local mode of every machine at the design operating point.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    """
     n = case.n
     A, Bp, Cx, _ = _avr_linearization(case)
     elec = np.r_[2 * n:A.shape[0]]              # E'_q of all machines and the AVR states
@@ -132,7 +146,17 @@ def gep_functions(case: Case) -> tuple[dict[str, GEP], dict[str, complex]]:
 
 
 def lead_lag(s: complex, T1: float, T2: float, T_W: float) -> complex:
-    """The PSS's transfer function without K_S: washout times two lead-lags."""
+    """The PSS's transfer function without K_S: washout times two lead-lags.
+
+    Parameters
+    ----------
+    s : complex
+        The Laplace variable.
+    T1, T2 : float
+        The lead-lag time constants (s).
+    T_W : float
+        The washout time constant (s).
+    """
     return (s * T_W / (1 + s * T_W)) * ((1 + s * T1) / (1 + s * T2)) ** 2
 
 
@@ -172,5 +196,11 @@ def _tuning(case: Case) -> tuple:
 
 def pss_tuning(case: Case) -> dict[str, dict]:
     """The tuning rule's result per machine (module docstring): local mode, GEP phase, T1, K_S,
-    and the phase of GEP x PSS at the mode (0 when the rule sets T1)."""
+    and the phase of GEP x PSS at the mode (0 when the rule sets T1).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    """
     return dict(_tuning(case))

@@ -1,4 +1,4 @@
-"""Conventional baselines for comparison with the DFL design (issue 8, in progress).
+"""The decentralized LQR baseline (``lqr``), for comparison with the DFL design.
 
 ``lqr``: a decentralized linear state feedback E_fi = E_fi0 - K_i z_i on the same measured
 signals as the robust controller, z_i = [delta_i - delta_i0, omega_i, Pe_i - Pm_i0], designed
@@ -25,7 +25,17 @@ from ..grid.powerflow import solve_power_flow
 
 
 def local_linearization(case: Case, i: int, *, operating_point: str | None = None):
-    """(A_z, B_z) of machine i in z = [Ddelta, omega, DPe], input E_f (p.u.)."""
+    """(A_z, B_z) of machine i in z = [Ddelta, omega, DPe], input E_f (p.u.).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    i : int
+        The machine's index.
+    operating_point : str, optional
+        Default the first.
+    """
     spec = case.operating_point(operating_point) if operating_point else case.operating_points[0]
     op = solve_power_flow(case, spec)
     net = prefault_network(case, op.V, spec.line_x)
@@ -53,7 +63,13 @@ def local_linearization(case: Case, i: int, *, operating_point: str | None = Non
 @lru_cache(maxsize=16)
 def lqr_gains(case: Case) -> np.ndarray:
     """K (n x 3) of the decentralized LQR baseline (module docstring); cached per case (a CCT
-    bisection simulates the same case a dozen times), returned read-only."""
+    bisection simulates the same case a dozen times), returned read-only.
+
+    Parameters
+    ----------
+    case : Case
+        A case with a ``[design]`` section.
+    """
     if case.design is None:
         raise DataError(f"{case.source}: design: the lqr baseline takes Q_i from [design]")
     K = []

@@ -3,7 +3,7 @@ r"""Robust decentralized design (Section 3.2): bounds, one Riccati equation per 
 From generator data alone (the case's ``[design]`` section) the bounds of
 Remarks 3.3-3.4 are computed; with the linear part ``A_i, B_i`` and the
 interconnection channels taken from the *derived* compensated model
-(``symdfl.dfl``), one Riccati equation per machine is solved for its
+(``symdfl.symbolic.dfl``), one Riccati equation per machine is solved for its
 stabilizing solution (ordered Schur form of the Hamiltonian, residual check),
 and the gain (23) follows.  Numeric only (numpy/scipy).
 
@@ -86,6 +86,7 @@ class MachineResult:
     nearest: dict | None = None
 
     def to_json(self) -> dict:
+        """The machine's design as JSON-ready data."""
         b = self.bounds
         return {"name": self.name, "solvable": self.solvable,
                 "K": None if self.K is None else self.K.tolist(),
@@ -118,6 +119,7 @@ class DesignResult:
         return np.array([m.K for m in self.machines])
 
     def to_json(self) -> dict:
+        """The design as JSON-ready data."""
         return {"reading": self.reading, "machines": [m.to_json() for m in self.machines],
                 "channels": self.channels}
 
@@ -141,7 +143,33 @@ def _W(p1: np.ndarray, p2: np.ndarray, i: int, reading: Reading) -> np.ndarray:
 def design_machine(name: str, A: np.ndarray, B: np.ndarray, bd: Bounds, *, v: float, lam: float,
                    Q: np.ndarray, W: np.ndarray, p1_row: dict[str, float], p2_row: dict[str, float],
                    reading: Reading, search: bool = True) -> MachineResult:
-    """One machine's Riccati equation (21) and gain (23)."""
+    """One machine's Riccati equation (21) and gain (23).
+
+    Parameters
+    ----------
+    name : str
+        The machine.
+    A, B : ndarray
+        Its linear part (3 x 3) and input vector (3).
+    bd : Bounds
+        Its bounds (Remarks 3.3-3.4).
+    v, lam : float
+        The designer's v_i and lambda_i.
+    Q : ndarray
+        The weight Q_i (3 x 3).
+    W : ndarray
+        The interconnection weights collected on x_i.
+    p1_row, p2_row : dict
+        Which flux and speed channels of machine i exist (1) or not (0), by machine.
+    reading : Reading
+        The reading of (21)-(23).
+    search : bool
+        Bisect the nearest solvable v when there is no solution.
+
+    Returns
+    -------
+    MachineResult
+    """
     def bbar33(v_):
         g1 = sum(p1_row.get(j, 0) * g ** 2 for j, g in bd.gamma1.items()) if reading.gamma1 else 0.0
         g2 = sum(p2_row.get(j, 0) * g ** 2 for j, g in bd.gamma2.items())

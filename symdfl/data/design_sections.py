@@ -10,7 +10,15 @@ from .types import DesignSpec, ExciterSpec, MachineDesign, PaperClaim, PaperRefe
 
 
 def parse_exciter(top: Table, mnames: list[str]) -> ExciterSpec:
-    """``[design.avr]`` and ``[design.pss]`` (both optional, defaults of ExciterSpec)."""
+    """``[design.avr]`` and ``[design.pss]`` (both optional, defaults of ExciterSpec).
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    mnames : list of str
+        The machine names.
+    """
     base = ExciterSpec()
     if not top.has("design"):
         return base
@@ -36,7 +44,19 @@ def parse_exciter(top: Table, mnames: list[str]) -> ExciterSpec:
 
 
 def parse_gain_rows(top: Table, key: str, mnames: list[str], *, partial: bool):
-    """[k_delta, k_omega, k_Pe] per machine: every machine, or (``partial``) a dict of some."""
+    """[k_delta, k_omega, k_Pe] per machine: every machine, or (``partial``) a dict of some.
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    key : str
+        The section (``paper_gains`` or ``paper_gains_alt``).
+    mnames : list of str
+        The machine names.
+    partial : bool
+        Some machines may be missing.
+    """
     pg = top.sub(key)
     pg.unknown(set(mnames))
     rows = {}
@@ -54,7 +74,15 @@ def parse_gain_rows(top: Table, key: str, mnames: list[str], *, partial: bool):
 
 
 def parse_design(top: Table, mnames: list[str]) -> DesignSpec:
-    """``[design]``: the uncertainty data and every machine's choices (Section 4)."""
+    """``[design]``: the uncertainty data and every machine's choices (Section 4).
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    mnames : list of str
+        The machine names.
+    """
     d = top.sub("design")
     d.unknown({"v", "lambda", "Td0_uncertainty", "Ef_ceiling_factor", "machine", "paper_v",
                "avr", "pss"})
@@ -94,7 +122,15 @@ def parse_design(top: Table, mnames: list[str]) -> DesignSpec:
 
 def parse_paper_gains(top: Table, mnames: list[str]):
     """``(paper_gains, paper_gains_alt)``: the printed gains and the other OCR reading (which
-    overrides some of their rows), each None when absent."""
+    overrides some of their rows), each None when absent.
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    mnames : list of str
+        The machine names.
+    """
     paper_gains = parse_gain_rows(top, "paper_gains", mnames, partial=False) if top.has("paper_gains") else None
     paper_gains_alt = None
     if top.has("paper_gains_alt"):
@@ -107,7 +143,19 @@ def parse_paper_gains(top: Table, mnames: list[str]):
 
 def parse_paper(top: Table, mnames: list[str], op_names: set[str],
                 scenario_names: set[str]) -> PaperReference | None:
-    """``[paper]``: what the source publication prints, to compare against (optional)."""
+    """``[paper]``: what the source publication prints, to compare against (optional).
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    mnames : list of str
+        The machine names.
+    op_names : set of str
+        The operating points' names.
+    scenario_names : set of str
+        The scenarios' names.
+    """
     if not top.has("paper"):
         return None
     p = top.sub("paper")

@@ -13,7 +13,17 @@ from .types import Line
 
 
 class Table:
-    """A TOML table read with its path, so every error names the field."""
+    """A TOML table read with its path, so every error names the field.
+
+    Parameters
+    ----------
+    src : str
+        The file (errors name it).
+    path : str
+        The table's path in the file (``machine[0] (G1)``).
+    data : Any
+        The parsed table (anything else is an error).
+    """
 
     def __init__(self, src: str, path: str, data: Any):
         if not isinstance(data, dict):
@@ -21,13 +31,42 @@ class Table:
         self.src, self.path, self.data = src, path, data
 
     def err(self, key: str | None, msg: str) -> DataError:
+        """A DataError ``FILE: PATH.KEY: msg``.
+
+        Parameters
+        ----------
+        key : str or None
+            The field (None: the table itself).
+        msg : str
+            What is wrong.
+
+        Returns
+        -------
+        DataError
+        """
         where = self.path if key is None else (f"{self.path}.{key}" if self.path else key)
         return DataError(f"{self.src}: {where}: {msg}")
 
     def has(self, key: str) -> bool:
+        """Whether the table has field ``key``.
+
+        Parameters
+        ----------
+        key : str
+            The field.
+        """
         return key in self.data
 
     def str(self, key: str, default: str | None = None) -> str:
+        """A non-empty string field.
+
+        Parameters
+        ----------
+        key : str
+            The field.
+        default : str, optional
+            Its value when missing (required when None).
+        """
         if key not in self.data:
             if default is not None:
                 return default
@@ -39,6 +78,19 @@ class Table:
 
     def num(self, key: str, default: float | None = None, *, positive: bool = False,
             nonneg: bool = False) -> float:
+        """A finite number field (booleans refused).
+
+        Parameters
+        ----------
+        key : str
+            The field.
+        default : float, optional
+            Its value when missing (required when None).
+        positive : bool
+            Must be > 0.
+        nonneg : bool
+            Must be >= 0.
+        """
         if key not in self.data:
             if default is not None:
                 return default
@@ -54,11 +106,27 @@ class Table:
         return v
 
     def sub(self, key: str) -> Table:
+        """A required sub-table, with its path.
+
+        Parameters
+        ----------
+        key : str
+            The sub-table's name.
+        """
         if key not in self.data:
             raise self.err(key, "required table is missing")
         return Table(self.src, f"{self.path}.{key}" if self.path else key, self.data[key])
 
     def array(self, key: str, *, required: bool = True) -> list[Table]:
+        """An array of tables ``[[key]]``, each with its path ``key[i]``.
+
+        Parameters
+        ----------
+        key : str
+            The array's name.
+        required : bool
+            At least one entry is required.
+        """
         if key not in self.data:
             if required:
                 raise self.err(key, f"at least one [[{key}]] entry is required")
@@ -69,6 +137,13 @@ class Table:
         return [Table(self.src, f"{key}[{i}]", item) for i, item in enumerate(v)]
 
     def unknown(self, allowed: set[str]) -> None:
+        """Refuse fields outside ``allowed`` (a misspelt field is an error, not ignored).
+
+        Parameters
+        ----------
+        allowed : set of str
+            The known fields.
+        """
         extra = sorted(set(self.data) - allowed)
         if extra:
             raise self.err(None, f"unknown field(s) {', '.join(extra)} "
@@ -76,12 +151,32 @@ class Table:
 
 
 def named(t: Table, key: str) -> str:
+    """The entry's name (field ``key``), appended to its path so errors name the entry.
+
+    Parameters
+    ----------
+    t : Table
+        An entry of an array of tables.
+    key : str
+        The field holding its name.
+    """
     name = t.str(key)
     t.path = f"{t.path} ({name})"
     return name
 
 
 def unique(src: str, kind: str, names: list[str]) -> None:
+    """Refuse duplicate names.
+
+    Parameters
+    ----------
+    src : str
+        The file.
+    kind : str
+        What is named (``bus``, ``machine``, ...).
+    names : list of str
+        The names in file order.
+    """
     seen: set[str] = set()
     for nm in names:
         if nm in seen:
@@ -90,12 +185,34 @@ def unique(src: str, kind: str, names: list[str]) -> None:
 
 
 def per_machine(t: Table, key: str, machines: list[str], *, positive: bool) -> tuple[float, ...]:
+    """A table ``{MACHINE = number}`` with every machine, in machine order.
+
+    Parameters
+    ----------
+    t : Table
+        The enclosing table.
+    key : str
+        The field.
+    machines : list of str
+        The machine names.
+    positive : bool
+        Every value must be > 0.
+    """
     sub = t.sub(key)
     sub.unknown(set(machines))
     return tuple(sub.num(m, positive=positive) for m in machines)
 
 
 def line_x(t: Table, lines: dict[str, Line]) -> tuple[tuple[str, float], ...]:
+    """Optional ``line_x = {LINE = x}``: reactances replacing the lines' own (x > 0).
+
+    Parameters
+    ----------
+    t : Table
+        The enclosing table.
+    lines : dict
+        The known lines by name.
+    """
     if not t.has("line_x"):
         return ()
     sub = t.sub("line_x")

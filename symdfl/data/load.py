@@ -66,7 +66,19 @@ def parse_case(data: dict[str, Any], src: str, sha: str) -> Case:
 
 
 def unreachable_buses(case: Case, lines) -> list[str]:
-    """Buses that do not reach the infinite bus through ``lines``."""
+    """Buses that do not reach the infinite bus through ``lines``.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    lines : iterable of Line
+        The lines in service.
+
+    Returns
+    -------
+    list of str
+    """
     adj: dict[str, set[str]] = {b.id: set() for b in case.buses}
     for ln in lines:
         adj[ln.from_bus].add(ln.to_bus)
@@ -83,7 +95,13 @@ def unreachable_buses(case: Case, lines) -> list[str]:
 
 def check_connected(case: Case) -> None:
     """Every bus must reach the infinite bus through lines (no island), in the intact
-    network and in every scenario once its faulted line has opened."""
+    network and in every scenario once its faulted line has opened.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    """
     island = unreachable_buses(case, case.lines)
     if island:
         raise DataError(f"{case.source}: bus: buses {', '.join(island)} form an island without "
@@ -106,6 +124,15 @@ def load_case(case: str | Path | None = None) -> Case:
     ------
     DataError
         The file is missing, is not valid TOML, or fails validation.
+
+    Parameters
+    ----------
+    case : str or Path, optional
+        A built-in name (:data:`BUILTIN_CASES`) or a TOML file; default ``wang1997``.
+
+    Returns
+    -------
+    Case
     """
     if case is None:
         case = "wang1997"
@@ -127,7 +154,19 @@ def load_case(case: str | Path | None = None) -> Case:
 
 
 def loads_case(text: str, source: str = "<string>") -> Case:
-    """Parse a case from TOML text (tests and tools that write cases)."""
+    """Parse a case from TOML text (tests and tools that write cases).
+
+    Parameters
+    ----------
+    text : str
+        The TOML text.
+    source : str
+        The name errors give for it.
+
+    Returns
+    -------
+    Case
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -136,7 +175,13 @@ def loads_case(text: str, source: str = "<string>") -> Case:
 
 
 def builtin_case_path(name: str) -> Path:
-    """The file of a built-in case (``name`` in :data:`BUILTIN_CASES`)."""
+    """The file of a built-in case (``name`` in :data:`BUILTIN_CASES`).
+
+    Parameters
+    ----------
+    name : str
+        The built-in case's name.
+    """
     if name not in BUILTIN_CASES:
         raise DataError(f"{name}: not a built-in case (built-in cases: {', '.join(BUILTIN_CASES)})")
     return Path(str(resources.files("symdfl.data.cases").joinpath(f"{name}.toml")))

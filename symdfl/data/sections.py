@@ -15,14 +15,26 @@ from .types import (Bus, Fault, InfiniteBus, Line, Machine, OperatingPointSpec, 
 
 
 def parse_system(top: Table) -> tuple[str, float]:
-    """``[system]``: the case name and the nominal angular frequency omega0 (rad/s)."""
+    """``[system]``: the case name and the nominal angular frequency omega0 (rad/s).
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    """
     system = top.sub("system")
     system.unknown({"name", "omega0", "description", "source"})
     return system.str("name"), system.num("omega0", positive=True)
 
 
 def parse_buses(top: Table) -> tuple[Bus, ...]:
-    """``[[bus]]``: ids unique, loads in p.u."""
+    """``[[bus]]``: ids unique, loads in p.u.
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    """
     buses = []
     for t in top.array("bus"):
         bid = named(t, "id")
@@ -33,7 +45,15 @@ def parse_buses(top: Table) -> tuple[Bus, ...]:
 
 
 def parse_lines(top: Table, bus_ids: set[str]) -> dict[str, Line]:
-    """``[[line]]``: both ends known and different, x > 0, r, b >= 0, tap > 0."""
+    """``[[line]]``: both ends known and different, x > 0, r, b >= 0, tap > 0.
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    bus_ids : set of str
+        The known buses.
+    """
     lines: dict[str, Line] = {}
     for t in top.array("line"):
         lname = named(t, "name")
@@ -78,7 +98,15 @@ def _machine(t: Table, bus_ids: set[str]) -> Machine:
 
 
 def parse_machines(top: Table, bus_ids: set[str]) -> tuple[Machine, ...]:
-    """``[[machine]]``: flux-decay data, one machine per terminal bus."""
+    """``[[machine]]``: flux-decay data, one machine per terminal bus.
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    bus_ids : set of str
+        The known buses.
+    """
     machines = [_machine(t, bus_ids) for t in top.array("machine")]
     unique(top.src, "machine", [m.name for m in machines])
     for i, m in enumerate(machines):
@@ -90,7 +118,17 @@ def parse_machines(top: Table, bus_ids: set[str]) -> tuple[Machine, ...]:
 
 
 def parse_infinite_bus(top: Table, bus_ids: set[str], machines: tuple[Machine, ...]) -> InfiniteBus:
-    """``[infinite_bus]``: its own bus, voltage ``V`` and angle (degrees in the file)."""
+    """``[infinite_bus]``: its own bus, voltage ``V`` and angle (degrees in the file).
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    bus_ids : set of str
+        The known buses.
+    machines : tuple of Machine
+        The machines (their terminal buses are not available).
+    """
     ib = top.sub("infinite_bus")
     ib.unknown({"bus", "V", "angle_deg"})
     inf_bus = ib.str("bus")
@@ -103,7 +141,17 @@ def parse_infinite_bus(top: Table, bus_ids: set[str], machines: tuple[Machine, .
 
 def parse_operating_points(top: Table, mnames: list[str],
                            lines: dict[str, Line]) -> tuple[OperatingPointSpec, ...]:
-    """``[[operating_point]]``: Pm and V_t per machine, optional line reactances."""
+    """``[[operating_point]]``: Pm and V_t per machine, optional line reactances.
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    mnames : list of str
+        The machine names.
+    lines : dict
+        The known lines by name.
+    """
     ops = []
     for t in top.array("operating_point"):
         oname = named(t, "name")
@@ -155,7 +203,17 @@ def _lines_out(t: Table, lines: dict[str, Line], fline: str) -> tuple[str, ...]:
 
 
 def parse_scenarios(top: Table, op_names: set[str], lines: dict[str, Line]) -> tuple[Scenario, ...]:
-    """``[[scenario]]``: a fault sequence with events in order, from a known operating point."""
+    """``[[scenario]]``: a fault sequence with events in order, from a known operating point.
+
+    Parameters
+    ----------
+    top : Table
+        The whole file.
+    op_names : set of str
+        The operating points' names.
+    lines : dict
+        The known lines by name.
+    """
     scenarios = []
     for t in top.array("scenario", required=False):
         sname = named(t, "name")

@@ -15,6 +15,19 @@ from .types import Case
 
 
 def synthetic_case_text(n: int, seed: int = 0) -> str:
+    """The TOML text of a synthetic case (module docstring).
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    seed : int
+        The random network's and data's seed.
+
+    Returns
+    -------
+    str
+    """
     rng = np.random.default_rng(seed)
     out = [f'[system]\nname = "synthetic{n}"\nomega0 = 314.159\n']
     for i in range(n):
@@ -48,4 +61,17 @@ def synthetic_case_text(n: int, seed: int = 0) -> str:
 
 
 def synthetic_case(n: int, seed: int = 0) -> Case:
+    """A synthetic case, loaded (:func:`synthetic_case_text`).
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    seed : int
+        The seed.
+
+    Returns
+    -------
+    Case
+    """
     return loads_case(synthetic_case_text(n, seed), f"<synthetic n={n} seed={seed}>")

@@ -142,7 +142,7 @@ class ExciterSpec:
     AVR: a static exciter (IEEE ST1A with T_A = 0, T_B = T_C, no rate feedback):
     ``E_f = K_A (V_ref - v_m + v_s)`` within [Ef_min, Ef_max], ``T_R dv_m/dt = V_t - v_m``.
     PSS: ``v_s = K_S [sT_W/(1+sT_W)] [(1+sT_1)/(1+sT_2)]^2 (omega/omega0)``; T_1 and K_S
-    per machine by the tuning rule of ``symdfl.exciter`` unless given here."""
+    per machine by the tuning rule of ``symdfl.control.exciter`` unless given here."""
 
     K_A: float = 200.0
     T_R: float = 0.02
@@ -178,7 +178,13 @@ class PaperReference:
     claims_note: str = ""
 
     def printed_delta(self, operating_point: str) -> tuple[float, ...] | None:
-        """Printed rotor angles (deg, machine order) of an operating point, or None."""
+        """Printed rotor angles (deg, machine order) of an operating point, or None.
+
+        Parameters
+        ----------
+        operating_point : str
+            The operating point's name.
+        """
         return dict(self.printed_delta_deg).get(operating_point)
 
 
@@ -214,7 +220,13 @@ class Case:
         return tuple(m.name for m in self.machines)
 
     def operating_point(self, name: str) -> OperatingPointSpec:
-        """The operating point called ``name`` (DataError naming the known ones otherwise)."""
+        """The operating point called ``name`` (DataError naming the known ones otherwise).
+
+        Parameters
+        ----------
+        name : str
+            The operating point's name.
+        """
         for op in self.operating_points:
             if op.name == name:
                 return op
@@ -222,7 +234,13 @@ class Case:
         raise DataError(f"{self.source}: no operating point named {name!r} (known: {known})")
 
     def scenario(self, name: str) -> Scenario:
-        """The scenario called ``name`` (DataError naming the known ones otherwise)."""
+        """The scenario called ``name`` (DataError naming the known ones otherwise).
+
+        Parameters
+        ----------
+        name : str
+            The scenario's name.
+        """
         for sc in self.scenarios:
             if sc.name == name:
                 return sc
@@ -230,7 +248,13 @@ class Case:
         raise DataError(f"{self.source}: no scenario named {name!r} (known: {known})")
 
     def line(self, name: str) -> Line:
-        """The line called ``name`` (DataError otherwise)."""
+        """The line called ``name`` (DataError otherwise).
+
+        Parameters
+        ----------
+        name : str
+            The line's name.
+        """
         for ln in self.lines:
             if ln.name == name:
                 return ln

@@ -1,1 +1,2 @@
-"""grid"""
+"""The network: admittance matrices, Kron reduction of every fault stage, the power flow and
+the machines' operating point."""

@@ -47,19 +47,46 @@ class ReducedNetwork:
 
 def effective_lines(case: Case, line_x: tuple[tuple[str, float], ...] = (),
                     lines_out: tuple[str, ...] = ()) -> tuple[Line, ...]:
-    """The case's lines with reactance overrides applied and ``lines_out`` removed."""
+    """The case's lines with reactance overrides applied and ``lines_out`` removed.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    line_x : tuple of (str, float)
+        Reactance overrides.
+    lines_out : tuple of str
+        Lines out of service.
+    """
     over = dict(line_x)
     out = set(lines_out)
     return tuple(replace(ln, x=over.get(ln.name, ln.x)) for ln in case.lines if ln.name not in out)
 
 
 def bus_index(case: Case) -> dict[str, int]:
+    """Bus id -> row of the bus admittance matrix (case order).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    """
     return {b.id: k for k, b in enumerate(case.buses)}
 
 
 def ybus(case: Case, lines: tuple[Line, ...], shunts: dict[str, complex] | None = None) -> np.ndarray:
     """Bus admittance matrix (complex, bus order of the case), pi-model lines; a tap t
-    (ideal transformer t:1 at the ``from`` end) gives Y_ff = (y + jb/2)/t^2, Y_ft = Y_tf = -y/t."""
+    (ideal transformer t:1 at the ``from`` end) gives Y_ff = (y + jb/2)/t^2, Y_ft = Y_tf = -y/t.
+
+    Parameters
+    ----------
+    case : Case
+        The case (its buses).
+    lines : tuple of Line
+        The lines in service.
+    shunts : dict, optional
+        Shunt admittance per bus id (loads as impedances, faults).
+    """
     idx = bus_index(case)
     Y = np.zeros((len(idx), len(idx)), dtype=complex)
     for ln in lines:
@@ -83,6 +110,15 @@ def kron_reduce(Y: np.ndarray, keep: list[int], *, what: str = "network") -> np.
     ------
     NetworkError
         The eliminated block is singular (an isolated bus or floating island).
+
+    Parameters
+    ----------
+    Y : ndarray
+        The admittance matrix.
+    keep : list of int
+        The nodes kept.
+    what : str
+        What the network is (errors name it).
     """
     n = Y.shape[0]
     elim = [k for k in range(n) if k not in set(keep)]
@@ -119,7 +155,15 @@ def _reduce(case: Case, lines: tuple[Line, ...], shunts: dict[str, complex],
 
 
 def load_shunts(case: Case, V: np.ndarray) -> dict[str, complex]:
-    """Constant-impedance loads ``y = (P - jQ) / |V|^2`` at the power-flow voltages."""
+    """Constant-impedance loads ``y = (P - jQ) / |V|^2`` at the power-flow voltages.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    V : ndarray
+        Complex bus voltages of the power flow.
+    """
     out = {}
     for k, b in enumerate(case.buses):
         if b.load_p or b.load_q:
@@ -188,7 +232,23 @@ def stage_networks(case: Case, scenario: Scenario, V: np.ndarray,
 
 def prefault_network(case: Case, V: np.ndarray, line_x: tuple[tuple[str, float], ...] = (),
                      lines_out: tuple[str, ...] = ()) -> ReducedNetwork:
-    """Reduced network of the intact system (no scenario)."""
+    """Reduced network of the intact system (no scenario).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    V : ndarray
+        Complex bus voltages of the power flow (for the load impedances).
+    line_x : tuple of (str, float)
+        Reactance overrides.
+    lines_out : tuple of str
+        Lines out of service.
+
+    Returns
+    -------
+    ReducedNetwork
+    """
     lines = effective_lines(case, line_x, lines_out)
     Y = _reduce(case, lines, load_shunts(case, V), set(), "pre-fault network")
     G, B = Y.real.copy(), Y.imag.copy()

@@ -52,7 +52,15 @@ class OperatingPoint:
 
 
 def saturation_factor(case: Case, Eq_p: np.ndarray) -> np.ndarray:
-    """``k_s - 1 = (b/a) E'_q^(n-1)`` per machine (0 where the case has none)."""
+    """``k_s - 1 = (b/a) E'_q^(n-1)`` per machine (0 where the case has none).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    Eq_p : ndarray
+        E'_q per machine.
+    """
     out = np.zeros(case.n)
     for i, m in enumerate(case.machines):
         if m.saturation is not None:
@@ -67,33 +75,12 @@ def _sparse_dm(M: np.ndarray) -> ca.DM:
     return ca.DM(sp, M[r, c].tolist())
 
 
-def solve_power_flow(case: Case, spec: OperatingPointSpec, *,
-                     line_x: tuple[tuple[str, float], ...] = (),
-                     lines_out: tuple[str, ...] = ()) -> OperatingPoint:
-    """Solve the power flow of ``spec`` and derive every machine's steady state.
-
-    Parameters
-    ----------
-    case : Case
-    spec : OperatingPointSpec
-    line_x, lines_out
-        Extra network changes (a scenario's), applied on top of ``spec.line_x``.
-
-    Raises
-    ------
-    PowerFlowError
-        Newton did not converge; the message gives the largest mismatch and its bus.
-    """
-    lx = tuple(spec.line_x) + tuple(line_x)
-    lines = effective_lines(case, lx, lines_out)
-    Y = ybus(case, lines)
-    idx = bus_index(case)
+def _newton(case: Case, spec: OperatingPointSpec, Y: np.ndarray, idx: dict, gen_bus: dict):
+    """Newton (CasADi rootfinder) on the bus mismatches: (theta, |V|, mismatch max)."""
     nb = len(idx)
     slack = idx[case.infinite_bus.bus]
-    gen_bus = {idx[m.bus]: i for i, m in enumerate(case.machines)}
     ang_buses = [k for k in range(nb) if k != slack]
     pq_buses = [k for k in range(nb) if k != slack and k not in gen_bus]
-
     Pspec = np.array([-b.load_p for b in case.buses])
     Qspec = np.array([-b.load_q for b in case.buses])
     Vset = np.ones(nb)
@@ -130,11 +117,49 @@ def solve_power_flow(case: Case, spec: OperatingPointSpec, *,
         raise PowerFlowError(f"{case.source}: operating point {spec.name!r}: power flow did not "
                              f"converge (largest mismatch {mis[w]:.3g} p.u., {names[w]}; "
                              f"Newton status: {rf.stats().get('return_status', '?')})")
-
     th = np.full(nb, case.infinite_bus.angle)
     Vmag = Vset.copy()
     th[ang_buses] = zs[:len(ang_buses)]
     Vmag[pq_buses] = zs[len(ang_buses):]
+    return th, Vmag, float(mis.max()) if mis.size else 0.0
+
+
+def solve_power_flow(case: Case, spec: OperatingPointSpec, *,
+                     line_x: tuple[tuple[str, float], ...] = (),
+                     lines_out: tuple[str, ...] = ()) -> OperatingPoint:
+    """Solve the power flow of ``spec`` and derive every machine's steady state.
+
+    Terminal buses are PV (P_m, V_t), the infinite bus is the slack; then per machine
+    E' = V + j x'_d I, delta0 = arg E', I_q + j I_d = I e^{-j delta} (8)-(9),
+    Pe = E'_q I_q (6), Qe = -E'_q I_d (7), E_q = E'_q - (x_d - x'_d) I_d (4) and E_f0 from (3)
+    in steady state.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    spec : OperatingPointSpec
+        The operating point (P_m and V_t per machine).
+    line_x : tuple of (str, float)
+        Extra line reactances (a scenario's), on top of ``spec.line_x``.
+    lines_out : tuple of str
+        Lines out of service (a scenario's).
+
+    Returns
+    -------
+    OperatingPoint
+
+    Raises
+    ------
+    PowerFlowError
+        Newton did not converge; the message gives the largest mismatch and its bus.
+    """
+    lx = tuple(spec.line_x) + tuple(line_x)
+    lines = effective_lines(case, lx, lines_out)
+    Y = ybus(case, lines)
+    idx = bus_index(case)
+    gen_bus = {idx[m.bus]: i for i, m in enumerate(case.machines)}
+    th, Vmag, mismatch = _newton(case, spec, Y, idx, gen_bus)
     V = Vmag * np.exp(1j * th)
     S_inj = V * np.conj(Y @ V)
 
@@ -163,4 +188,4 @@ def solve_power_flow(case: Case, spec: OperatingPointSpec, *,
     for a in arrays.values():
         a.setflags(write=False)
     return OperatingPoint(name=spec.name, line_x=lx, lines_out=tuple(lines_out),
-                          mismatch=float(mis.max()) if mis.size else 0.0, **arrays)
+                          mismatch=mismatch, **arrays)

@@ -19,7 +19,19 @@ class PreparedScenario:
 
 
 def prepare(case: Case, scenario: Scenario | str) -> PreparedScenario:
-    """Solve the power flow on the scenario's network and reduce every stage."""
+    """Solve the power flow on the scenario's network and reduce every stage.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    scenario : Scenario or str
+        The scenario or its name.
+
+    Returns
+    -------
+    PreparedScenario
+    """
     sc = case.scenario(scenario) if isinstance(scenario, str) else scenario
     spec = case.operating_point(sc.operating_point)
     op = solve_power_flow(case, spec, line_x=sc.line_x, lines_out=sc.lines_out)

@@ -12,7 +12,15 @@ from ..analysis.audit import (AUDIT_RTOL, DELTA_SPAN, EQ_P_RANGE, IQ_EXCLUDE, OM
 
 
 def write_report(result: AuditResult, out: Path) -> tuple[Path, Path]:
-    """Write ``audit.md`` and ``audit.json`` into ``out``."""
+    """Write ``audit.md`` and ``audit.json`` into ``out``.
+
+    Parameters
+    ----------
+    result : AuditResult
+        The audit.
+    out : Path
+        The directory (created).
+    """
     out.mkdir(parents=True, exist_ok=True)
     jp = out / "audit.json"
     jp.write_text(json.dumps(result.to_json(), indent=1))
@@ -20,8 +28,8 @@ def write_report(result: AuditResult, out: Path) -> tuple[Path, Path]:
              f"Verdict: **{'PASSED' if result.passed else 'FAILED'}** "
              f"(tolerance max_rel < {AUDIT_RTOL:g}).", "",
              "## What was checked and how", "",
-             f"- Each identity compares the CasADi derivation (`symdfl.dfl`) with the paper's "
-             f"hand-written form (`symdfl.handforms`) at {result.points} points per identity, per "
+             f"- Each identity compares the CasADi derivation (`symdfl.symbolic.dfl`) with the paper's "
+             f"hand-written form (`symdfl.symbolic.handforms`) at {result.points} points per identity, per "
              f"machine and per distinct stage network ({len(result.stages)} networks).",
              f"- Points are drawn uniformly: delta_i0 +- {np.degrees(DELTA_SPAN):.0f} deg, "
              f"|omega_i| <= {OMEGA_SPAN} rad/s, E'_qi in {EQ_P_RANGE} x E'_qi0, u_fi within the "
@@ -72,7 +80,13 @@ def write_report(result: AuditResult, out: Path) -> tuple[Path, Path]:
 
 
 def summary_lines(result: AuditResult) -> list[str]:
-    """One screen: worst residual per identity, structural checks, verdict."""
+    """One screen: worst residual per identity, structural checks, verdict.
+
+    Parameters
+    ----------
+    result : AuditResult
+        The audit.
+    """
     worst: dict[str, Identity] = {}
     for i in result.identities:
         if i.name not in worst or i.max_rel > worst[i.name].max_rel:

@@ -18,6 +18,14 @@ PANELS = (("delta", r"$\delta_i$ (deg)"), ("omega", r"$\omega_i$ (rad/s)"),
           ("Pe", r"$P_{ei}$ (p.u.)"), ("Vt", r"$V_{ti}$ (p.u.)"), ("Ef", r"$E_{fi}$ (p.u.)"))
 
 
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend."""
+    import matplotlib  # heavy (~0.3 s) and only the plotting paths need it
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # heavy, as above
+    return plt
+
+
 def _series(tr: Trajectory, key: str) -> np.ndarray:
     if key == "delta":
         return np.degrees(tr.delta - tr.angle_ref)
@@ -26,10 +34,20 @@ def _series(tr: Trajectory, key: str) -> np.ndarray:
 
 def plot_trajectory(tr: Trajectory, path: Path, *, title: str | None = None,
                     panels: tuple[str, ...] = ("delta", "omega", "Pe", "Vt", "Ef")) -> Path:
-    """One panel per signal, every machine; event times dashed."""
-    import matplotlib            # heavy: imported only where a plot is drawn
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """One panel per signal, every machine; event times dashed.
+
+    Parameters
+    ----------
+    tr : Trajectory
+        The run.
+    path : Path
+        The PNG.
+    title : str, optional
+        Default: case / scenario / controller.
+    panels : tuple of str
+        The signals, one panel each.
+    """
+    plt = _pyplot()
     labels = dict(PANELS)
     fig, axes = plt.subplots(len(panels), 1, figsize=(7, 1.9 * len(panels) + 0.6), sharex=True)
     axes = np.atleast_1d(axes)
@@ -54,10 +72,20 @@ def plot_trajectory(tr: Trajectory, path: Path, *, title: str | None = None,
 
 
 def plot_signal(tr: Trajectory, key: str, path: Path, *, title: str) -> Path:
-    """One signal of one run, every machine on shared axes (the paper's figure style)."""
-    import matplotlib            # heavy: imported only where a plot is drawn
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """One signal of one run, every machine on shared axes (the paper's figure style).
+
+    Parameters
+    ----------
+    tr : Trajectory
+        The run.
+    key : str
+        The signal (``delta``, ``omega``, ``Pe``, ``Vt``, ``Ef``).
+    path : Path
+        The PNG.
+    title : str
+        The title.
+    """
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.4))
     y = _series(tr, key)
     for i, m in enumerate(tr.machines):
@@ -77,10 +105,22 @@ def plot_signal(tr: Trajectory, key: str, path: Path, *, title: str) -> Path:
 
 def plot_overlay(trs: list[Trajectory], key: str, path: Path, *, title: str,
                  labels: list[str]) -> Path:
-    """One signal of several runs on shared axes (e.g. case 3's fault locations)."""
-    import matplotlib            # heavy: imported only where a plot is drawn
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """One signal of several runs on shared axes (e.g. case 3's fault locations).
+
+    Parameters
+    ----------
+    trs : list of Trajectory
+        The runs.
+    key : str
+        The signal.
+    path : Path
+        The PNG.
+    title : str
+        The title.
+    labels : list of str
+        One label per run.
+    """
+    plt = _pyplot()
     n = len(trs[0].machines)
     fig, axes = plt.subplots(n, 1, figsize=(7, 2.4 * n + 0.6), sharex=True)
     axes = np.atleast_1d(axes)
@@ -99,10 +139,20 @@ def plot_overlay(trs: list[Trajectory], key: str, path: Path, *, title: str,
 
 
 def plot_comparison(case: Case, scenario: str, runs: dict, path: Path) -> Path:
-    """delta of the machine that swings most, its V_t and E_f, one line per controller."""
-    import matplotlib            # heavy: imported only where a plot is drawn
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """delta of the machine that swings most, its V_t and E_f, one line per controller.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    scenario : str
+        The scenario.
+    runs : dict
+        Thinned runs by controller (:class:`symdfl.analysis.compare.Comparison`).
+    path : Path
+        The PNG.
+    """
+    plt = _pyplot()
     swing = {c: np.abs(r["delta"] - r["delta"][0]).max(axis=0) for c, r in runs.items()}
     i = int(np.argmax(np.max(np.vstack(list(swing.values())), axis=0)))
     m = case.machine_names[i]
@@ -141,9 +191,7 @@ def plot_study(result: dict, path: Path) -> Path:
     -------
     Path
     """
-    import matplotlib            # heavy: imported only where a plot is drawn
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     s = result["summary"]
     ok = [r for r in result["rows"] if r["status"] == "ok"]
     ctls = list(s["controllers"])

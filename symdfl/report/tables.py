@@ -10,7 +10,15 @@ from ..sim.trajectory import Trajectory
 
 
 def md_table(header: list[str], rows: list[list]) -> list[str]:
-    """A Markdown table; '|' inside a cell is escaped."""
+    """A Markdown table; '|' inside a cell is escaped.
+
+    Parameters
+    ----------
+    header : list
+        Column titles.
+    rows : list of list
+        The cells.
+    """
     def cell(c) -> str:
         return str(c).replace("|", "\\|")
     out = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
@@ -20,12 +28,30 @@ def md_table(header: list[str], rows: list[list]) -> list[str]:
 
 
 def fmt(v, f="{:.3f}", none="-"):
-    """A number formatted, or ``none`` for None."""
+    """A number formatted, or ``none`` for None.
+
+    Parameters
+    ----------
+    v : float or None
+        The value.
+    f : str
+        The format.
+    none : str
+        The text for None.
+    """
     return none if v is None else f.format(v)
 
 
 def write_csv(tr: Trajectory, path: Path) -> Path:
-    """Columns ``t, delta_G1_deg, omega_G1, Pe_G1, Vt_G1, Ef_G1, Eq_p_G1, ...``."""
+    """Columns ``t, delta_G1_deg, omega_G1, Pe_G1, Vt_G1, Ef_G1, Eq_p_G1, ...``.
+
+    Parameters
+    ----------
+    tr : Trajectory
+        The run.
+    path : Path
+        The CSV file.
+    """
     cols, names = [tr.t], ["t"]
     for i, m in enumerate(tr.machines):
         cols += [np.degrees(tr.delta[:, i] - tr.angle_ref), tr.omega[:, i], tr.Pe[:, i],

@@ -40,7 +40,7 @@ def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np
     einf = complex(e_inf[0], e_inf[1])
     Pm, w0 = op.Pm0, case.omega0
 
-    if controller in ("avr", "avr_pss"):   # static exciter + PSS, from symdfl.exciter's docstring
+    if controller in ("avr", "avr_pss"):   # static exciter + PSS, from symdfl.control.exciter's docstring
         KA, TR, Vref, KS, TW, T1, T2 = exc.T
 
     def rhs(_t, x):

@@ -1,7 +1,7 @@
 """A compiled stiff integrator: Rodas4 with step-size control, generated to C.
 
 The robust design's decentralized loops are fast (on the 39-bus case the fastest closed-loop
-mode is about -5000 1/s), which limits the explicit RK4 of ``symdfl.simulate`` to steps of
+mode is about -5000 1/s), which limits the explicit RK4 of ``symdfl.sim.simulate`` to steps of
 tens of microseconds.  Rodas4 (Hairer & Wanner, *Solving ODEs II*, 2nd ed., 1996, sec. IV.7;
 coefficients as printed in KPP's Rosenbrock integrator, Sandu et al. 1997) is a linearly
 implicit, L-stable, stiffly accurate Rosenbrock method of order 4 with an embedded order-3
@@ -80,7 +80,15 @@ def _lower(vals, i, j):
 def lu_functions(sp: ca.Sparsity, name: str) -> tuple[ca.Function, ca.Function]:
     """(factor, solve) for matrices of sparsity ``sp``: LU without pivoting written out in SX
     (structural zeros stay zero, so fill is only where elimination creates it).
-    ``factor(W) -> F`` packs L (unit, below the diagonal) and U; ``solve(F, b) -> W^-1 b``."""
+    ``factor(W) -> F`` packs L (unit, below the diagonal) and U; ``solve(F, b) -> W^-1 b``.
+
+    Parameters
+    ----------
+    sp : casadi.Sparsity
+        The matrix's sparsity (with its diagonal).
+    name : str
+        Prefix of the Functions' names.
+    """
     nx = sp.size1()
     Wsym = ca.SX.sym("W", sp)
     A = [[Wsym[i, j] for j in range(nx)] for i in range(nx)]
@@ -125,18 +133,10 @@ def _start_and_stage(f: ca.Function) -> tuple[ca.Function, ca.Function]:
     return start, stage
 
 
-def rodas4_attempt(f: ca.Function, *, lu: str = "sx") -> ca.Function:
-    """(s, p, c) -> (s_next, y): one step attempt.
-
-    ``f(x, p) -> (xdot, y_x, sw)``: the closed loop, its outputs at x and its switching
-    functions (its Jacobian in x is CasADi's).  ``s = [x; t; h; h_mem; rejected]`` (h_mem:
-    the step the error control wanted before a kink shortened it, 0 if none; rejected: 1
-    after an attempt that failed the error test);
-    ``c = [t_b, rtol, atol, h_max]``.  ``y = [y_x; xdot; accepted; t; h_used]`` at the
-    attempt's start (accepted = 1 if the step was taken, 0 if it was rejected; all zero once
-    the stage is done, t = t_b)."""
+def _rodas4_core(f: ca.Function, lu: str) -> ca.Function:
+    """(x, p, h) -> [x_new; error estimate; switching functions at the stage points; LU
+    residual; y_x; f0]: the six stages of one Rodas4 step with W = I/(h gamma) - J."""
     nx, n_p = f.size1_in(0), f.size1_in(1)
-    ny, nsw = f.size1_out(1), f.size1_out(2)
     start, stage = _start_and_stage(f)
     x, p, h = ca.MX.sym("x", nx), ca.MX.sym("p", n_p), ca.MX.sym("h")
     f0, y_x, sw0, J = start(x, p)
@@ -162,9 +162,32 @@ def rodas4_attempt(f: ca.Function, *, lu: str = "sx") -> ca.Function:
     res = ca.norm_inf(ca.mtimes(W, K[0]) - f0) / (ca.norm_inf(f0) + 1e-300)
     x_new = x + sum(m * k for m, k in zip(_M, K, strict=True) if m != 0.0)
     err_v = sum(e * k for e, k in zip(_E, K, strict=True) if e != 0.0)
-    core = ca.Function(f"{f.name()}_rodas4_core", [x, p, h],
+    return ca.Function(f"{f.name()}_rodas4_core", [x, p, h],
                        [ca.vertcat(x_new, err_v, *(sw_st[i] for i in _SW_STAGES), res, y_x, f0)])
 
+
+def rodas4_attempt(f: ca.Function, *, lu: str = "sx") -> ca.Function:
+    """(s, p, c) -> (s_next, y): one step attempt.
+
+    ``f(x, p) -> (xdot, y_x, sw)``: the closed loop, its outputs at x and its switching
+    functions (its Jacobian in x is CasADi's).  ``s = [x; t; h; h_mem; rejected]`` (h_mem:
+    the step the error control wanted before a kink shortened it, 0 if none; rejected: 1
+    after an attempt that failed the error test);
+    ``c = [t_b, rtol, atol, h_max]``.  ``y = [y_x; xdot; accepted; t; h_used]`` at the
+    attempt's start (accepted = 1 if the step was taken, 0 if it was rejected; all zero once
+    the stage is done, t = t_b).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        The closed loop ``f(x, p) -> (xdot, y_x, sw)``.
+    lu : {"sx", "qr"}
+        The linear solve: LU written out in SX, or CasADi's sparse QR.
+    """
+    nx = f.size1_in(0)
+    ny, nsw = f.size1_out(1), f.size1_out(2)
+    core = _rodas4_core(f, lu)
+    p = ca.MX.sym("p", f.size1_in(1))
     s, c = ca.MX.sym("s", nx + 4), ca.MX.sym("c", 4)
     x, t, h, h_mem, rejected = s[:nx], s[nx], s[nx + 1], s[nx + 2], s[nx + 3]
     t_b, rtol, atol, h_max = c[0], c[1], c[2], c[3]
@@ -214,7 +237,15 @@ def rodas4_attempt(f: ca.Function, *, lu: str = "sx") -> ca.Function:
 
 
 def roll(attempt: ca.Function, count: int) -> ca.Function:
-    """``count`` attempts (mapaccum), p and c shared: (s0, p, c) -> (S, Y)."""
+    """``count`` attempts (mapaccum), p and c shared: (s0, p, c) -> (S, Y).
+
+    Parameters
+    ----------
+    attempt : casadi.Function
+        One attempt (:func:`rodas4_attempt`).
+    count : int
+        Attempts per roll-out.
+    """
     acc = attempt.mapaccum(f"{attempt.name()}_acc{count}", count)
     s0 = ca.MX.sym("s0", attempt.size1_in(0))
     p, c = ca.MX.sym("p", attempt.size1_in(1)), ca.MX.sym("c", 4)
@@ -224,7 +255,17 @@ def roll(attempt: ca.Function, count: int) -> ca.Function:
 
 
 def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int):
-    """Of a roll-out's columns, the accepted attempts: (t, x, y_x, xdot) at each one's start."""
+    """Of a roll-out's columns, the accepted attempts: (t, x, y_x, xdot) at each one's start.
+
+    Parameters
+    ----------
+    S, Y : ndarray
+        The roll-out's states and outputs (columns).
+    s_start : ndarray
+        The state before the roll-out.
+    nx : int
+        The closed loop's state dimension.
+    """
     ok = Y[-3] > 0.5
     starts = np.column_stack([s_start, S[:, :-1]])[:, ok]
     return Y[-2, ok], starts[:nx], Y[:-3 - nx, ok], Y[-3 - nx:-3, ok]
@@ -232,7 +273,13 @@ def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int):
 
 def hermite_basis(s):
     """The cubic Hermite basis (h00, h10, h01, h11) at s in [0, 1] (numpy or CasADi):
-    x(s) = h00 x0 + h10 h f0 + h01 x1 + h11 h f1 on a step of length h."""
+    x(s) = h00 x0 + h10 h f0 + h01 x1 + h11 h f1 on a step of length h.
+
+    Parameters
+    ----------
+    s : float, ndarray or casadi expression
+        The position in the step, in [0, 1].
+    """
     return (2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s,
             -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2)
 
@@ -240,7 +287,19 @@ def hermite_basis(s):
 def hermite_fill(t, X, F, Yo, dt_out: float):
     """Samples at most ``dt_out`` apart: between consecutive points (t, X, F = dX/dt, Yo)
     (columns), the states by cubic Hermite interpolation, the outputs Yo linearly.
-    Returns (t, X, Yo, real) with ``real`` marking the original points."""
+    Returns (t, X, Yo, real) with ``real`` marking the original points.
+
+    Parameters
+    ----------
+    t : ndarray
+        Times of the points.
+    X, F : ndarray
+        States and their derivatives (columns).
+    Yo : ndarray
+        Outputs (columns).
+    dt_out : float
+        The largest spacing of the samples (s).
+    """
     gaps = np.diff(t)
     m = np.maximum(np.ceil(gaps / dt_out - 1e-9).astype(int) - 1, 0)
     if not m.any():

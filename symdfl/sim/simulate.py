@@ -103,14 +103,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     Kc, common, x0, v0 = closed_loop_parameters(case, op, stages[0], controller, K=K,
                                                 saturation=saturation, Td0_scale=Td0_scale,
                                                 sx_max_n=opt.sx_max_n)
-    h_stab = math.inf
-    if kind == "dfl":
-        h_stab = step_bound(case, Kc, common["mach_law"], rk4_stab=opt.rk4_stab)
-    elif kind != "const":
-        h_stab = opt.rk4_stab / _linear_fastest_mode(case, controller, tuple(map(tuple, Kc)))
-    if method == "auto":
-        method = "rodas4" if (h_stab < opt.stiff_h and n <= opt.sx_max_n) else "rk4"
-    h_max = min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
+    method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt)
     e_inf = infinite_bus_phasor(case)
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
     packed = [lay.pack(G=st.G, B=st.B, v0=v0, **common) for st in stages[:len(bounds) - 1]]
@@ -133,6 +126,20 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
                       Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:3 * n], case.machine_names, stable,
                       reason, guard, float(t[-1]), wall, integ.backend, v0,
                       case.infinite_bus.angle, tuple(bounds[1:-1]), method)
+
+
+def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOptions):
+    """(integrator, RK4 step bound): Rodas4 for ``auto`` where RK4's stability-limited step
+    would be below ``opt.stiff_h``; the RK4 step bounded by the loop's fastest mode."""
+    kind = KIND[controller]
+    h_stab = math.inf
+    if kind == "dfl":
+        h_stab = step_bound(case, Kc, mach_law, rk4_stab=opt.rk4_stab)
+    elif kind != "const":
+        h_stab = opt.rk4_stab / _linear_fastest_mode(case, controller, tuple(map(tuple, Kc)))
+    if method == "auto":
+        method = "rodas4" if (h_stab < opt.stiff_h and case.n <= opt.sx_max_n) else "rk4"
+    return method, min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
 
 
 def step_bound(case: Case, K: np.ndarray, mach_law: np.ndarray, *,

@@ -28,12 +28,20 @@ KINDS = ("dfl", "lin", "const", "avr", "pss")
 #: Controller states per machine of each compiled kind: the AVR's voltage transducer v_m;
 #: with the PSS also its washout and two lead-lag states.
 EXTRA_STATES = {"dfl": 0, "const": 0, "lin": 0, "avr": 1, "pss": 4}
-#: Columns of the exciter parameters in ``p`` (``symdfl.exciter``).
+#: Columns of the exciter parameters in ``p`` (``symdfl.control.exciter``).
 EXC_FIELDS = ("K_A", "T_R", "V_ref", "K_S", "T_W", "T1", "T2")
 
 
 def n_states(n: int, kind: str) -> int:
-    """State dimension of the closed loop: [delta, omega, E'_q] and the controller's states."""
+    """State dimension of the closed loop: [delta, omega, E'_q] and the controller's states.
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    kind : str
+        The compiled kind (:data:`KINDS`).
+    """
     return (3 + EXTRA_STATES[kind]) * n
 
 
@@ -56,6 +64,13 @@ class Layout:
         return sum(r * c for _, (r, c) in self.parts)
 
     def unpack(self, p: ca.MX) -> dict[str, ca.MX]:
+        """The blocks of a symbolic ``p``, by name.
+
+        Parameters
+        ----------
+        p : casadi.MX
+            The packed parameter vector.
+        """
         out, k = {}, 0
         for name, (r, c) in self.parts:
             out[name] = ca.reshape(p[k:k + r * c], r, c)
@@ -63,7 +78,13 @@ class Layout:
         return out
 
     def offset(self, name: str) -> int:
-        """Index in p of the first entry of block ``name`` (blocks are column-major)."""
+        """Index in p of the first entry of block ``name`` (blocks are column-major).
+
+        Parameters
+        ----------
+        name : str
+            A block of :attr:`parts`.
+        """
         k = 0
         for nm, (r, c) in self.parts:
             if nm == name:
@@ -72,6 +93,13 @@ class Layout:
         raise KeyError(name)
 
     def pack(self, **vals: np.ndarray) -> np.ndarray:
+        """``p`` from the blocks' values (column-major, as CasADi reads it).
+
+        Parameters
+        ----------
+        **vals : ndarray
+            Every block of :attr:`parts`, by name.
+        """
         chunks = []
         for name, (r, c) in self.parts:
             a = np.asarray(vals[name], dtype=float).reshape(r, c)
@@ -82,6 +110,15 @@ class Layout:
 def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Function:
     """rhs(x, p, m) -> (xdot, Pe, Vt, Ef, guard, Ef_raw) for a compiled kind: 'dfl', 'lin',
     'const', 'avr' or 'pss' (:data:`KINDS`).
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    controller : str
+        The compiled kind.
+    iq_guard : float
+        The guard of the law's singularity (p.u.).
 
     ``Ef_raw = k_c u`` before the limiter; ``iq_guard`` bounds |I_q| away from 0 in the law
     (15) (the guard flag says where it acted).  The mode vector ``m`` selects, per machine,

@@ -205,7 +205,13 @@ class NativeCall:
 
 
 def numpy_call(f: ca.Function):
-    """``f`` called with numpy arguments, returning numpy arrays (the VM backend)."""
+    """``f`` called with numpy arguments, returning numpy arrays (the VM backend).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        The Function.
+    """
     def call(*args):
         return [np.asarray(v) for v in f(*args)]
     return call

@@ -1,9 +1,9 @@
 r"""Direct feedback linearization, *derived* from the symbolic model.
 
 Nothing here is typed in from the paper: every expression is obtained from
-``symdfl.model`` by CasADi's algorithmic differentiation.  The paper's hand
-forms (11), (14), (15), (27) live in ``symdfl.handforms`` and are used only by
-the audit (``symdfl.audit``) to check this derivation.
+``symdfl.symbolic.model`` by CasADi's algorithmic differentiation.  The paper's hand
+forms (11), (14), (15), (27) live in ``symdfl.symbolic.handforms`` and are used only by
+the audit (``symdfl.analysis.audit``) to check this derivation.
 
 The derivation
 --------------
@@ -112,27 +112,21 @@ def _no_saturation(mach: ca.SX) -> ca.SX:
     return ca.horzcat(*cols)
 
 
-@lru_cache(maxsize=16)
-def derive(n: int) -> DFLDerivation:
-    """Derive the DFL law and compensated model for ``n`` machines (cached)."""
-    model = build_model(n)
-    x, u, v = ca.MX.sym("x", 3 * n), ca.MX.sym("u", n), ca.MX.sym("v", n)
-    mach, mach_law = (ca.MX.sym(s, n, len(MACHINE_FIELDS)) for s in ("mach", "mach_law"))
-    G, B = ca.MX.sym("G", n + 1, n + 1), ca.MX.sym("B", n + 1, n + 1)
-    e_inf = ca.MX.sym("e_inf", 2)
-    net = (G, B, e_inf)
-
-    # 1-2: Lie derivative of Pe along the plant and its affine split in u
+def _lie(model: SymbolicModel, x, u, mach, net):
+    """Steps 1-2: Lie derivative of Pe along the plant and its affine split in u."""
     xdot, Pe = model.plant(x, u, mach, *net)[:2]
     Pe_dot = ca.jtimes(Pe, x, xdot)
     J_u = ca.jacobian(Pe_dot, u)
-    input_coupling = _sparsity_pattern(J_u)
     b = ca.diag(J_u)
     a = Pe_dot - b * u
     lie = ca.Function("lie", [x, u, mach, *net], [Pe_dot, a, b],
                       ["x", "u", "mach", "G", "B", "e_inf"], ["Pe_dot", "a", "b"])
+    return lie, _sparsity_pattern(J_u)
 
-    # 3-4: local part on machine-local signals, and the law solving it
+
+def _local_law(model: SymbolicModel, n: int):
+    """Steps 3-4: the local part on machine-local signals and the law (15) solving it:
+    (law_local, flux_split, structural affinity, dependency patterns)."""
     sig = {s: ca.SX.sym(s, n) for s in LOCAL_SIGNALS}
     u_m, v_m = ca.SX.sym("u", n), ca.SX.sym("v", n)
     mach_m = ca.SX.sym("mach", n, len(MACHINE_FIELDS))
@@ -166,15 +160,12 @@ def derive(n: int) -> DFLDerivation:
                             [*LOCAL_SIGNALS, "v", "mach"], ["u", "b_loc", "numer"])
     dep = {s: _sparsity_pattern(ca.jacobian(u_law, arg))
            for s, arg in zip([*LOCAL_SIGNALS, "v"], local_args[:-1], strict=True)}
+    return law_local, flux_split, bool(affine_structural), dep
 
-    # the law on the full state
+
+def _compensated(model: SymbolicModel, n: int, x, v, mach, mach_law, net, u_x, I_re, I_im):
+    """Step 5: the compensated model, its remainder and the remote channels."""
     delta, omega, Eq_p = x[:n], x[n:2 * n], x[2 * n:]
-    I_re, I_im = model.network(delta, Eq_p, *net)
-    u_x = law_local(delta, omega, Eq_p, I_re, I_im, v, mach_law)[0]
-    law = ca.Function("law", [x, v, mach_law, *net], [u_x],
-                      ["x", "v", "mach", "G", "B", "e_inf"], ["u"])
-
-    # 5: compensated model and its remainder, split into remote channels
     xdot_c, Pe_c = model.plant(x, u_x, mach, *net)[:2]
     DPe_dot = ca.jtimes(Pe_c, x, xdot_c)
     linear = (-(Pe_c - mach_law[:, _K["Pm"]]) + v) / mach_law[:, _K["Td0_p"]]
@@ -188,9 +179,20 @@ def derive(n: int) -> DFLDerivation:
     Gamma_delta = ca.mtimes(J_I, J_Ix[:, :n])         # gamma_2ij of (16)-(20)
     Gamma_E = ca.mtimes(J_I, J_Ix[:, 2 * n:])         # E'_qi B_ij sin(delta_ij) (+ G terms)
     dEq_p_c = xdot_c[2 * n:]
+    compensated = ca.Function(
+        "compensated", [x, v, mach, mach_law, *net],
+        [xdot_c, DPe_dot, linear, remainder, Gamma_delta, Gamma_E, dEq_p_c],
+        ["x", "v", "mach_plant", "mach_law", "G", "B", "e_inf"],
+        ["xdot", "DPe_dot", "linear", "remainder", "Gamma_delta", "Gamma_E", "dEq_p"])
+    return compensated, Gamma_delta, Gamma_E, xdot_c
 
-    # the 'exact' law for lossy networks: also cancel the self term Gamma_E[i, i] dE'_qi
-    # (= E'_qi G_ii dE'_qi; zero when G = 0, where it equals (15))
+
+def _exact_law(model: SymbolicModel, n: int, x, v, mach, mach_law, net, law_local, flux_split,
+               channels, I_re, I_im):
+    """The 'exact' law for lossy networks: also cancel the self term Gamma_E[i, i] dE'_qi
+    (= E'_qi G_ii dE'_qi; zero when G = 0, where it equals (15))."""
+    delta, omega, Eq_p = x[:n], x[n:2 * n], x[2 * n:]
+    Gamma_delta, Gamma_E, xdot_c = channels
     G_ii = ca.diag(Gamma_E)
     _, b_loc_x, numer_x = law_local(delta, omega, Eq_p, I_re, I_im, v, mach_law)
     dE0_x, dEu_x = flux_split(delta, Eq_p, I_re, I_im, mach_law)
@@ -205,14 +207,11 @@ def derive(n: int) -> DFLDerivation:
                               [rem_exact, channels_exact, G_ii * xdot_c[2 * n:]],
                               ["x", "v", "mach_plant", "mach_law", "G", "B", "e_inf"],
                               ["remainder", "remote_channels", "self_flux_term_paper_law"])
+    return law_exact, exact_check
 
-    compensated = ca.Function(
-        "compensated", [x, v, mach, mach_law, *net],
-        [xdot_c, DPe_dot, linear, remainder, Gamma_delta, Gamma_E, dEq_p_c],
-        ["x", "v", "mach_plant", "mach_law", "G", "B", "e_inf"],
-        ["xdot", "DPe_dot", "linear", "remainder", "Gamma_delta", "Gamma_E", "dEq_p"])
 
-    # linear part A_i, B_i: Jacobians of (1), the swing equation (2) and the target
+def _linear_part(n: int) -> ca.Function:
+    """Linear part A_i, B_i: Jacobians of (1), the swing equation (2) and the target."""
     w_s, Pe_s, v_s = ca.SX.sym("omega"), ca.SX.sym("Pe"), ca.SX.sym("v")
     m1 = ca.SX.sym("mach1", 1, len(MACHINE_FIELDS))
     sw = build_model(1).swing(w_s, Pe_s, m1)
@@ -224,15 +223,58 @@ def derive(n: int) -> DFLDerivation:
     lin1 = ca.Function("linear_part1", [m1], [A1, B1], ["mach"], ["A", "B"])
     mach_all = ca.SX.sym("mach", n, len(MACHINE_FIELDS))
     AB = [lin1(mach_all[i, :]) for i in range(n)]
-    linear_part = ca.Function("linear_part", [mach_all],
-                              [ca.vertcat(*[p[0] for p in AB]), ca.vertcat(*[p[1] for p in AB])],
-                              ["mach"], ["A", "B"])
-    return DFLDerivation(n, model, lie, law_local, law, compensated, linear_part,
-                         bool(affine_structural), input_coupling, dep, law_exact, exact_check)
+    return ca.Function("linear_part", [mach_all],
+                       [ca.vertcat(*[p[0] for p in AB]), ca.vertcat(*[p[1] for p in AB])],
+                       ["mach"], ["A", "B"])
+
+
+@lru_cache(maxsize=16)
+def derive(n: int) -> DFLDerivation:
+    r"""Derive the DFL law and compensated model for ``n`` machines (cached).
+
+    The law (15) solves the local part of :math:`\dot P_{ei} = L_f P_{ei}` for u_i:
+    :math:`u_i = ((-(P_{ei} - P_{mi0}) + v_i)/T'_{d0i} - a_{loc,i}) / b_{loc,i}`.
+
+    Parameters
+    ----------
+    n : int
+        Machines (the infinite bus not counted).
+
+    Returns
+    -------
+    DFLDerivation
+    """
+    model = build_model(n)
+    x, u, v = ca.MX.sym("x", 3 * n), ca.MX.sym("u", n), ca.MX.sym("v", n)
+    mach, mach_law = (ca.MX.sym(s, n, len(MACHINE_FIELDS)) for s in ("mach", "mach_law"))
+    G, B = ca.MX.sym("G", n + 1, n + 1), ca.MX.sym("B", n + 1, n + 1)
+    e_inf = ca.MX.sym("e_inf", 2)
+    net = (G, B, e_inf)
+    lie, input_coupling = _lie(model, x, u, mach, net)
+    law_local, flux_split, affine_structural, dep = _local_law(model, n)
+    # the law on the full state
+    delta, omega, Eq_p = x[:n], x[n:2 * n], x[2 * n:]
+    I_re, I_im = model.network(delta, Eq_p, *net)
+    u_x = law_local(delta, omega, Eq_p, I_re, I_im, v, mach_law)[0]
+    law = ca.Function("law", [x, v, mach_law, *net], [u_x],
+                      ["x", "v", "mach", "G", "B", "e_inf"], ["u"])
+    compensated, *channels = _compensated(model, n, x, v, mach, mach_law, net, u_x, I_re, I_im)
+    law_exact, exact_check = _exact_law(model, n, x, v, mach, mach_law, net, law_local, flux_split,
+                                        channels, I_re, I_im)
+    return DFLDerivation(n, model, lie, law_local, law, compensated, _linear_part(n),
+                         affine_structural, input_coupling, dep, law_exact, exact_check)
 
 
 def linear_matrices(deriv: DFLDerivation, mach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-machine ``A_i`` (n, 3, 3) and ``B_i`` (n, 3) of (12)-(14) from the derivation."""
+    """Per-machine ``A_i`` (n, 3, 3) and ``B_i`` (n, 3) of (12)-(14) from the derivation.
+
+    Parameters
+    ----------
+    deriv : DFLDerivation
+        The derivation.
+    mach : ndarray
+        Machine parameters (:data:`symdfl.symbolic.model.MACHINE_FIELDS` columns).
+    """
     r = deriv.linear_part(mach=mach)
     A = np.asarray(r["A"], dtype=float).reshape(deriv.n, 3, 3)
     Bm = np.asarray(r["B"], dtype=float).reshape(deriv.n, 3)

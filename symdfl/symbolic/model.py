@@ -1,7 +1,7 @@
 r"""Symbolic n-machine flux-decay model, (1)-(10), as CasADi MX expressions.
 
 The model is written in two layers, and this split is what the DFL derivation
-uses to tell *local* from *remote* (``symdfl.dfl``):
+uses to tell *local* from *remote* (``symdfl.symbolic.dfl``):
 
 * the **network layer** (MX: one dense matrix-vector product, so generated C
   stays small as n grows) maps the internal EMF phasors ``E'_qj e^{j delta_j}``
@@ -115,7 +115,17 @@ def _network_layer(n: int) -> ca.Function:
 
 @lru_cache(maxsize=16)
 def build_model(n: int) -> SymbolicModel:
-    """Build the symbolic model for ``n`` machines (cached: built once per size)."""
+    """Build the symbolic model for ``n`` machines (cached: built once per size).
+
+    Parameters
+    ----------
+    n : int
+        Machines (the infinite bus not counted).
+
+    Returns
+    -------
+    SymbolicModel
+    """
     if n < 1:
         raise ValueError(f"a model needs at least one machine, got n = {n}")
     machine, network = _machine_layer(n), _network_layer(n)
@@ -143,6 +153,8 @@ def machine_params(case: Case, Pm: np.ndarray, *, saturation: bool = True,
 
     Parameters
     ----------
+    case : Case
+        The case.
     Pm : ndarray
         Mechanical power per machine (p.u.).
     saturation : bool
@@ -161,11 +173,25 @@ def machine_params(case: Case, Pm: np.ndarray, *, saturation: bool = True,
 
 
 def infinite_bus_phasor(case: Case) -> np.ndarray:
-    """``[V cos angle, V sin angle]`` of the infinite bus."""
+    """``[V cos angle, V sin angle]`` of the infinite bus.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    """
     ib = case.infinite_bus
     return np.array([ib.V * np.cos(ib.angle), ib.V * np.sin(ib.angle)])
 
 
 def network_args(case: Case, net: ReducedNetwork) -> dict[str, np.ndarray]:
-    """Keyword arguments ``G``, ``B``, ``e_inf`` for the model's Functions."""
+    """Keyword arguments ``G``, ``B``, ``e_inf`` for the model's Functions.
+
+    Parameters
+    ----------
+    case : Case
+        The case (its infinite bus).
+    net : ReducedNetwork
+        The reduced network.
+    """
     return {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": infinite_bus_phasor(case)}

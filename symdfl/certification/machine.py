@@ -1,0 +1,69 @@
+r"""The per-machine strict Riccati inequality (25)-(26) of the proof of Theorem 3.1, as an LMI."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+
+from ..errors import SolverError
+from .lmi import SOLVER, SOLVER_OPTS, scaling
+
+
+def machine_inequality(A: np.ndarray, B: np.ndarray, K: np.ndarray, *, v: float, Bbar33: float,
+                       W: np.ndarray, P: np.ndarray | None = None) -> tuple[bool, float, np.ndarray | None]:
+    r"""The strict Riccati inequality of the proof ((25)-(26)) for one machine and given K_i:
+
+    .. math::
+        (A - BK)^T P + P (A - BK) + P \bar B P + v^2 (E_1 - E_2 K)^T (E_1 - E_2 K) + W \prec 0
+
+    as an LMI by a Schur complement on ``P B̄ P`` (B̄ = B̄_33 e3 e3^T in this model).  With
+    the Riccati solution and K of (23) the left side equals -Q_i.  Given P it is checked
+    (eigenvalues); with ``P=None`` a P >= 1e-6 I is searched for with Clarabel.  Returns
+    (holds, largest eigenvalue of the left side normalized by its largest entry, P).
+
+    Parameters
+    ----------
+    A, B : ndarray
+        Machine i's linear part and input vector.
+    K : ndarray
+        Its gains (3).
+    v : float
+        Its v_i.
+    Bbar33 : float
+        B-bar_33 of (22).
+    W : ndarray
+        The interconnection weights on x_i.
+    P : ndarray, optional
+        Check this P (default: search one).
+    """
+    Acl = A - np.outer(B, K)
+    C = np.eye(3) + np.outer([0, 0, 1.0], K)                  # E_1 - E_2 K
+    base = v ** 2 * C.T @ C + W
+    l_bar = np.sqrt(max(Bbar33, 0.0)) * np.array([0, 0, 1.0])
+
+    def lhs(Pv):
+        return Acl.T @ Pv + Pv @ Acl + np.outer(Pv @ l_bar, Pv @ l_bar) + base
+
+    if P is not None:
+        R = lhs(P)
+        lam = float(np.linalg.eigvalsh((R + R.T) / 2).max())
+        return lam < 0 and np.linalg.eigvalsh(P).min() > 0, lam / np.abs(R).max(), P
+    # exact power-of-2 state scaling x = D z (as in solve_lmi): high gains otherwise make
+    # Clarabel return 'optimal_inaccurate'
+    d, _ = scaling(Acl, [base], 1)
+    Az = Acl * d[None, :] / d[:, None]
+    bz = d[:, None] * base * d[None, :]
+    lz = l_bar / d
+    X = cp.Variable((3, 3), symmetric=True)
+    t = cp.Variable()
+    col = cp.reshape(X @ lz, (3, 1), order="F")
+    M = cp.bmat([[Az.T @ X + X @ Az + bz, col], [col.T, -np.ones((1, 1))]])
+    prob = cp.Problem(cp.Maximize(t), [(M + M.T) / 2 << -t * np.eye(4), X >> t * np.eye(3),
+                                       cp.trace(X) <= 1e6, t <= 1])
+    prob.solve(solver=SOLVER, **SOLVER_OPTS)
+    if prob.status == "infeasible" or (prob.status == "optimal" and t.value <= 0):
+        return False, float("nan"), None
+    if prob.status != "optimal":
+        raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} for a machine inequality")
+    P = np.asarray(X.value) / d[:, None] / d[None, :]
+    return machine_inequality(A, B, K, v=v, Bbar33=Bbar33, W=W, P=(P + P.T) / 2)
