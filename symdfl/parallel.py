@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
@@ -19,6 +20,16 @@ from typing import Any
 def _call(job):
     fn, case, item = job
     return fn(case, item)
+
+
+def _worker_init() -> None:
+    """Workers leave Ctrl-C to the parent (which stops them) and clean up on SIGTERM."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit_on_term)
+
+
+def _exit_on_term(signum, frame):
+    raise SystemExit(128 + signum)      # unwinds: temporary directories are removed
 
 
 def default_workers(jobs: int) -> int:
@@ -66,9 +77,18 @@ def parallel_map(fn: Callable[[Any, Any], Any], case, items: Iterable, *, worker
         return out
     methods = mp.get_all_start_methods()
     ctx = mp.get_context("fork" if "fork" in methods else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    try:
         for k, r in enumerate(pool.map(_call, [(fn, case, it) for it in items]), 1):
             out.append(r)
             if progress:
                 progress(k, len(items), r)
+    except BaseException:               # Ctrl-C or a failed job: stop every worker now
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in mp.active_children():
+            proc.terminate()
+        for proc in mp.active_children():
+            proc.join(timeout=5)
+        raise
+    pool.shutdown(wait=True)
     return out

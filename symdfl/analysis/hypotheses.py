@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..concurrency import BUILD_LOCK
 from ..data.types import Case
 from ..symbolic.dfl import derive
 from ..symbolic.model import infinite_bus_phasor, machine_params
@@ -56,9 +57,10 @@ def _stage_ratios(case, deriv, tr, op, st, sel, mach, lim, worst, where) -> None
     X = np.vstack([tr.delta[sel].T, tr.omega[sel].T, tr.Eq_p[sel].T])
     kw = {"G": np.asarray(st.G), "B": np.asarray(st.B), "e_inf": infinite_bus_phasor(case)}
     N = sel.size
-    comp = deriv.compensated.map(N)(x=X, v=np.zeros((n, N)), mach_plant=mach, mach_law=mach, **kw)
-    plant = deriv.model.plant.map(N)(x=X, u=(tr.Ef[sel] / [m.kc for m in case.machines]).T,
-                                     mach=mach, **kw)
+    with BUILD_LOCK:
+        comp = deriv.compensated.map(N)(x=X, v=np.zeros((n, N)), mach_plant=mach, mach_law=mach, **kw)
+        plant = deriv.model.plant.map(N)(x=X, u=(tr.Ef[sel] / [m.kc for m in case.machines]).T,
+                                         mach=mach, **kw)
     Gd = np.asarray(comp["Gamma_delta"]).T.reshape(N, n, n).transpose(0, 2, 1)
     GE = np.asarray(comp["Gamma_E"]).T.reshape(N, n, n).transpose(0, 2, 1)
     dE = np.asarray(plant["xdot"])[2 * n:].T                       # (N, n)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..concurrency import BUILD_LOCK
 from ..data.types import Case
 from ..grid.network import ReducedNetwork
 from ..grid.powerflow import OperatingPoint
@@ -48,8 +49,14 @@ def mapped(fun, N: int):
     N : int
         Points.
     """
-    return (fun.expand() if fun.is_a("MXFunction") and fun.size1_in(0) <= 3 * EXPAND_MAX_N
-            else fun).map(N)
+    with BUILD_LOCK:
+        f = (fun.expand() if fun.is_a("MXFunction") and fun.size1_in(0) <= 3 * EXPAND_MAX_N
+             else fun).map(N)
+
+    def call(*args, **kwargs):
+        with BUILD_LOCK:
+            return f(*args, **kwargs)
+    return call
 
 
 def evaluate(fun, N: int, **kw) -> dict[str, np.ndarray]:

@@ -18,6 +18,7 @@ from ..data.types import Case
 from ..control.controllers import controller_gains, resolve_gains
 from ..control.robust import design_case
 from ..errors import DataError, SymdflError
+from ..outputs import check_output_file
 from ..numerics import bisect_boundary, bracket_down, bracket_up
 from .lmi import LMI_VERSION, alpha_star, certification_data, solve_lmi
 from .machine import machine_inequality
@@ -151,7 +152,7 @@ def write_certificate(case: Case, source: str, K, P, tau, chans, alpha: float, o
     Path
     """
     names = list(case.machine_names)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = check_output_file(out, "certificate")
     if case_file is None:
         if case.source.startswith("<built-in "):
             case_file = builtin_case_path(case.name)

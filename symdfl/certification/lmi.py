@@ -23,7 +23,7 @@ V = x^T P x decreases along every admissible trajectory if, for multipliers tau_
         \alpha G^T P & -\mathrm{diag}(\tau) \end{bmatrix} \prec 0, \qquad P \succ 0.
 
 P is block diagonal (decentralized, V = Σ x_i^T P_i x_i) or, for comparison, full.
-This is definition version :data:`LMI_VERSION`; ``symdfl/certify/proofcheck.py`` rebuilds the same
+This is definition version :data:`LMI_VERSION`; ``symdfl/certification/proofcheck.py`` rebuilds the same
 blocks from the case file alone and checks them in exact rational arithmetic.
 """
 

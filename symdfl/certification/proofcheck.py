@@ -1,7 +1,7 @@
 """Stand-alone checker of symdfl certificates: the standard library only (no numpy, casadi,
 cvxpy, nor any other symdfl module), so that the verdict depends on nothing that produced it.
 
-It rebuilds the LMI of definition version ``wgh97-sproc-v1`` (``symdfl/certify/lmi.py``) from the
+It rebuilds the LMI of definition version ``wgh97-sproc-v1`` (``symdfl/certification/lmi.py``) from the
 case file alone, in exact rational arithmetic:
 
 * A_i, B_i of the compensated model (12)-(14) from H, D, T'd0 and omega0;

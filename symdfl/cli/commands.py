@@ -26,6 +26,7 @@ from ..control.controllers import CONTROLLERS, applicable_controllers, resolve_g
 from ..control.robust import design_case, with_design_v
 from ..errors import DataError
 from ..grid.powerflow import solve_power_flow
+from ..outputs import check_output_dir, check_output_file
 from ..report.audit_report import summary_lines, write_report
 from ..report.cct_report import write_cct_table
 from ..report.compare_report import progress_line, verdict, write_outputs
@@ -95,6 +96,8 @@ def cmd_audit(args) -> int:
     """
     if args.points < 1:
         raise DataError(f"--points: must be at least 1, got {args.points}")
+    if args.out:
+        check_output_dir(args.out, "--out")
     case = load_case(args.case)
     result = run_audit(case, points=args.points, seed=args.seed)
     paths = write_report(result, Path(args.out)) if args.out else None
@@ -140,6 +143,8 @@ def cmd_certify(args) -> int:
     args : argparse.Namespace
         The parsed command line.
     """
+    if args.out:
+        check_output_file(args.out, "--out")
     case = load_case(args.case)
     res = certify(case, args.gains, full_P=args.full_P, out=Path(args.out) if args.out else None)
     res.assumptions = audit_assumptions(case, res.K)
@@ -162,6 +167,8 @@ def cmd_synthesize(args) -> int:
         raise DataError(f"--kappa: must be > 0, got {args.kappa}")
     if not args.alpha > 0:
         raise DataError(f"--alpha: must be > 0, got {args.alpha}")
+    if args.out:
+        check_output_file(args.out, "--out")
     case = load_case(args.case)
     r = synthesize(case, kappa=args.kappa, alpha=args.alpha)
     if args.out and r["feasible"]:
@@ -186,6 +193,8 @@ def cmd_cct(args) -> int:
     args : argparse.Namespace
         The parsed command line.
     """
+    if args.out:
+        check_output_dir(args.out, "--out")
     case = load_case(args.case)
     if args.all:
         ctls = _controller_list(case, args.controllers)
@@ -233,6 +242,8 @@ def cmd_compare(args) -> int:
     args : argparse.Namespace
         The parsed command line.
     """
+    if args.out:
+        check_output_dir(args.out, "--out")
     case = load_case(args.case)
     ctls = _controller_list(case, args.controllers)
     names = _names(args.scenarios) if args.scenarios else None
@@ -290,6 +301,8 @@ def cmd_study(args) -> int:
     """
     if args.samples < 1:
         raise DataError(f"--samples: must be at least 1, got {args.samples}")
+    if args.out:
+        check_output_dir(args.out, "--out")
     case = load_case(args.case)
     res = study(case, samples=args.samples, seed=args.seed,
                 progress=lambda k, n: _progress(f"  study: {k}/{n} samples"))
@@ -340,6 +353,9 @@ def cmd_simulate(args) -> int:
     args : argparse.Namespace
         The parsed command line.
     """
+    for path, flag in ((args.out, "--out"), (args.plot, "--plot")):
+        if path:
+            check_output_file(path, flag)
     case = load_case(args.case)
     if args.scenario is None:
         raise DataError(f"{case.source}: --scenario: required (known: "
@@ -370,6 +386,7 @@ def cmd_run(args) -> int:
     args : argparse.Namespace
         The parsed command line.
     """
+    check_output_dir(args.out, "--out")
     case = load_case(args.case)
     if args.scenarios:
         case = replace(case, scenarios=tuple(case.scenario(x) for x in _names(args.scenarios)))

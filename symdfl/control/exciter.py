@@ -29,11 +29,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from ..concurrency import locked_cache
 from ..data.types import Case
 from ..errors import DataError
 from ..symbolic.closedloop import EXC_FIELDS, Layout, closed_loop
@@ -160,7 +160,7 @@ def lead_lag(s: complex, T1: float, T2: float, T_W: float) -> complex:
     return (s * T_W / (1 + s * T_W)) * ((1 + s * T1) / (1 + s * T2)) ** 2
 
 
-@lru_cache(maxsize=8)
+@locked_cache(maxsize=8)
 def _tuning(case: Case) -> tuple:
     ex = case.exciter
     geps, lm = gep_functions(case)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..concurrency import BUILD_LOCK
 from ..data.types import Case
 from ..errors import DataError
 from ..grid.network import prefault_network
@@ -138,11 +139,13 @@ def linearize_loop(case: Case, spec, op, net, kind: str, K: np.ndarray, exc: np.
     n = case.n
     common, x0, v0 = loop_parameters(case, op, net, kind, K, exc)
     p = Layout(n).pack(G=net.G, B=net.B, v0=v0, **common)
-    rhs = closed_loop(n, kind)
-    x = ca.MX.sym("x", x0.size)
-    J = ca.Function("J", [x], [ca.jacobian(rhs(x, p, ca.DM.ones(n) * 2)[0], x)])
-    f0 = np.asarray(rhs(x0, p, ca.DM.ones(n) * 2)[0]).ravel()
+    with BUILD_LOCK:
+        rhs = closed_loop(n, kind)
+        x = ca.MX.sym("x", x0.size)
+        J = ca.Function("J", [x], [ca.jacobian(rhs(x, p, ca.DM.ones(n) * 2)[0], x)])
+        f0 = np.asarray(rhs(x0, p, ca.DM.ones(n) * 2)[0]).ravel()
+        A = np.asarray(J(x0))
     if np.abs(f0).max() > 1e-8:
         raise DataError(f"modes: the operating point {spec.name!r} is not an equilibrium of the "
                         f"closed loop (|xdot| = {np.abs(f0).max():.2e})")
-    return np.asarray(J(x0)), x0, p
+    return A, x0, p

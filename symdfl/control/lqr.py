@@ -11,12 +11,12 @@ state).
 
 from __future__ import annotations
 
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
+from ..concurrency import BUILD_LOCK, locked_cache
 from ..data.types import Case
 from ..errors import DataError, RiccatiError
 from ..symbolic.model import build_model, machine_params, network_args
@@ -40,16 +40,17 @@ def local_linearization(case: Case, i: int, *, operating_point: str | None = Non
     op = solve_power_flow(case, spec)
     net = prefault_network(case, op.V, spec.line_x)
     n = case.n
-    model = build_model(n)
-    x, u = ca.MX.sym("x", 3 * n), ca.MX.sym("u", n)
     kw = network_args(case, net)
     mach = machine_params(case, op.Pm0)
-    xdot, Pe = model.plant(x, u, mach, kw["G"], kw["B"], kw["e_inf"])[:2]
-    z = ca.vertcat(x[:n], x[n:2 * n], Pe)
-    F = ca.Function("lin", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u), ca.jacobian(z, x)])
     x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0]
     kc = np.array([m.kc for m in case.machines])
-    A, B, C = (np.asarray(M) for M in F(x0, op.Ef0 / kc))
+    with BUILD_LOCK:
+        model = build_model(n)
+        x, u = ca.MX.sym("x", 3 * n), ca.MX.sym("u", n)
+        xdot, Pe = model.plant(x, u, mach, kw["G"], kw["B"], kw["e_inf"])[:2]
+        z = ca.vertcat(x[:n], x[n:2 * n], Pe)
+        F = ca.Function("lin", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u), ca.jacobian(z, x)])
+        A, B, C = (np.asarray(M) for M in F(x0, op.Ef0 / kc))
     idx = [i, n + i, 2 * n + i]
     Ci = C[np.ix_(idx, idx)]
     if abs(np.linalg.det(Ci)) < 1e-12:
@@ -60,7 +61,7 @@ def local_linearization(case: Case, i: int, *, operating_point: str | None = Non
     return Az, Bz, op
 
 
-@lru_cache(maxsize=16)
+@locked_cache(maxsize=16)
 def lqr_gains(case: Case) -> np.ndarray:
     """K (n x 3) of the decentralized LQR baseline (module docstring); cached per case (a CCT
     bisection simulates the same case a dozen times), returned read-only.

@@ -25,10 +25,10 @@ variants (:data:`READINGS`), kept to compare with the printed gains.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import lru_cache
 
 import numpy as np
 
+from ..concurrency import BUILD_LOCK, locked_cache
 from ..data.types import Case
 from ..errors import DataError, RiccatiError
 from ..grid.network import prefault_network
@@ -292,7 +292,7 @@ def design_case(case: Case, *, reading: str | Reading = "spec", search: bool = T
     elif reading in READINGS:
         rd = READINGS[reading]
     else:
-        raise DataError(f"--reading: unknown reading {reading!r} (known: {', '.join(READINGS)})")
+        raise DataError(f"reading: unknown reading {reading!r} (known: {', '.join(READINGS)})")
     ds = case.design
     n = case.n
     spec0 = case.operating_points[0]
@@ -303,8 +303,9 @@ def design_case(case: Case, *, reading: str | Reading = "spec", search: bool = T
     # channel structure p_kij from the derived remainder on the intact network
     net = prefault_network(case, op.V, spec0.line_x)
     x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0]
-    comp = deriv.compensated(x=x0, v=np.zeros(n), mach_plant=mach, mach_law=mach, G=net.G, B=net.B,
-                             e_inf=infinite_bus_phasor(case))
+    with BUILD_LOCK:
+        comp = deriv.compensated(x=x0, v=np.zeros(n), mach_plant=mach, mach_law=mach, G=net.G,
+                                 B=net.B, e_inf=infinite_bus_phasor(case))
     G_d = np.asarray(comp["Gamma_delta"]).reshape(n, n)
     G_E = np.asarray(comp["Gamma_E"]).reshape(n, n)
     p2 = (np.abs(G_d) > 1e-12).astype(float)            # speed channels, self included
@@ -325,7 +326,7 @@ def design_case(case: Case, *, reading: str | Reading = "spec", search: bool = T
     return DesignResult(rd.name, results, channels)
 
 
-@lru_cache(maxsize=16)
+@locked_cache(maxsize=16)
 def _robust_gains(case: Case) -> np.ndarray:
     K = design_case(case, search=False).K
     K.setflags(write=False)

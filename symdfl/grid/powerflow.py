@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..concurrency import BUILD_LOCK
 from ..data.types import Case, OperatingPointSpec
 from ..errors import PowerFlowError
 from ..grid.network import bus_index, effective_lines, ybus
@@ -159,7 +160,8 @@ def solve_power_flow(case: Case, spec: OperatingPointSpec, *,
     Y = ybus(case, lines)
     idx = bus_index(case)
     gen_bus = {idx[m.bus]: i for i, m in enumerate(case.machines)}
-    th, Vmag, mismatch = _newton(case, spec, Y, idx, gen_bus)
+    with BUILD_LOCK:                       # CasADi builds the rootfinder
+        th, Vmag, mismatch = _newton(case, spec, Y, idx, gen_bus)
     V = Vmag * np.exp(1j * th)
     S_inj = V * np.conj(Y @ V)
 

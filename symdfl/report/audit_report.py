@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..outputs import make_output_dir
 from ..analysis.audit import (AUDIT_RTOL, DELTA_SPAN, EQ_P_RANGE, IQ_EXCLUDE, OMEGA_SPAN, V_SPAN,
                               AuditResult, Identity)
 
@@ -21,7 +22,7 @@ def write_report(result: AuditResult, out: Path) -> tuple[Path, Path]:
     out : Path
         The directory (created).
     """
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(out)
     jp = out / "audit.json"
     jp.write_text(json.dumps(result.to_json(), indent=1))
     lines = [f"# Derivation audit: {result.case}", "",

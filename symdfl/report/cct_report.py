@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from ..outputs import make_output_dir
 from .tables import md_table
 
 
@@ -22,7 +23,7 @@ def write_cct_table(rows: list[dict], out: Path) -> tuple[Path, Path]:
     -------
     (Path, Path)
     """
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(out)
     cp = out / "cct.csv"
     with cp.open("w", newline="") as fh:
         w = csv.writer(fh)

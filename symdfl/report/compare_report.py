@@ -11,6 +11,7 @@ import numpy as np
 from ..analysis.compare import VT_BAND, Comparison
 from ..data.types import Case
 from ..control.exciter import pss_tuning
+from ..outputs import make_output_dir
 from .plots import plot_comparison
 from .tables import fmt, md_table
 
@@ -81,7 +82,7 @@ def write_outputs(case: Case, cmp: Comparison, out: Path) -> None:
         The output directory (created).
     """
     rows, thin, controllers, names = cmp.rows, cmp.runs, list(cmp.controllers), list(cmp.scenarios)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(out)
     (out / "figures").mkdir(exist_ok=True)
     keys = ["scenario", "controller", "stable", "cct_s", "peak_swing_deg", "settling_time_s",
             "Ef_peak_pu", "Ef_time_at_limit_s", "Vt_recovery_s", "Vt_final_dev_pu", "cct_note", "reason",
@@ -176,8 +177,8 @@ def comparison_notes(rows: list[dict] | None = None) -> list[str]:
             f"1 ms, see compare.csv's note). Peak swing: max |delta_i - delta_i(0)|. Settling: "
             f"|delta - delta(t_end)| < 1 deg from then on. V_t recovery: from the fault's clearing "
             f"(t_open) until every V_t stays within {VT_BAND} p.u. of its pre-fault value ('not "
-            f"back': outside at t_end). Controllers: symdfl/design/controllers.py CONTROLLERS; the AVR and "
-            f"PSS parameters and tuning rule: symdfl/design/exciter.py.{extra}"]
+            f"back': outside at t_end). Controllers: symdfl/control/controllers.py CONTROLLERS; the AVR and "
+            f"PSS parameters and tuning rule: symdfl/control/exciter.py.{extra}"]
 
 
 def progress_line(k: int, total: int, res) -> str:

@@ -24,6 +24,7 @@ from ..data.types import Case
 from ..control.controllers import applicable_controllers
 from ..control.robust import DesignResult, design_case, with_design_v
 from ..grid.powerflow import OperatingPoint, solve_power_flow
+from ..outputs import make_output_dir
 from ..sim.simulate import simulate
 from . import render
 from .audit_report import write_report
@@ -227,7 +228,7 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
     Path
         The report.
     """
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(out, "report directory")
     (out / "figures").mkdir(exist_ok=True)
     t0 = time.perf_counter()
     _progress("[1/5] operating points")

@@ -195,8 +195,8 @@ def simulations(case: Case, stage) -> list[str]:
            "Plant: model (1)-(10) with saturation; controllers: `robust`, the derived DFL law (15) "
            "with the designed gains (23); `paper`, the same law with the printed gains; `none`, "
            "constant E_f = E_f0; `lqr`, the linear baseline E_f = E_f0 - K z (no DFL law; "
-           "symdfl/design/lqr.py); `avr`, a static exciter with a high-gain AVR; `avr_pss`, the "
-           "same with a PSS tuned by the GEP rule (symdfl/design/exciter.py). Per-machine values "
+           "symdfl/control/lqr.py); `avr`, a static exciter with a high-gain AVR; `avr_pss`, the "
+           "same with a PSS tuned by the GEP rule (symdfl/control/exciter.py). Per-machine values "
            "separated by `/`. Settling: |delta - delta(t_end)| < 1 deg from then on.", ""]
     out += md_table(["scenario", "controller", "stable", "t_end (s)", "max |delta - delta0| (deg)",
                      "settling (s)", "E_f at limit (s)", "guard events", "plot"], rows)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..outputs import make_output_dir
 from .plots import plot_study
 from .tables import md_table
 
@@ -23,7 +24,7 @@ def write_study(result: dict, out: Path) -> list[Path]:
     -------
     list of Path
     """
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(out)
     jp = out / "study.json"
     jp.write_text(json.dumps(result, indent=1))
     s = result["summary"]

@@ -8,10 +8,11 @@ callables taking and returning numpy arrays.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cached_property
 
 import casadi as ca
 
+from ..concurrency import locked_cache
 from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout, closed_loop
 from ..symbolic.codegen import Compiled, compile_function, numpy_call
@@ -62,7 +63,7 @@ def _roll(step: ca.Function, c: int, n: int) -> ca.Function:
                        ["x0", "h", "p"], ["x", "y"])
 
 
-@lru_cache(maxsize=32)
+@locked_cache(maxsize=32)
 def _integrator(n: int, kind: str, options: SimOptions, backend: str) -> Integrator:
     rhs = closed_loop(n, kind, iq_guard=options.iq_guard)
     if n <= options.sx_max_n:
@@ -136,7 +137,7 @@ class RodasIntegrator:
         return self.f.native() or numpy_call(self.f.function)
 
 
-@lru_cache(maxsize=32)
+@locked_cache(maxsize=32)
 def _rodas_integrator(n: int, kind: str, options: SimOptions, backend: str) -> RodasIntegrator:
     f = _rodas_rhs(n, kind, options)
     att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "qr")

@@ -31,10 +31,10 @@ from __future__ import annotations
 
 import math
 import time
-from functools import lru_cache
 
 import numpy as np
 
+from ..concurrency import locked_cache
 from ..data.types import Case
 from ..control.controllers import KIND, check_controller, closed_loop_parameters, linearize
 from ..errors import DataError, SolverError
@@ -166,7 +166,7 @@ def step_bound(case: Case, K: np.ndarray, mach_law: np.ndarray, *,
     return rk4_stab / _fastest_mode(case.n, K.tobytes(), K.shape, mach_law.tobytes(), mach_law.shape)
 
 
-@lru_cache(maxsize=256)
+@locked_cache(maxsize=256)
 def _fastest_mode(n: int, K_bytes: bytes, K_shape, mach_bytes: bytes, mach_shape) -> float:
     """|lambda_max| of the linear DFL loops, cached (a CCT bisection asks it a dozen times)."""
     K = np.frombuffer(K_bytes).reshape(K_shape)
@@ -264,7 +264,7 @@ def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf, opt: 
     return ts, xs, ys, stable, reason, guard
 
 
-@lru_cache(maxsize=64)
+@locked_cache(maxsize=64)
 def _linear_fastest_mode(case: Case, controller: str, K: tuple) -> float:
     """|fastest eigenvalue| of the closed loop linearized at the design point (cached: a CCT
     bisection runs the same loop a dozen times)."""

@@ -13,11 +13,11 @@ number it needs is in the packed parameter vector ``p`` (:class:`Layout`), so on
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from ..concurrency import locked_cache
 from ..data.types import Case
 from .codegen import compile_function, numpy_call
 from .dfl import derive
@@ -177,7 +177,7 @@ def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Functi
                        ["x", "p", "m"], ["xdot", "Pe", "Vt", "Ef", "guard", "Ef_raw"])
 
 
-@lru_cache(maxsize=16)
+@locked_cache(maxsize=16)
 def _law_call(n: int, sx_max_n: int):
     """The derived law, expanded to SX and compiled (a VM call through CasADi's DM types cost
     about 0.35 ms; it is evaluated twice per run for v0)."""

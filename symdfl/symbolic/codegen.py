@@ -3,9 +3,16 @@
 The cache lives outside the source tree (``$SYMDFL_CACHE``, default
 ``~/.cache/symdfl``) and is keyed by the sha256 of ``Function.serialize()``,
 the compiler, its flags and the CasADi version.  A library is written to a
-temporary name and moved into place with ``os.replace`` (atomic).  Without a C
-compiler the Function is used in CasADi's virtual machine, with a warning and
-``backend == "vm"`` in the result, never silently.
+temporary name and moved into place with ``os.replace`` (atomic), beside a
+``.sha256`` file with its checksum: a cached library whose bytes do not match
+(truncated, corrupted) is rebuilt, never loaded.  A cache directory that cannot
+be used (read-only, a file, not creatable) is replaced by a temporary one for
+this process, with one warning.  Without a C compiler the Function runs in
+CasADi's virtual machine, with one warning and ``backend == "vm"`` in the
+result, never silently.
+
+The direct C calls (:class:`NativeCall`) keep their work buffers per thread, so
+one compiled Function can be called from several threads at once.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -31,6 +39,18 @@ log = logging.getLogger(__name__)
 
 #: Compiler flags: -O2 and nothing machine-specific (the cache may be shared).
 DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
+
+_WARNED: set[str] = set()
+_LOCK = threading.Lock()
+_FALLBACK_DIR: list[Path] = []
+
+
+def _warn_once(key: str, message: str) -> None:
+    with _LOCK:
+        if key in _WARNED:
+            return
+        _WARNED.add(key)
+    warnings.warn(message, RuntimeWarning, stacklevel=3)
 
 
 @dataclass(frozen=True)
@@ -52,11 +72,57 @@ class Compiled:
         return NativeCall(self.library, self.source)
 
 
+def _usable(d: Path) -> bool:
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=d, prefix=".probe", delete=True)
+        probe.close()
+        return True
+    except OSError:
+        return False
+
+
 def cache_dir() -> Path:
-    """The code cache directory (``$SYMDFL_CACHE``, default ``~/.cache/symdfl``), created."""
-    d = Path(os.environ.get("SYMDFL_CACHE", Path.home() / ".cache" / "symdfl"))
-    d.mkdir(parents=True, exist_ok=True)
-    return d
+    """The code cache directory, created: ``$SYMDFL_CACHE`` (empty: unset), default
+    ``~/.cache/symdfl``; one that cannot be written is replaced by a temporary directory
+    for this process, with one warning."""
+    env = os.environ.get("SYMDFL_CACHE", "").strip()
+    d = Path(env).expanduser() if env else Path.home() / ".cache" / "symdfl"
+    if _usable(d):
+        return d.resolve()
+    with _LOCK:
+        if not _FALLBACK_DIR:
+            _FALLBACK_DIR.append(Path(tempfile.mkdtemp(prefix="symdfl-cache-")))
+        tmp = _FALLBACK_DIR[0]
+    _warn_once(f"cache:{d}", f"symdfl: code cache {d} is not a writable directory; using "
+                             f"{tmp} for this process (set SYMDFL_CACHE to a writable directory)")
+    return tmp
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _cached_library(lib: Path) -> bool:
+    """Whether ``lib`` is in the cache whole: its checksum file matches its bytes.  A library
+    that does not match is removed (it is rebuilt)."""
+    sig = lib.with_name(lib.name + ".sha256")
+    try:
+        if not lib.is_file():
+            return False
+        if sig.is_file() and sig.read_text().strip() == _sha256(lib):
+            return True
+    except OSError:
+        pass
+    (log.warning if sig.exists() else log.info)(
+        "codegen cache: %s %s; rebuilding", lib,
+        "does not match its checksum" if sig.exists() else "has no checksum")
+    for p in (lib, sig):
+        try:
+            p.unlink()
+        except OSError:
+            pass
+    return False
 
 
 def compiler() -> str | None:
@@ -118,17 +184,20 @@ def compile_function(fun: ca.Function, *, flags: tuple[str, ...] = DEFAULT_FLAGS
     """
     cc = compiler()
     if cc is None:
-        warnings.warn("symdfl: no C compiler found (set CC or install gcc); running "
-                      f"{fun.name()} in CasADi's virtual machine, which is much slower",
-                      RuntimeWarning, stacklevel=2)
+        _warn_once("nocc", "symdfl: no C compiler found (set CC or install gcc); running the "
+                           "generated functions in CasADi's virtual machine, which is much slower")
         return Compiled(fun, "vm", None, False, 0.0, 0)
     key = cache_key(fun, cc, flags, key_extra)
-    lib = cache_dir() / f"{fun.name()}_{key}.so"
-    if lib.is_file():
+    root = cache_dir()
+    lib = root / f"{fun.name()}_{key}.so"
+    if _cached_library(lib):
         log.debug("codegen cache hit %s", lib)
-        return Compiled(ca.external(fun.name(), str(lib)), "c", lib, False, 0.0, 0, fun)
+        try:
+            return Compiled(ca.external(fun.name(), str(lib)), "c", lib, False, 0.0, 0, fun)
+        except RuntimeError as exc:
+            raise CodegenError(f"cached library {lib} does not load: {exc}") from None
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
+    with tempfile.TemporaryDirectory(dir=root) as tmp:
         cfile = f"{fun.name()}.c"
         gen = ca.CodeGenerator(cfile, {"with_header": False})
         gen.add(fun)
@@ -141,7 +210,10 @@ def compile_function(fun: ca.Function, *, flags: tuple[str, ...] = DEFAULT_FLAGS
             raise CodegenError(f"compiling {fun.name()} with {cc} {' '.join(flags)} failed:\n"
                                f"{proc.stderr.strip()[:2000]}")
         size = csrc.stat().st_size
+        tmp_sig = Path(tmp) / (lib.name + ".sha256")
+        tmp_sig.write_text(_sha256(tmp_lib) + "\n")
         os.replace(tmp_lib, lib)
+        os.replace(tmp_sig, lib.with_name(lib.name + ".sha256"))
     dt = time.perf_counter() - t0
     log.info("compiled %s in %.2f s (%d bytes of C)", fun.name(), dt, size)
     try:
@@ -156,27 +228,30 @@ class NativeCall:
 
     ``ca.external`` goes through CasADi's DM types: about 35 us per call plus about 35 ns
     per output number to convert back to numpy, which dominated short simulations.  Here
-    inputs and outputs are dense column-major numpy arrays passed by pointer; the work
-    arrays are allocated once.  Only dense inputs and outputs are supported.
+    inputs and outputs are dense column-major numpy arrays passed by pointer.  The work
+    arrays are allocated once per thread (a call from another thread gets its own), so
+    calls from several threads at once do not share them.  Only dense inputs and outputs
+    are supported.
+
+    Parameters
+    ----------
+    library : Path
+        The compiled library.
+    fun : casadi.Function
+        The Function it was generated from (its name and shapes).
     """
 
     def __init__(self, library: Path, fun: ca.Function):
-        self._np, self._ct = np, ctypes
         self.lib = ctypes.CDLL(str(library))
         name = fun.name()
         self.f = getattr(self.lib, name)
         self.f.restype = ctypes.c_int
         szs = [ctypes.c_longlong() for _ in range(4)]
         getattr(self.lib, f"{name}_work")(*[ctypes.byref(s) for s in szs])
-        n_arg, n_res, n_iw, n_w = (int(s.value) for s in szs)
-        for k in ("incref",):
-            if hasattr(self.lib, f"{name}_{k}"):
-                getattr(self.lib, f"{name}_{k}")()
-        self.mem = int(getattr(self.lib, f"{name}_checkout")()) if hasattr(self.lib, f"{name}_checkout") else 0
-        self.iw = np.zeros(max(n_iw, 1), dtype=np.int64)
-        self.w = np.zeros(max(n_w, 1))
-        self.arg = (ctypes.c_void_p * max(n_arg, 1))()
-        self.res = (ctypes.c_void_p * max(n_res, 1))()
+        self.sizes = tuple(int(s.value) for s in szs)
+        if hasattr(self.lib, f"{name}_incref"):
+            getattr(self.lib, f"{name}_incref")()
+        self._checkout = getattr(self.lib, f"{name}_checkout", None)
         self.shape_in = [fun.size_in(i) for i in range(fun.n_in())]
         self.shape_out = [fun.size_out(i) for i in range(fun.n_out())]
         for i in range(fun.n_in()):
@@ -186,32 +261,47 @@ class NativeCall:
             if not fun.sparsity_out(i).is_dense():
                 raise CodegenError(f"{name}: output {i} is sparse; NativeCall needs dense outputs")
         self.name = name
+        self._local = threading.local()
+
+    def _buffers(self):
+        b = getattr(self._local, "b", None)
+        if b is None:
+            n_arg, n_res, n_iw, n_w = self.sizes
+            with _LOCK:
+                mem = int(self._checkout()) if self._checkout is not None else 0
+            b = (np.zeros(max(n_iw, 1), dtype=np.int64), np.zeros(max(n_w, 1)),
+                 (ctypes.c_void_p * max(n_arg, 1))(), (ctypes.c_void_p * max(n_res, 1))(), mem)
+            self._local.b = b
+        return b
 
     def __call__(self, *inputs):
-        np, ct = self._np, self._ct
+        iw, w, arg, res, mem = self._buffers()
         keep = []
         for i, (a, shp) in enumerate(zip(inputs, self.shape_in, strict=True)):
             arr = np.asfortranarray(np.broadcast_to(np.asarray(a, dtype=float).reshape(shp, order="F"), shp))
             keep.append(arr)
-            self.arg[i] = arr.ctypes.data
+            arg[i] = arr.ctypes.data
         outs = [np.empty(shp, order="F") for shp in self.shape_out]
         for i, o in enumerate(outs):
-            self.res[i] = o.ctypes.data
-        rc = self.f(self.arg, self.res, self.iw.ctypes.data_as(ct.c_void_p),
-                    self.w.ctypes.data_as(ct.c_void_p), ct.c_int(self.mem))
+            res[i] = o.ctypes.data
+        rc = self.f(arg, res, iw.ctypes.data_as(ctypes.c_void_p),
+                    w.ctypes.data_as(ctypes.c_void_p), ctypes.c_int(mem))
         if rc != 0:
             raise CodegenError(f"{self.name}: generated code returned {rc}")
         return outs
 
 
 def numpy_call(f: ca.Function):
-    """``f`` called with numpy arguments, returning numpy arrays (the VM backend).
+    """``f`` called with numpy arguments, returning a list of numpy arrays (the VM backend).
 
     Parameters
     ----------
     f : casadi.Function
         The Function.
     """
+    single = f.n_out() == 1
+
     def call(*args):
-        return [np.asarray(v) for v in f(*args)]
+        out = f(*args)
+        return [np.asarray(out)] if single else [np.asarray(v) for v in out]
     return call

@@ -31,11 +31,11 @@ The law ignores saturation: it is derived with ``sat_k = 0`` whatever the
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from ..concurrency import BUILD_LOCK, locked_cache
 from ..symbolic.model import MACHINE_FIELDS, SymbolicModel, build_model
 
 _K = {name: k for k, name in enumerate(MACHINE_FIELDS)}
@@ -228,7 +228,7 @@ def _linear_part(n: int) -> ca.Function:
                        ["mach"], ["A", "B"])
 
 
-@lru_cache(maxsize=16)
+@locked_cache(maxsize=16)
 def derive(n: int) -> DFLDerivation:
     r"""Derive the DFL law and compensated model for ``n`` machines (cached).
 
@@ -275,7 +275,8 @@ def linear_matrices(deriv: DFLDerivation, mach: np.ndarray) -> tuple[np.ndarray,
     mach : ndarray
         Machine parameters (:data:`symdfl.symbolic.model.MACHINE_FIELDS` columns).
     """
-    r = deriv.linear_part(mach=mach)
+    with BUILD_LOCK:
+        r = deriv.linear_part(mach=mach)
     A = np.asarray(r["A"], dtype=float).reshape(deriv.n, 3, 3)
     Bm = np.asarray(r["B"], dtype=float).reshape(deriv.n, 3)
     return A, Bm

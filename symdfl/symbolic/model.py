@@ -30,11 +30,11 @@ on/off need no new expressions and no recompilation.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from ..concurrency import locked_cache
 from ..data.types import Case
 from ..grid.network import ReducedNetwork
 
@@ -64,7 +64,7 @@ class SymbolicModel:
     swing: ca.Function
 
 
-@lru_cache(maxsize=16)
+@locked_cache(maxsize=16)
 def _swing(n: int) -> ca.Function:
     """Swing equation (2) as a function of (omega, Pe): its Jacobian is the
     linear part of (13) that the robust design uses."""
@@ -113,7 +113,7 @@ def _network_layer(n: int) -> ca.Function:
                        ["delta", "Eq_p", "G", "B", "e_inf"], ["I_re", "I_im"])
 
 
-@lru_cache(maxsize=16)
+@locked_cache(maxsize=16)
 def build_model(n: int) -> SymbolicModel:
     """Build the symbolic model for ``n`` machines (cached: built once per size).
 

@@ -1,0 +1,42 @@
+"""Thread safety of what symdfl builds once and shares.
+
+Building CasADi expressions and Functions is not safe from several threads at once, and two
+threads asking for the same cached build would both build it.  :data:`BUILD_LOCK` (re-entrant)
+serializes every such build; :func:`locked_cache` is ``functools.lru_cache`` whose misses are
+computed under it.  Evaluating a finished compiled Function is not serialized (its C work
+buffers are per thread: :class:`symdfl.symbolic.codegen.NativeCall`).
+"""
+
+from __future__ import annotations
+
+import functools
+import threading
+
+#: The lock under which CasADi expressions and Functions are built.
+BUILD_LOCK = threading.RLock()
+
+
+def locked_cache(maxsize: int | None = 128):
+    """``functools.lru_cache(maxsize)`` computed under :data:`BUILD_LOCK`.
+
+    Parameters
+    ----------
+    maxsize : int or None
+        The cache's size (None: unbounded).
+
+    Returns
+    -------
+    callable
+        A decorator; the wrapped function keeps ``cache_clear``.
+    """
+    def deco(fn):
+        cached = functools.lru_cache(maxsize=maxsize)(fn)
+
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            with BUILD_LOCK:
+                return cached(*args, **kwargs)
+        wrapper.cache_clear = cached.cache_clear
+        wrapper.cache_info = cached.cache_info
+        return wrapper
+    return deco
