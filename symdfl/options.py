@@ -56,6 +56,11 @@ class SimOptions:
         Guard of the law's singularity: |I_q| is kept at least this (p.u.; baked).
     los_deg : float
         Loss of synchronism: the run stops when two internal nodes are more than this apart (deg).
+    max_t_end : float
+        The longest run (s); longer ones are refused (a case file's times are limited the same).
+    max_output_values : int
+        A fixed-step run whose samples would hold more numbers than this (about 8 bytes each)
+        is refused before it starts, so memory stays bounded.
     """
 
     h_max: float = 5.0e-3
@@ -75,6 +80,8 @@ class SimOptions:
     switch_depth: int = 8
     iq_guard: float = 1e-3
     los_deg: float = 180.0
+    max_t_end: float = 600.0
+    max_output_values: int = 50_000_000
 
     #: The fields that generated code depends on.
     CODEGEN_FIELDS = ("rodas_roll", "chunks", "sx_max_n", "switch_iter", "switch_depth",

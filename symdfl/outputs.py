@@ -1,4 +1,5 @@
-"""The one rule for output paths, checked before any work starts.
+"""Outputs: the one rule for output paths, checked before any work starts, and JSON that is
+always valid.
 
 An output file's directory must exist and be writable.  An output directory is created if
 it does not exist, but only that directory: its parent must exist and be writable.  symdfl
@@ -8,6 +9,8 @@ never creates missing parent directories.  A path that breaks the rule is a
 
 from __future__ import annotations
 
+import json
+import math
 import os
 from pathlib import Path
 
@@ -91,3 +94,36 @@ def make_output_dir(path: str | Path, what: str = "output") -> Path:
     p = check_output_dir(path, what)
     p.mkdir(exist_ok=True)
     return p
+
+
+def _clean(x, path: str, bad: list[str]):
+    if isinstance(x, dict):
+        return {k: _clean(v, f"{path}.{k}" if path else str(k), bad) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v, f"{path}[{i}]", bad) for i, v in enumerate(x)]
+    if hasattr(x, "item") and callable(x.item) and getattr(x, "ndim", 1) == 0:
+        x = x.item()                                    # numpy scalars
+    if isinstance(x, float) and not math.isfinite(x):
+        bad.append(path or "(top)")
+        return None
+    return x
+
+
+def json_text(obj) -> str:
+    """``obj`` as JSON (indent 1) that is always valid: a NaN or infinite number becomes null,
+    and a top-level object gains ``"non_finite": {"fields": [...], "reason": ...}`` naming them.
+
+    Parameters
+    ----------
+    obj : object
+        JSON-ready data (dicts, lists, numbers, strings, None; numpy scalars allowed).
+
+    Returns
+    -------
+    str
+    """
+    bad: list[str] = []
+    out = _clean(obj, "", bad)
+    if bad and isinstance(out, dict):
+        out["non_finite"] = {"fields": bad, "reason": "not a finite number; written as null"}
+    return json.dumps(out, indent=1, allow_nan=False)

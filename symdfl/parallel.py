@@ -89,6 +89,9 @@ def parallel_map(fn: Callable[[Any, Any], Any], case, items: Iterable, *, worker
             proc.terminate()
         for proc in mp.active_children():
             proc.join(timeout=5)
+            if proc.is_alive():             # stuck in a long C call: no more waiting
+                proc.kill()
+                proc.join(timeout=5)
         raise
     pool.shutdown(wait=True)
     return out

@@ -60,7 +60,7 @@ def test_non_convergence_is_reported(case):
     from tests.test_case import edited
     c = loads_case(edited('Pm = { G1 = 1.1, G2 = 1.0 }', 'Pm = { G1 = 9.0, G2 = 1.0 }'), "big.toml")
     with pytest.raises(PowerFlowError, match=r"big.toml: operating point 'case1': power flow did "
-                                             r"not converge \(largest mismatch .* p\.u\., [PQ] at bus"):
+                                             r"not converge: Newton failed \(\w+\); largest mismatch .* p\.u\. at [PQ] at bus"):
         solve_power_flow(c, c.operating_point("case1"))
 
 

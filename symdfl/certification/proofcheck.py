@@ -172,8 +172,194 @@ def lmi(Acl, G, Ns, P, tau):
     return M
 
 
+#: The longest number string a certificate may hold (a larger one is refused, not parsed).
+MAX_NUMBER_CHARS = 10_000
+
+
+class _Malformed(Exception):
+    pass
+
+
+def _field(d, key: str, kind, where: str = ""):
+    if not isinstance(d, dict):
+        raise _Malformed(f"{where or 'certificate'}: expected an object")
+    if key not in d:
+        raise _Malformed(f"field {where + '.' if where else ''}{key} is missing")
+    v = d[key]
+    if not isinstance(v, kind) or isinstance(v, bool):
+        raise _Malformed(f"field {where + '.' if where else ''}{key} has the wrong type "
+                         f"({type(v).__name__})")
+    return v
+
+
+def _number(x, where: str) -> Fraction:
+    if isinstance(x, str) and len(x) > MAX_NUMBER_CHARS:
+        raise _Malformed(f"{where}: a number of {len(x)} characters")
+    try:
+        return frac(x)
+    except Rejected as exc:
+        raise _Malformed(f"{where}: {exc}") from None
+    except (ValueError, ZeroDivisionError, TypeError, OverflowError):
+        raise _Malformed(f"{where}: not a rational number: {str(x)[:40]!r}") from None
+
+
+def _matrix(v, rows: int, cols: int, where: str) -> list[list[Fraction]]:
+    if (not isinstance(v, list) or len(v) != rows
+            or any(not isinstance(r, list) or len(r) != cols for r in v)):
+        raise _Malformed(f"{where} must be a {rows} x {cols} array")
+    return [[_number(x, f"{where}[{a}][{b}]") for b, x in enumerate(r)] for a, r in enumerate(v)]
+
+
+def _case(cert_path: Path, cert: dict, case_path):
+    """(case data, sha256 computed from its bytes, file) of the case the certificate names."""
+    case = _field(cert, "case", dict)
+    cp = Path(case_path) if case_path else (cert_path.parent / _field(case, "file", str, "case"))
+    try:
+        raw = cp.read_bytes()
+    except OSError:
+        raise Rejected(f"{cert_path}: case file {cp} not found") from None
+    sha = hashlib.sha256(raw).hexdigest()
+    if sha != _field(case, "sha256", str, "case"):
+        raise Rejected(f"{cert_path}: case check failed: sha256 of {cp} differs from the certificate's")
+    try:
+        data = tomllib.loads(raw.decode())
+        names = [m["name"] for m in data["machine"]]
+        for key in ("omega0",):
+            frac(data["system"][key])
+        data["design"]["machine"]
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError, KeyError, TypeError, ValueError,
+            Rejected) as exc:
+        raise Rejected(f"{cert_path}: case file {cp} is not a case with a [design] section "
+                       f"({type(exc).__name__}: {exc})") from None
+    return data, sha, cp, names
+
+
+def verify(cert_path: str | Path, *, case_path: str | Path | None = None) -> dict:
+    """Verify one certificate and return what was proved, all of it from the case file and the
+    checked numbers (nothing is copied from the certificate's text).
+
+    Parameters
+    ----------
+    cert_path : str or Path
+        The certificate.
+    case_path : str or Path, optional
+        The case file (default the one the certificate names).
+
+    Returns
+    -------
+    dict
+        ``case`` (the name in the case file), ``sha256`` (of its bytes), ``gains`` (a
+        description of the checked K), ``K``, ``alpha``, ``structure`` (of the checked P) and
+        ``size`` (of the LMI).
+
+    Raises
+    ------
+    Rejected
+        Any check fails or the certificate is malformed (the message says which).
+    """
+    cert_path = Path(cert_path)
+    try:
+        return _verify(cert_path, case_path)
+    except Rejected:
+        raise
+    except _Malformed as exc:
+        raise Rejected(f"{cert_path}: malformed certificate: {exc}") from None
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError, ZeroDivisionError,
+            RecursionError, OverflowError, MemoryError) as exc:
+        raise Rejected(f"{cert_path}: malformed certificate ({type(exc).__name__}: {exc})") from None
+
+
+def _load(cert_path: Path) -> dict:
+    try:
+        cert = json.loads(cert_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise Rejected(f"{cert_path}: not a readable JSON certificate ({type(exc).__name__})") from None
+    if not isinstance(cert, dict):
+        raise Rejected(f"{cert_path}: malformed certificate: expected a JSON object, got "
+                       f"{type(cert).__name__}")
+    if cert.get("format") != "symdfl-certificate" or cert.get("lmi_version") != VERSION:
+        raise Rejected(f"{cert_path}: unknown format or LMI version "
+                       f"({str(cert.get('format'))[:40]!r}, {str(cert.get('lmi_version'))[:40]!r}; "
+                       f"expected {VERSION!r})")
+    if cert.get("digest") != payload_digest(cert):
+        raise Rejected(f"{cert_path}: integrity check failed: the digest does not match the "
+                       f"content (the file was edited after it was issued)")
+    return cert
+
+
+def _gains(cert_path: Path, cert: dict, data: dict, names: list[str]):
+    n = len(names)
+    K = _matrix(_field(_field(cert, "gains", dict), "K", list, "gains"), n, 3, "gains.K")
+    printed = None
+    if isinstance(data.get("paper_gains"), dict):
+        try:
+            printed = [[frac(k) for k in data["paper_gains"][nm]] for nm in names]
+        except (KeyError, TypeError, ValueError, Rejected):
+            printed = None
+    if cert["gains"].get("source") == "paper" and printed != K:
+        raise Rejected(f"{cert_path}: gains check failed: K differs from the case's "
+                       f"[paper_gains] although the certificate says 'paper'")
+    desc = ("the case's printed gains [paper_gains]" if printed == K else
+            "K = [" + "; ".join(", ".join(f"{float(k):.6g}" for k in row) for row in K) + "]")
+    return K, desc
+
+
+def _verify(cert_path: Path, case_path) -> dict:
+    cert = _load(cert_path)
+    data, sha, cp, names = _case(cert_path, cert, case_path)
+    N3 = 3 * len(names)
+    K, gains = _gains(cert_path, cert, data, names)
+    alpha = _number(_field(cert, "alpha", (str, int)), "alpha")
+    if not alpha > 0:
+        raise Rejected(f"{cert_path}: alpha check failed: alpha must be > 0, got {alpha}")
+    Acl, G, Ns, labels = rebuild(data, K, alpha)
+    mult = _field(cert, "multipliers", list)
+    if [c.get("channel") if isinstance(c, dict) else None for c in mult] != labels:
+        raise Rejected(f"{cert_path}: channel check failed: the multipliers do not list exactly "
+                       f"the channels of {VERSION}")
+    tau = [_number(c.get("tau"), f"multipliers[{k}].tau") for k, c in enumerate(mult)]
+    if any(t < 0 for t in tau):
+        raise Rejected(f"{cert_path}: multiplier check failed: a multiplier is negative")
+    P = _matrix(_field(cert, "P", list), N3, N3, "P")
+    if any(P[r][s] != P[s][r] for r in range(N3) for s in range(N3)):
+        raise Rejected(f"{cert_path}: P check failed: P is not symmetric")
+    block = all(P[r][s] == 0 for r in range(N3) for s in range(N3) if r // 3 != s // 3)
+    if cert.get("structure") == "block-diagonal" and not block:
+        raise Rejected(f"{cert_path}: P check failed: P is not block diagonal although the "
+                       f"certificate says so")
+    ok, k = _is_positive_definite(P)
+    if not ok:
+        raise Rejected(f"{cert_path}: P check failed: P is not positive definite (pivot {k})")
+    negM = [[-x for x in row] for row in lmi(Acl, G, Ns, P, tau)]
+    ok, k = _is_positive_definite(negM)
+    if not ok:
+        what = "state" if k < N3 else f"channel '{labels[k - N3]}'"
+        raise Rejected(f"{cert_path}: LMI check failed: M is not negative definite (pivot {k}, "
+                       f"{what} row): V = x'Px is not proved to decrease")
+    name = data.get("system", {}).get("name", "?")
+    return {"case": str(name), "sha256": sha, "case_file": str(cp), "gains": gains, "K": K,
+            "alpha": alpha, "structure": "block-diagonal" if block else "full",
+            "size": N3 + len(tau)}
+
+
+def verdict_text(proved: dict) -> str:
+    """The claim that :func:`verify` proved, in words.
+
+    Parameters
+    ----------
+    proved : dict
+        What :func:`verify` returned.
+    """
+    a = proved["alpha"]
+    alpha = str(a) if a.denominator == 1 else f"{float(a):.6g}"
+    return (f"V = x'Px ({proved['structure']} P) decreases for the model (16) of case "
+            f"{proved['case']} (case file sha256 {proved['sha256'][:12]}), {proved['gains']}, "
+            f"every bound x {alpha}")
+
+
 def check(cert_path: str | Path, *, case_path: str | Path | None = None) -> str:
-    """Verify one certificate; return a one-line verdict or raise Rejected.
+    """Verify one certificate; return a one-line verdict or raise Rejected.  The verdict is
+    built from what was checked (:func:`verify`), never from the certificate's own text.
 
     Parameters
     ----------
@@ -182,67 +368,9 @@ def check(cert_path: str | Path, *, case_path: str | Path | None = None) -> str:
     case_path : str or Path, optional
         The case file (default the one the certificate names).
     """
-    cert_path = Path(cert_path)
-    try:
-        cert = json.loads(cert_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise Rejected(f"{cert_path}: not a readable JSON certificate ({exc})") from None
-    if cert.get("format") != "symdfl-certificate" or cert.get("lmi_version") != VERSION:
-        raise Rejected(f"{cert_path}: unknown format or LMI version "
-                       f"({cert.get('format')!r}, {cert.get('lmi_version')!r}; expected {VERSION!r})")
-    if cert.get("digest") != payload_digest(cert):
-        raise Rejected(f"{cert_path}: integrity check failed: the digest does not match the "
-                       f"content (the file was edited after it was issued)")
-    cp = Path(case_path) if case_path else (cert_path.parent / cert["case"]["file"])
-    try:
-        raw = cp.read_bytes()
-    except OSError:
-        raise Rejected(f"{cert_path}: case file {cp} not found") from None
-    if hashlib.sha256(raw).hexdigest() != cert["case"]["sha256"]:
-        raise Rejected(f"{cert_path}: case check failed: sha256 of {cp} differs from the certificate's")
-    case_data = tomllib.loads(raw.decode())
-    n = len(case_data["machine"])
-    K = [[frac(k) for k in row] for row in cert["gains"]["K"]]
-    if len(K) != n or any(len(r) != 3 for r in K):
-        raise Rejected(f"{cert_path}: gains check failed: K must be {n} x 3")
-    if cert["gains"]["source"] == "paper":
-        names = [m["name"] for m in case_data["machine"]]
-        printed = [[frac(k) for k in case_data["paper_gains"][nm]] for nm in names]
-        if printed != K:
-            raise Rejected(f"{cert_path}: gains check failed: K differs from the case's "
-                           f"[paper_gains] although the certificate says 'paper'")
-    alpha = frac(cert["alpha"])
-    Acl, G, Ns, labels = rebuild(case_data, K, alpha)
-    if [c["channel"] for c in cert["multipliers"]] != labels:
-        raise Rejected(f"{cert_path}: channel check failed: the multipliers do not list exactly "
-                       f"the channels of {VERSION}")
-    tau = [frac(c["tau"]) for c in cert["multipliers"]]
-    if any(t < 0 for t in tau):
-        raise Rejected(f"{cert_path}: multiplier check failed: a multiplier is negative")
-    P = [[frac(x) for x in row] for row in cert["P"]]
-    N3 = 3 * n
-    if len(P) != N3 or any(len(r) != N3 for r in P):
-        raise Rejected(f"{cert_path}: P check failed: P must be {N3} x {N3}")
-    if any(P[r][s] != P[s][r] for r in range(N3) for s in range(N3)):
-        raise Rejected(f"{cert_path}: P check failed: P is not symmetric")
-    if cert["structure"] == "block-diagonal":
-        for r in range(N3):
-            for s in range(N3):
-                if r // 3 != s // 3 and P[r][s] != 0:
-                    raise Rejected(f"{cert_path}: P check failed: P is not block diagonal "
-                                   f"although the certificate says so")
-    ok, k = _is_positive_definite(P)
-    if not ok:
-        raise Rejected(f"{cert_path}: P check failed: P is not positive definite (pivot {k})")
-    M = lmi(Acl, G, Ns, P, tau)
-    negM = [[-x for x in row] for row in M]
-    ok, k = _is_positive_definite(negM)
-    if not ok:
-        what = "state" if k < N3 else f"channel '{labels[k - N3]}'"
-        raise Rejected(f"{cert_path}: LMI check failed: M is not negative definite (pivot {k}, "
-                       f"{what} row): V = x'Px is not proved to decrease")
-    return (f"{cert_path}: VALID: {cert['claim_short']} (exact rational check, "
-            f"{N3 + len(tau)} x {N3 + len(tau)} LMI)")
+    proved = verify(cert_path, case_path=case_path)
+    return (f"{cert_path}: VALID: {verdict_text(proved)} (exact rational check, "
+            f"{proved['size']} x {proved['size']} LMI)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,6 @@ rejected, 2 bad input, 3 design without solution, 4 not certified, 5 solver fail
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -26,7 +25,7 @@ from ..control.controllers import CONTROLLERS, applicable_controllers, resolve_g
 from ..control.robust import design_case, with_design_v
 from ..errors import DataError
 from ..grid.powerflow import solve_power_flow
-from ..outputs import check_output_dir, check_output_file
+from ..outputs import check_output_dir, check_output_file, json_text
 from ..report.audit_report import summary_lines, write_report
 from ..report.cct_report import write_cct_table
 from ..report.compare_report import progress_line, verdict, write_outputs
@@ -69,12 +68,12 @@ def cmd_powerflow(args) -> int:
     case = load_case(args.case)
     ops = [solve_power_flow(case, spec) for spec in case.operating_points]
     if args.json:
-        print(json.dumps({"case": case.name, "operating_points": [
+        print(json_text({"case": case.name, "operating_points": [
             {"name": op.name, "machines": [
                 {"name": m.name, "delta0_deg": float(np.degrees(op.delta0[i])),
                  "Eq_p0": float(op.Eq_p0[i]), "Ef0": float(op.Ef0[i]), "Pe0": float(op.Pe0[i]),
                  "Qe0": float(op.Qe0[i]), "Vt": float(op.Vt[i])}
-                for i, m in enumerate(case.machines)]} for op in ops]}, indent=1))
+                for i, m in enumerate(case.machines)]} for op in ops]}))
         return 0
     print(f"Operating points of {case.name} (delta in degrees from the infinite bus; p.u.)")
     print(f"{'point':<10s} {'machine':<8s} {'delta0':>9s} {'Eq_p0':>8s} {'Ef0':>8s} "
@@ -102,7 +101,7 @@ def cmd_audit(args) -> int:
     result = run_audit(case, points=args.points, seed=args.seed)
     paths = write_report(result, Path(args.out)) if args.out else None
     if args.json:
-        print(json.dumps(result.to_json(), indent=1))
+        print(json_text(result.to_json()))
     else:
         print("\n".join(summary_lines(result)))
         if paths:
@@ -129,7 +128,7 @@ def cmd_design(args) -> int:
         if case.paper_gains:
             for m, k in zip(out["machines"], case.paper_gains, strict=True):
                 m["paper_K"] = list(k)
-        print(json.dumps(out, indent=1))
+        print(json_text(out))
     else:
         print("\n".join(design_lines(case, res)))
     return 0 if res.solved else 3
@@ -149,7 +148,7 @@ def cmd_certify(args) -> int:
     res = certify(case, args.gains, full_P=args.full_P, out=Path(args.out) if args.out else None)
     res.assumptions = audit_assumptions(case, res.K)
     if args.json:
-        print(json.dumps(res.to_json(), indent=1))
+        print(json_text(res.to_json()))
     else:
         print("\n".join(certify_lines(case, res)))
     return 0 if res.feasible else 4
@@ -172,9 +171,9 @@ def cmd_synthesize(args) -> int:
     case = load_case(args.case)
     r = synthesize(case, kappa=args.kappa, alpha=args.alpha)
     if args.out and r["feasible"]:
-        Path(args.out).write_text(json.dumps({"K": r["K"], "alpha": r["alpha"], "kappa": r["kappa"]}, indent=1))
+        Path(args.out).write_text(json_text({"K": r["K"], "alpha": r["alpha"], "kappa": r["kappa"]}))
     if args.json:
-        print(json.dumps(r, indent=1))
+        print(json_text(r))
         return 0 if r["feasible"] else 4
     print("\n".join(synthesize_lines(case, r, args.out)))
     return 0 if r["feasible"] else 4
@@ -209,7 +208,7 @@ def cmd_cct(args) -> int:
             raise DataError(f"--controller: unknown controller {args.controller!r}")
         rows = [critical_clearing_time(case, args.scenario, args.controller)]
     if args.json:
-        print(json.dumps({"cct": rows}, indent=1))
+        print(json_text({"cct": rows}))
     else:
         for r in rows:
             cct = "beyond range / none" if r["cct_s"] is None else f"{r['cct_s']:.3f} s"
@@ -256,7 +255,7 @@ def cmd_compare(args) -> int:
     if out is not None:
         write_outputs(case, cmp, out)
     if args.json:
-        print(json.dumps({"rows": cmp.rows}, indent=1))
+        print(json_text({"rows": cmp.rows}))
         return 0
     print("\n".join(_compare_table(cmp.rows)))
     print()
@@ -278,7 +277,7 @@ def cmd_modes(args) -> int:
     ms = modes(case, args.controller, operating_point=args.operating_point)
     point = args.operating_point or case.operating_points[0].name
     if args.json:
-        print(json.dumps({"controller": args.controller, "operating_point": point, "modes": ms}, indent=1))
+        print(json_text({"controller": args.controller, "operating_point": point, "modes": ms}))
         return 0
     print(f"Closed-loop modes of {case.name}, controller {args.controller}, operating point "
           f"{point} (pre-fault network)")
@@ -309,7 +308,7 @@ def cmd_study(args) -> int:
     paths = write_study(res, Path(args.out)) if args.out else []
     s = res["summary"]
     if args.json:
-        print(json.dumps(s, indent=1))
+        print(json_text(s))
         return 0
     print(f"Robustness study of {case.name}: {s['samples']} samples (seed {s['seed']}), "
           f"{s['simulated']} simulated, {s['skipped']} skipped")
@@ -374,7 +373,7 @@ def cmd_simulate(args) -> int:
     if args.plot:
         plot_trajectory(tr, Path(args.plot))
     s = tr.summary(case)
-    print(json.dumps(s, indent=1) if args.json else "\n".join(_simulate_text(case, s)))
+    print(json_text(s) if args.json else "\n".join(_simulate_text(case, s)))
     return 0
 
 

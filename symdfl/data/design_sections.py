@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from .fields import Table
+from .fields import LIMITS as L
+from .fields import Table, finite_number
 from .types import DesignSpec, ExciterSpec, MachineDesign, PaperClaim, PaperReference
 
 
@@ -27,19 +28,20 @@ def parse_exciter(top: Table, mnames: list[str]) -> ExciterSpec:
     if d.has("avr"):
         a = d.sub("avr")
         a.unknown({"K_A", "T_R"})
-        kw["K_A"] = a.num("K_A", base.K_A, positive=True)
-        kw["T_R"] = a.num("T_R", base.T_R, positive=True)
+        kw["K_A"] = a.num("K_A", base.K_A, positive=True, lim=L["K_A"])
+        kw["T_R"] = a.num("T_R", base.T_R, positive=True, lim=L["T_R"], unit="s")
     if d.has("pss"):
         p = d.sub("pss")
         p.unknown({"T_W", "T2", "zeta", "K_S", "T1"})
-        kw["T_W"] = p.num("T_W", base.T_W, positive=True)
-        kw["T2"] = p.num("T2", base.T2, positive=True)
-        kw["zeta"] = p.num("zeta", base.zeta, positive=True)
+        kw["T_W"] = p.num("T_W", base.T_W, positive=True, lim=L["T_W"], unit="s")
+        kw["T2"] = p.num("T2", base.T2, positive=True, lim=L["T_lead"], unit="s")
+        kw["zeta"] = p.num("zeta", base.zeta, positive=True, lim=L["zeta"])
         for key in ("K_S", "T1"):
             if p.has(key):
                 t = p.sub(key)
                 t.unknown(set(mnames))
-                kw[key] = tuple((mn, t.num(mn, positive=True)) for mn in mnames if t.has(mn))
+                lim = L["K_S"] if key == "K_S" else L["T_lead"]
+                kw[key] = tuple((mn, t.num(mn, positive=True, lim=lim)) for mn in mnames if t.has(mn))
     return ExciterSpec(**kw)
 
 
@@ -66,9 +68,10 @@ def parse_gain_rows(top: Table, key: str, mnames: list[str], *, partial: bool):
                 continue
             raise pg.err(mn, "required field is missing (a gain row for every machine)")
         row = pg.data[mn]
-        if (not isinstance(row, list) or len(row) != 3
-                or not all(isinstance(k, (int, float)) and not isinstance(k, bool) for k in row)):
-            raise pg.err(mn, f"expected [k_delta, k_omega, k_Pe] (3 numbers), got {row!r}")
+        if not isinstance(row, list) or len(row) != 3 or not all(finite_number(k) for k in row):
+            raise pg.err(mn, f"expected [k_delta, k_omega, k_Pe] (3 finite numbers), got {row!r}")
+        if max(abs(float(k)) for k in row) > L["gain"][1]:
+            raise pg.err(mn, f"gains must be within +-{L['gain'][1]:g}, got {row!r}")
         rows[mn] = tuple(float(k) for k in row)
     return rows if partial else tuple(rows[mn] for mn in mnames)
 
@@ -86,14 +89,14 @@ def parse_design(top: Table, mnames: list[str]) -> DesignSpec:
     d = top.sub("design")
     d.unknown({"v", "lambda", "Td0_uncertainty", "Ef_ceiling_factor", "machine", "paper_v",
                "avr", "pss"})
-    v = d.num("v", positive=True)
-    lam = d.num("lambda", positive=True)
+    v = d.num("v", positive=True, lim=L["v"])
+    lam = d.num("lambda", positive=True, lim=L["lambda"])
     if not lam < 1:
         raise d.err("lambda", f"must be < 1 (lambda E^T E < I with E = 1), got {lam}")
-    unc = d.num("Td0_uncertainty", nonneg=True)
+    unc = d.num("Td0_uncertainty", nonneg=True, lim=L["Td0_uncertainty"])
     if not unc < 1:
         raise d.err("Td0_uncertainty", f"must be < 1 (a fraction of T'd0), got {unc}")
-    ceil = d.num("Ef_ceiling_factor")
+    ceil = d.num("Ef_ceiling_factor", hi=L["Ef_ceiling"][1])
     if not ceil > 1:
         raise d.err("Ef_ceiling_factor", f"must be > 1 (E_f may reach this multiple of E_q), got {ceil}")
     mt = d.sub("machine")
@@ -106,17 +109,19 @@ def parse_design(top: Table, mnames: list[str]) -> DesignSpec:
         t.unknown({"Q", "Pe_max", "v", "lambda", "loss_factor"})
         Q = t.data.get("Q")
         if (not isinstance(Q, list) or len(Q) != 3
-                or not all(isinstance(q, (int, float)) and not isinstance(q, bool) and q > 0 for q in Q)):
-            raise t.err("Q", f"expected the diagonal of Q_i as 3 positive numbers, got {Q!r}")
-        lam_i = t.num("lambda", lam, positive=True)
+                or not all(finite_number(q) and L["Q"][0] <= q <= L["Q"][1] for q in Q)):
+            raise t.err("Q", f"expected the diagonal of Q_i as 3 numbers in [{L['Q'][0]:g}, "
+                             f"{L['Q'][1]:g}], got {Q!r}")
+        lam_i = t.num("lambda", lam, positive=True, lim=L["lambda"])
         if not lam_i < 1:
             raise t.err("lambda", f"must be < 1, got {lam_i}")
-        rho = t.num("loss_factor", 1.0)
+        rho = t.num("loss_factor", 1.0, hi=L["loss_factor"][1])
         if not rho >= 1:
             raise t.err("loss_factor", f"must be >= 1 (|Y_ij| / |B_ij| is never below 1), got {rho}")
-        rows.append(MachineDesign(mn, tuple(float(q) for q in Q), t.num("Pe_max", positive=True),
-                                  t.num("v", v, positive=True), lam_i, rho))
-    paper_v = d.num("paper_v", positive=True) if d.has("paper_v") else None
+        rows.append(MachineDesign(mn, tuple(float(q) for q in Q),
+                                  t.num("Pe_max", positive=True, lim=L["Pe_max"], unit="p.u."),
+                                  t.num("v", v, positive=True, lim=L["v"]), lam_i, rho))
+    paper_v = d.num("paper_v", positive=True, lim=L["v"]) if d.has("paper_v") else None
     return DesignSpec(unc, ceil, tuple(rows), paper_v)
 
 
@@ -167,7 +172,7 @@ def parse_paper(top: Table, mnames: list[str], op_names: set[str],
         for opn in pd.data:
             row = pd.sub(opn)
             row.unknown(set(mnames))
-            printed.append((opn, tuple(row.num(m) for m in mnames)))
+            printed.append((opn, tuple(row.num(m, lim=L["angle_deg"]) for m in mnames)))
     claims = []
     for t in p.array("claim", required=False):
         t.path = "paper." + t.path
@@ -179,7 +184,7 @@ def parse_paper(top: Table, mnames: list[str], op_names: set[str],
         if ctl not in ("paper", "none"):
             raise t.err("controller", f"expected 'paper' or 'none', got {ctl!r}")
         claims.append(PaperClaim(t.str("figure"), sc, ctl, t.str("claim"),
-                                 t.num("t_end", positive=True) if t.has("t_end") else None,
+                                 t.num("t_end", positive=True, lim=L["t"], unit="s") if t.has("t_end") else None,
                                  t.str("label", sc)))
     def text(key: str) -> str:
         return p.str(key) if p.has(key) else ""

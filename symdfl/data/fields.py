@@ -11,6 +11,45 @@ from typing import Any
 from ..errors import DataError
 from .types import Line
 
+#: Upper limits (and a few lower ones) of the numeric fields: the ranges that make physical
+#: sense for a flux-decay machine model in per unit on a system base, in seconds
+#: (docs/case-format.md, "Ranges").  Values beyond them are refused, never used.
+LIMITS = {
+    "omega0": (1.0, 1000.0),       # rad/s (50 Hz: 314.16, 60 Hz: 376.99)
+    "load": (-1000.0, 1000.0),     # P, Q of a bus load, p.u.
+    "x": (1e-5, 100.0),            # line reactance, p.u.
+    "r": (0.0, 100.0), "b": (0.0, 100.0),   # line resistance, total shunt susceptance, p.u.
+    "tap": (0.5, 2.0),             # off-nominal ratio
+    "H": (1e-3, 1e4),              # s (an equivalent of a whole interconnection: 500 s in ieee39)
+    "D": (0.0, 1e3),               # p.u.
+    "xd": (1e-4, 10.0),            # x_d, x'_d, x_ad, p.u.
+    "Td0_p": (1e-3, 100.0),        # s
+    "kc": (1e-3, 1e3),             # exciter gain
+    "Ef": (-100.0, 100.0),         # E_f limits, p.u.
+    "sat_a": (1e-6, 10.0), "sat_b": (0.0, 10.0), "sat_n": (1e-3, 20.0),
+    "V_inf": (0.1, 2.0),           # p.u.
+    "angle_deg": (-360.0, 360.0),
+    "Pm": (-100.0, 100.0),         # p.u.
+    "Vt": (0.5, 1.5),              # p.u.
+    "t": (0.0, 600.0),             # every event time and t_end, s
+    "v": (1e-9, 100.0), "Pe_max": (1e-6, 100.0), "loss_factor": (1.0, 100.0),
+    "Ef_ceiling": (1.0, 100.0), "lambda": (1e-9, 1.0), "Td0_uncertainty": (0.0, 1.0),
+    "Q": (1e-12, 1e12), "gain": (-1e9, 1e9),
+    "K_A": (1e-3, 1e4), "T_R": (1e-4, 10.0), "T_W": (1e-3, 100.0), "T_lead": (1e-4, 100.0),
+    "K_S": (1e-6, 1e4), "zeta": (1e-4, 1.0),
+}
+
+
+def finite_number(v) -> bool:
+    """Whether ``v`` is a finite int or float (booleans are not numbers here).
+
+    Parameters
+    ----------
+    v : object
+        A parsed TOML value.
+    """
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
 
 class Table:
     """A TOML table read with its path, so every error names the field.
@@ -77,8 +116,9 @@ class Table:
         return v
 
     def num(self, key: str, default: float | None = None, *, positive: bool = False,
-            nonneg: bool = False) -> float:
-        """A finite number field (booleans refused).
+            nonneg: bool = False, lo: float | None = None, hi: float | None = None,
+            lim: tuple[float, float] | None = None, unit: str = "") -> float:
+        """A finite number field (booleans refused) within its physical range.
 
         Parameters
         ----------
@@ -90,19 +130,32 @@ class Table:
             Must be > 0.
         nonneg : bool
             Must be >= 0.
+        lo, hi : float, optional
+            Inclusive bounds of the range that makes sense for the field.
+        lim : (float, float), optional
+            ``(lo, hi)`` together (an entry of :data:`LIMITS`).
+        unit : str
+            The unit, for the message.
         """
         if key not in self.data:
             if default is not None:
                 return default
             raise self.err(key, "required field is missing")
         v = self.data[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if lim is not None:
+            lo, hi = lim
+        if not finite_number(v):
             raise self.err(key, f"expected a finite number, got {v!r}")
         v = float(v)
         if positive and v <= 0:
             raise self.err(key, f"must be > 0, got {v!r}")
         if nonneg and v < 0:
             raise self.err(key, f"must be >= 0, got {v!r}")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            left = f"[{lo:g}" if lo is not None else ("(0" if positive else ("[0" if nonneg else "(-inf"))
+            right = f"{hi:g}]" if hi is not None else "inf)"
+            u = f" {unit}" if unit else ""
+            raise self.err(key, f"must be in {left}, {right}{u} (the range that makes sense), got {v!r}")
         return v
 
     def sub(self, key: str) -> Table:
@@ -184,7 +237,8 @@ def unique(src: str, kind: str, names: list[str]) -> None:
         seen.add(nm)
 
 
-def per_machine(t: Table, key: str, machines: list[str], *, positive: bool) -> tuple[float, ...]:
+def per_machine(t: Table, key: str, machines: list[str], *, positive: bool,
+                lim: tuple[float, float] | None = None) -> tuple[float, ...]:
     """A table ``{MACHINE = number}`` with every machine, in machine order.
 
     Parameters
@@ -197,10 +251,12 @@ def per_machine(t: Table, key: str, machines: list[str], *, positive: bool) -> t
         The machine names.
     positive : bool
         Every value must be > 0.
+    lim : (float, float), optional
+        The range of every value.
     """
     sub = t.sub(key)
     sub.unknown(set(machines))
-    return tuple(sub.num(m, positive=positive) for m in machines)
+    return tuple(sub.num(m, positive=positive, lim=lim) for m in machines)
 
 
 def line_x(t: Table, lines: dict[str, Line]) -> tuple[tuple[str, float], ...]:
@@ -220,5 +276,5 @@ def line_x(t: Table, lines: dict[str, Line]) -> tuple[tuple[str, float], ...]:
     for name in sub.data:
         if name not in lines:
             raise sub.err(name, f"no line named {name!r} (known: {', '.join(lines)})")
-        out.append((name, sub.num(name, positive=True)))
+        out.append((name, sub.num(name, positive=True, lim=LIMITS["x"], unit="p.u.")))
     return tuple(out)

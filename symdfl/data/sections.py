@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 from ..errors import DataError
+from .fields import LIMITS as L
 from .fields import Table, line_x, named, per_machine, unique
 from .types import (Bus, Fault, InfiniteBus, Line, Machine, OperatingPointSpec, Saturation,
                     Scenario)
@@ -24,7 +25,7 @@ def parse_system(top: Table) -> tuple[str, float]:
     """
     system = top.sub("system")
     system.unknown({"name", "omega0", "description", "source"})
-    return system.str("name"), system.num("omega0", positive=True)
+    return system.str("name"), system.num("omega0", positive=True, lim=L["omega0"], unit="rad/s")
 
 
 def parse_buses(top: Table) -> tuple[Bus, ...]:
@@ -39,7 +40,8 @@ def parse_buses(top: Table) -> tuple[Bus, ...]:
     for t in top.array("bus"):
         bid = named(t, "id")
         t.unknown({"id", "load_p", "load_q", "name"})
-        buses.append(Bus(bid, t.num("load_p", 0.0), t.num("load_q", 0.0)))
+        buses.append(Bus(bid, t.num("load_p", 0.0, lim=L["load"], unit="p.u."),
+                         t.num("load_q", 0.0, lim=L["load"], unit="p.u.")))
     unique(top.src, "bus", [b.id for b in buses])
     return tuple(buses)
 
@@ -66,8 +68,10 @@ def parse_lines(top: Table, bus_ids: set[str]) -> dict[str, Line]:
                 raise t.err(key, f"unknown bus {bid!r}")
         if a == b:
             raise t.err("to", f"a line must join two different buses, both are {a!r}")
-        lines[lname] = Line(lname, a, b, t.num("x", positive=True), t.num("r", 0.0, nonneg=True),
-                            t.num("b", 0.0, nonneg=True), t.num("tap", 1.0, positive=True))
+        lines[lname] = Line(lname, a, b, t.num("x", positive=True, lim=L["x"], unit="p.u."),
+                            t.num("r", 0.0, nonneg=True, lim=L["r"], unit="p.u."),
+                            t.num("b", 0.0, nonneg=True, lim=L["b"], unit="p.u."),
+                            t.num("tap", 1.0, positive=True, lim=L["tap"]))
     return lines
 
 
@@ -84,12 +88,17 @@ def _machine(t: Table, bus_ids: set[str]) -> Machine:
     if t.has("saturation"):
         s = t.sub("saturation")
         s.unknown({"a", "b", "n"})
-        sat = Saturation(s.num("a", positive=True), s.num("b", nonneg=True),
-                         s.num("n", positive=True))
-    m = Machine(mname, bus, t.num("H", positive=True), t.num("D", nonneg=True),
-                t.num("xd", positive=True), t.num("xd_p", positive=True),
-                t.num("Td0_p", positive=True), t.num("kc", positive=True),
-                t.num("xad", positive=True), t.num("Ef_min"), t.num("Ef_max"), sat)
+        sat = Saturation(s.num("a", positive=True, lim=L["sat_a"]), s.num("b", nonneg=True, lim=L["sat_b"]),
+                         s.num("n", positive=True, lim=L["sat_n"]))
+    m = Machine(mname, bus, t.num("H", positive=True, lim=L["H"], unit="s"),
+                t.num("D", nonneg=True, lim=L["D"], unit="p.u."),
+                t.num("xd", positive=True, lim=L["xd"], unit="p.u."),
+                t.num("xd_p", positive=True, lim=L["xd"], unit="p.u."),
+                t.num("Td0_p", positive=True, lim=L["Td0_p"], unit="s"),
+                t.num("kc", positive=True, lim=L["kc"]),
+                t.num("xad", positive=True, lim=L["xd"], unit="p.u."),
+                t.num("Ef_min", lim=L["Ef"], unit="p.u."),
+                t.num("Ef_max", lim=L["Ef"], unit="p.u."), sat)
     if m.xd_p >= m.xd:
         raise t.err("xd_p", f"x'_d = {m.xd_p} must be smaller than x_d = {m.xd}")
     if m.Ef_min >= m.Ef_max:
@@ -136,7 +145,9 @@ def parse_infinite_bus(top: Table, bus_ids: set[str], machines: tuple[Machine, .
         raise ib.err("bus", f"unknown bus {inf_bus!r}")
     if inf_bus in {m.bus for m in machines}:
         raise ib.err("bus", f"bus {inf_bus!r} is a machine terminal; the infinite bus needs its own bus")
-    return InfiniteBus(inf_bus, ib.num("V", positive=True), math.radians(ib.num("angle_deg", 0.0)))
+    return InfiniteBus(inf_bus, ib.num("V", positive=True, lim=L["V_inf"], unit="p.u."),
+                       math.radians(ib.num("angle_deg", 0.0, lim=L["angle_deg"],
+                                           unit="deg")))
 
 
 def parse_operating_points(top: Table, mnames: list[str],
@@ -156,8 +167,9 @@ def parse_operating_points(top: Table, mnames: list[str],
     for t in top.array("operating_point"):
         oname = named(t, "name")
         t.unknown({"name", "Pm", "Vt", "line_x", "description"})
-        ops.append(OperatingPointSpec(oname, per_machine(t, "Pm", mnames, positive=False),
-                                      per_machine(t, "Vt", mnames, positive=True),
+        ops.append(OperatingPointSpec(oname, per_machine(t, "Pm", mnames, positive=False,
+                                                         lim=L["Pm"]),
+                                      per_machine(t, "Vt", mnames, positive=True, lim=L["Vt"]),
                                       line_x(t, lines)))
     unique(top.src, "operating_point", [o.name for o in ops])
     return tuple(ops)
@@ -176,9 +188,9 @@ def _fault(t: Table, lines: dict[str, Line]) -> Fault:
     if 0.0 < loc < 1.0 and lines[fline].tap != 1.0:
         raise f.err("location", f"a fault inside line {fline!r} is not defined: it has an "
                                 f"off-nominal tap {lines[fline].tap} (use location 0 or 1)")
-    t_fault = f.num("t_fault", nonneg=True)
-    t_open = f.num("t_open")
-    t_reclose = f.num("t_reclose") if f.has("t_reclose") else None
+    t_fault = f.num("t_fault", nonneg=True, lim=L["t"], unit="s")
+    t_open = f.num("t_open", nonneg=True, lim=L["t"], unit="s")
+    t_reclose = f.num("t_reclose", nonneg=True, lim=L["t"], unit="s") if f.has("t_reclose") else None
     if not t_open > t_fault:
         raise f.err("t_open", f"events out of order: t_open = {t_open} must be after "
                               f"t_fault = {t_fault}")
@@ -224,7 +236,7 @@ def parse_scenarios(top: Table, op_names: set[str], lines: dict[str, Line]) -> t
             raise t.err("operating_point", f"no operating point named {opn!r} "
                                            f"(known: {', '.join(sorted(op_names))})")
         fault = _fault(t, lines)
-        t_end = t.num("t_end", positive=True)
+        t_end = t.num("t_end", positive=True, lim=L["t"], unit="s")
         last = fault.t_reclose if fault.t_reclose is not None else fault.t_open
         if not t_end > last:
             raise t.err("t_end", f"events out of order: t_end = {t_end} must be after the last "

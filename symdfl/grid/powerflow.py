@@ -11,6 +11,7 @@ the equilibrium field voltage is ``E_fi0 = E_qi0 + (k_si - 1) E'_qi0``.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
@@ -115,14 +116,36 @@ def _newton(case: Case, spec: OperatingPointSpec, Y: np.ndarray, idx: dict, gen_
              + [f"Q at bus {case.buses[k].id}" for k in pq_buses])
     if mis.size and (not np.all(np.isfinite(mis)) or mis.max() > PF_MISMATCH_MAX):
         w = int(np.nanargmax(np.where(np.isfinite(mis), mis, np.inf)))
+        status = rf.stats().get("return_status", "?")
+        how = (f"Newton stopped ({status}) with the largest mismatch {mis[w]:.3g} p.u. at {names[w]}, "
+               f"above the {PF_MISMATCH_MAX:g} p.u. accepted" if status == "success" else
+               f"Newton failed ({status}); largest mismatch {mis[w]:.3g} p.u. at {names[w]}")
         raise PowerFlowError(f"{case.source}: operating point {spec.name!r}: power flow did not "
-                             f"converge (largest mismatch {mis[w]:.3g} p.u., {names[w]}; "
-                             f"Newton status: {rf.stats().get('return_status', '?')})")
+                             f"converge: {how}")
     th = np.full(nb, case.infinite_bus.angle)
     Vmag = Vset.copy()
     th[ang_buses] = zs[:len(ang_buses)]
     Vmag[pq_buses] = zs[len(ang_buses):]
     return th, Vmag, float(mis.max()) if mis.size else 0.0
+
+
+_EF_WARNED: set[tuple[str, str, str]] = set()
+
+
+def _check_excitation(case: Case, spec: OperatingPointSpec, Ef0: np.ndarray) -> None:
+    """Warn (once per case, operating point and machine) when E_f0 is outside its limits: the
+    operating point is then not one the excitation can hold."""
+    for i, m in enumerate(case.machines):
+        over = max(m.Ef_min - Ef0[i], Ef0[i] - m.Ef_max)
+        key = (case.source, spec.name, m.name)
+        if over > 0 and key not in _EF_WARNED:
+            with BUILD_LOCK:
+                _EF_WARNED.add(key)
+            side = "ceiling" if Ef0[i] > m.Ef_max else "floor"
+            warnings.warn(f"{case.source}: operating point {spec.name!r}: machine {m.name}: "
+                          f"E_f0 = {Ef0[i]:.4g} p.u. is outside [Ef_min, Ef_max] = [{m.Ef_min:g}, "
+                          f"{m.Ef_max:g}], {over:.3g} p.u. beyond the {side}; the excitation "
+                          f"cannot hold this point", RuntimeWarning, stacklevel=3)
 
 
 def solve_power_flow(case: Case, spec: OperatingPointSpec, *,
@@ -186,6 +209,7 @@ def solve_power_flow(case: Case, spec: OperatingPointSpec, *,
     xd_p = np.array([m.xd_p for m in case.machines])
     Eq0 = out["Eq_p0"] - (xd - xd_p) * out["Id0"]   # (4)
     Ef0 = Eq0 + saturation_factor(case, out["Eq_p0"]) * out["Eq_p0"]   # Ė'_q = 0 in (3)
+    _check_excitation(case, spec, Ef0)
     arrays = dict(out, Eq0=Eq0, Ef0=Ef0, Pm0=np.array(spec.Pm, dtype=float), V=V)
     for a in arrays.values():
         a.setflags(write=False)

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from ..outputs import make_output_dir
+from ..outputs import json_text, make_output_dir
 from ..analysis.audit import (AUDIT_RTOL, DELTA_SPAN, EQ_P_RANGE, IQ_EXCLUDE, OMEGA_SPAN, V_SPAN,
                               AuditResult, Identity)
 
@@ -24,7 +23,7 @@ def write_report(result: AuditResult, out: Path) -> tuple[Path, Path]:
     """
     out = make_output_dir(out)
     jp = out / "audit.json"
-    jp.write_text(json.dumps(result.to_json(), indent=1))
+    jp.write_text(json_text(result.to_json()))
     lines = [f"# Derivation audit: {result.case}", "",
              f"Verdict: **{'PASSED' if result.passed else 'FAILED'}** "
              f"(tolerance max_rel < {AUDIT_RTOL:g}).", "",

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +10,7 @@ import numpy as np
 from ..analysis.compare import VT_BAND, Comparison
 from ..data.types import Case
 from ..control.exciter import pss_tuning
-from ..outputs import make_output_dir
+from ..outputs import json_text, make_output_dir
 from .plots import plot_comparison
 from .tables import fmt, md_table
 
@@ -92,7 +91,7 @@ def write_outputs(case: Case, cmp: Comparison, out: Path) -> None:
         w.writerow(keys)
         for r in rows:
             w.writerow(["" if r[k] is None else r[k] for k in keys])
-    (out / "compare.json").write_text(json.dumps({"rows": rows}, indent=1))
+    (out / "compare.json").write_text(json_text({"rows": rows}))
     figs = {nm: plot_comparison(case, nm, {c: thin[(nm, c)] for c in controllers},
                                 out / "figures" / f"compare_{nm.replace('@', '_at_')}.png")
             for nm in names}

@@ -19,7 +19,7 @@ from ..analysis.audit import AuditResult, run_audit
 from ..analysis.compare import Comparison, compare
 from ..analysis.hypotheses import audit_assumptions
 from ..certification.certify import CertifyResult, certify
-from ..certification.proofcheck import Rejected, check
+from ..certification.proofcheck import Rejected, verdict_text, verify
 from ..data.types import Case
 from ..control.controllers import applicable_controllers
 from ..control.robust import DesignResult, design_case, with_design_v
@@ -124,7 +124,7 @@ def _verdict(path: str | None) -> str:
     if not path:
         return "-"
     try:
-        return check(path).split(": ", 1)[1].split(" (")[0]
+        return f"VALID: {verdict_text(verify(path))}"
     except Rejected as exc:
         return f"REJECTED: {exc}"
 

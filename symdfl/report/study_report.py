@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from ..outputs import make_output_dir
+from ..outputs import json_text, make_output_dir
 from .plots import plot_study
 from .tables import md_table
 
@@ -26,7 +25,7 @@ def write_study(result: dict, out: Path) -> list[Path]:
     """
     out = make_output_dir(out)
     jp = out / "study.json"
-    jp.write_text(json.dumps(result, indent=1))
+    jp.write_text(json_text(result))
     s = result["summary"]
     rows = []
     for c, v in s["controllers"].items():

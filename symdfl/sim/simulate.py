@@ -97,8 +97,8 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     prep = prepared or prepare(case, scenario)
     sc, op, stages = prep.scenario, prep.op, prep.stages
     t_end = sc.t_end if t_end is None else float(t_end)
-    if not t_end > 0:
-        raise DataError(f"t_end: must be > 0, got {t_end}")
+    if not 0 < t_end <= options.max_t_end:
+        raise DataError(f"t_end: must be in (0, {options.max_t_end:g}] s, got {t_end!r}")
     n, kind, lay, opt = case.n, KIND[controller], Layout(case.n), options
     Kc, common, x0, v0 = closed_loop_parameters(case, op, stages[0], controller, K=K,
                                                 saturation=saturation, Td0_scale=Td0_scale,
@@ -106,6 +106,8 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt)
     e_inf = infinite_bus_phasor(case)
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
+    if method == "rk4":
+        _check_output_size(bounds, h_max, x0.size + 3 * n + 1, opt)
     packed = [lay.pack(G=st.G, B=st.B, v0=v0, **common) for st in stages[:len(bounds) - 1]]
     integ = (rodas_integrator(n, kind, backend=backend, options=opt) if method == "rodas4"
              else integrator(n, kind, backend=backend, options=opt))  # compiled (or loaded) untimed
@@ -140,6 +142,15 @@ def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOption
     if method == "auto":
         method = "rodas4" if (h_stab < opt.stiff_h and case.n <= opt.sx_max_n) else "rk4"
     return method, min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
+
+
+def _check_output_size(bounds, h_max: float, per_sample: int, opt: SimOptions) -> None:
+    """Refuse a fixed-step run whose samples would exceed ``opt.max_output_values`` numbers."""
+    steps = sum(math.ceil((b - a) / h_max - 1e-9) for a, b in zip(bounds[:-1], bounds[1:]))
+    if steps * per_sample > opt.max_output_values:
+        raise DataError(f"t_end: {bounds[-1]:g} s at RK4 steps of {h_max:.3g} s is {steps:,} samples "
+                        f"({steps * per_sample:,} numbers), above the limit of "
+                        f"{opt.max_output_values:,}: use a shorter run or the rodas4 integrator")
 
 
 def step_bound(case: Case, K: np.ndarray, mach_law: np.ndarray, *,
