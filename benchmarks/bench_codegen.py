@@ -16,15 +16,19 @@ import numpy as np
 def main():
     os.environ["SYMDFL_CACHE"] = tempfile.mkdtemp(prefix="symdfl-bench-")
     from symdfl.symbolic.codegen import compile_function
-    from symdfl.sim.simulate import CHUNK, Layout, _closed_loop, switched_step
+    from symdfl.options import DEFAULT_OPTIONS
+    from symdfl.sim.steps import switched_step
+    from symdfl.symbolic.closedloop import Layout, closed_loop
+    CHUNK = DEFAULT_OPTIONS.chunks[0]
     print(f"{'n':>4s} {'form':>4s} {'codegen+compile (s)':>20s} {'C bytes':>10s} {'us/step':>9s}")
     for n in (2, 10, 39, 100):
         for form in ("MX", "SX"):
             if form == "SX" and n > 39:
                 print(f"{n:4d} {form:>4s} {'skipped (dense SX sums, see BENCHMARKS.md)':>20s}")
                 continue
-            rhs = _closed_loop(n, "dfl")
-            step = switched_step(rhs if form == "MX" else rhs.expand(), n)
+            rhs = closed_loop(n, "dfl")
+            step = switched_step(rhs if form == "MX" else rhs.expand(), n,
+                                 depth=DEFAULT_OPTIONS.switch_depth_for(n))
             roll = step.mapaccum(f"bench_{form}_{n}", CHUNK)
             t = time.perf_counter()
             c = compile_function(roll)

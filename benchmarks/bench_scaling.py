@@ -24,10 +24,10 @@ def main():
                     help="the simulation's integrator (default rk4: Rodas4 exists only up to n = 12)")
     args = ap.parse_args()
     os.environ["SYMDFL_CACHE"] = tempfile.mkdtemp(prefix="symdfl-scale-")
-    from symdfl.certification.certify import certification_data
-    from symdfl.certification.lmi import solve_lmi
+    from symdfl.certification.lmi import certification_data, solve_lmi
     from symdfl.control.robust import design_case, with_design_v
-    from symdfl.sim.simulate import integrator, simulate
+    from symdfl.sim.integrators import integrator
+    from symdfl.sim.simulate import simulate
     from symdfl.data.synthetic import synthetic_case
 
     rows = []
@@ -70,10 +70,11 @@ def shipped(method: str = "rk4"):
     """The built-in cases: design, certification (with its hypothesis audit: every scenario
     simulated), compile and one run of the first scenario."""
     from symdfl.data.load import BUILTIN_CASES, load_case
-    from symdfl.certification.certify import certification_data
-    from symdfl.certification.lmi import solve_lmi
+    from symdfl.certification.lmi import certification_data, solve_lmi
+    from symdfl.control.controllers import KIND as _KIND
     from symdfl.control.robust import design_case
-    from symdfl.sim.simulate import _KIND, integrator, simulate
+    from symdfl.sim.integrators import integrator
+    from symdfl.sim.simulate import simulate
     print(f"\n{'case':>9s} {'n':>3s} {'design (s)':>10s} {'LMI (s)':>8s} {'cert.':>5s} "
           f"{'compile (s)':>11s} {'first scenario':>18s} {'sim (s)':>8s} {'sim length (s)':>14s}")
     for name in BUILTIN_CASES:

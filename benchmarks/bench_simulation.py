@@ -35,7 +35,8 @@ def main():
     args = ap.parse_args()
     from symdfl.data.load import load_case
     from symdfl.sim.reference import reference_run
-    from symdfl.sim.simulate import controller_gains, simulate
+    from symdfl.control.controllers import controller_gains
+    from symdfl.sim.simulate import simulate
     from symdfl.grid.stages import prepare
 
     case = load_case(args.case)

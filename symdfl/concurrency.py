@@ -10,10 +10,33 @@ buffers are per thread: :class:`symdfl.symbolic.codegen.NativeCall`).
 from __future__ import annotations
 
 import functools
+import os
 import threading
 
+
+class _ForkSafeRLock:
+    """A re-entrant lock that a forked child gets back unlocked: a worker process forked while
+    another thread of its parent held the lock would otherwise wait for it forever."""
+
+    def __init__(self):
+        self._lock = threading.RLock()
+
+    def reset(self) -> None:
+        """A fresh lock (called in a forked child)."""
+        self._lock = threading.RLock()
+
+    def __enter__(self):
+        self._lock.acquire()
+        return self
+
+    def __exit__(self, *exc):
+        self._lock.release()
+        return False
+
+
 #: The lock under which CasADi expressions and Functions are built.
-BUILD_LOCK = threading.RLock()
+BUILD_LOCK = _ForkSafeRLock()
+os.register_at_fork(after_in_child=BUILD_LOCK.reset)
 
 
 def locked_cache(maxsize: int | None = 128):

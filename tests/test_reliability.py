@@ -321,3 +321,48 @@ def test_json_is_always_valid():
     assert d["non_finite"]["fields"] == ["a", "b[1]"]
     assert "NaN" not in text and "Infinity" not in text
     assert math.isfinite(json.loads(json_text({"x": 1.0}))["x"])
+
+
+def test_design_and_certify_from_threads_equal_serial(case):
+    """The other public calls from several threads at once: design, certify, power flow."""
+    serial = (symdfl.design(case).K, symdfl.certify(case, "paper").alpha_star,
+              symdfl.solve_power_flow(case, case.operating_points[2]).delta0)
+    out, errors = [None] * 4, []
+
+    def work(k):
+        try:
+            out[k] = (symdfl.design(case).K, symdfl.certify(case, "paper").alpha_star,
+                      symdfl.solve_power_flow(case, case.operating_points[2]).delta0)
+        except Exception as exc:          # noqa: BLE001
+            errors.append(repr(exc))
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    for r in out:
+        np.testing.assert_array_equal(r[0], serial[0])
+        assert r[1] == serial[1]
+        np.testing.assert_array_equal(r[2], serial[2])
+
+
+def test_a_batch_forked_while_another_thread_builds(case, tmp_path, monkeypatch):
+    """A worker forked while another thread of the parent holds the build lock gets the lock
+    back unlocked (it would wait forever otherwise)."""
+    from symdfl.concurrency import BUILD_LOCK
+    held, release = threading.Event(), threading.Event()
+
+    def hold():
+        with BUILD_LOCK:
+            held.set()
+            release.wait(60)
+    t = threading.Thread(target=hold)
+    t.start()
+    held.wait(10)
+    try:
+        rows = symdfl.analysis.cct.batch(case, ["none"], workers=2, scenarios=["case2", "case4"])
+    finally:
+        release.set()
+        t.join()
+    assert [r["scenario"] for r in rows] == ["case2", "case4"]

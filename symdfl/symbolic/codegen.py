@@ -42,6 +42,14 @@ DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
 
 _WARNED: set[str] = set()
 _LOCK = threading.Lock()
+
+
+def _fresh_lock() -> None:
+    global _LOCK
+    _LOCK = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_fresh_lock)     # a forked worker gets it unlocked
 _FALLBACK_DIR: list[Path] = []
 
 
