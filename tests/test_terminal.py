@@ -1,0 +1,108 @@
+"""The ball-arithmetic interpreter of CasADi expressions and the certified terminal region
+(the first part of issue 15: reachability is not implemented yet)."""
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+flint = pytest.importorskip("flint")
+
+from symdfl.certification.interval import IntervalError, IntervalFunction, box, bounds  # noqa: E402
+from symdfl.certification.terminal import (_equilibrium, check_level, final_loop,  # noqa: E402
+                                           terminal_region)
+
+
+def test_enclosures_contain_every_sampled_value(case):
+    """The closed loop (plant with saturation, derived law, limiter) and its Jacobian over
+    boxes of three sizes: 2000 sampled points each, every value inside the enclosure; a
+    point box reproduces CasADi's float value."""
+    loop, x0 = final_loop(case, "case1", "paper")
+    rng = np.random.default_rng(0)
+    for scale in (1.0, 0.1, 0.01):
+        rad = scale * np.array([0.05, 0.05, 0.5, 0.5, 0.02, 0.02])
+        f_lo, f_hi = bounds(loop.fI(box(x0, rad))[0])
+        j_lo, j_hi = bounds(loop.J(box(x0, rad))[0])
+        for _ in range(2000):
+            xs = x0 + rad * rng.uniform(-1, 1, 6)
+            v = np.asarray(loop.f(xs)).ravel()
+            jv = np.asarray(loop.Jf(xs)).ravel(order="F")
+            assert np.all(v >= f_lo) and np.all(v <= f_hi)
+            assert np.all(jv >= j_lo) and np.all(jv <= j_hi)
+    pt = loop.fI(box(x0, np.zeros(6)))[0]
+    np.testing.assert_allclose([float(a.mid()) for a in pt], np.asarray(loop.f(x0)).ravel(),
+                               rtol=0, atol=1e-13)
+
+
+def test_piecewise_operations_are_enclosed_on_both_sides():
+    x = ca.SX.sym("x")
+    f = IntervalFunction(ca.Function("f", [x], [ca.if_else(x > 0, x + 10, -x), ca.fmax(x, 0),
+                                                ca.fabs(x), x < 1]))
+    lo, hi = bounds([v[0] for v in f([flint.arb(0, 1)])])      # x in [-1, 1]
+    assert lo[0] <= -0.0 and hi[0] >= 11 and lo[1] <= 0 and hi[1] >= 1
+    assert lo[2] <= 0 and hi[2] >= 1
+    assert lo[3] <= 0 and hi[3] >= 1                              # undecided comparison
+    assert [float(v[0].mid()) for v in f([flint.arb(3)])] == [13.0, 3.0, 3.0, 0.0]
+
+
+def test_an_operation_it_cannot_enclose_is_an_error():
+    x = ca.SX.sym("x")
+    with pytest.raises(IntervalError, match="OP_ERF"):
+        IntervalFunction(ca.Function("g", [x], [ca.erf(x)]))
+
+
+@pytest.fixture(scope="module")
+def region(case):
+    return terminal_region(case, "case1", "paper")
+
+
+def test_terminal_region_is_certified_and_sound(case, region):
+    """Case 1, printed gains, reclosed network: a level is certified; on 2000 points of its
+    boundary V decreases (float evaluation), and trajectories started there stay inside and
+    approach x*."""
+    r = region
+    assert r.c > 0 and r.structure == "full" and r.eps < 1e-9
+    loop, _ = final_loop(case, "case1", "paper")
+    L = np.linalg.cholesky(np.linalg.inv(r.P))
+    rng = np.random.default_rng(1)
+    for _ in range(2000):
+        d = rng.normal(size=6)
+        d /= np.linalg.norm(d)
+        xt = np.sqrt(r.c) * L @ d                              # xt' P xt = c
+        assert abs(xt @ r.P @ xt - r.c) < 1e-9 * r.c
+        f = np.asarray(loop.f(r.x_star + xt)).ravel()
+        assert 2 * xt @ r.P @ f < 0
+    for _ in range(5):
+        d = rng.normal(size=6)
+        x_init = r.x_star + np.sqrt(r.c) * L @ (d / np.linalg.norm(d))
+        sol = solve_ivp(lambda t, x: np.asarray(loop.f(x)).ravel(), (0, 3), x_init,
+                        rtol=1e-11, atol=1e-13, t_eval=np.linspace(0, 3, 301))
+        V = np.einsum("it,ij,jt->t", sol.y - r.x_star[:, None], r.P, sol.y - r.x_star[:, None])
+        assert np.all(np.diff(V) <= 1e-12 * r.c) and V[-1] < 0.01 * r.c
+
+
+def test_a_wrong_P_is_not_certified(case, region):
+    """The proof does not trust P: an indefinite or perturbed P fails at the same level."""
+    loop, x0 = final_loop(case, "case1", "paper")
+    xs = _equilibrium(loop, x0)
+    Pinv = flint.arb_mat(np.linalg.inv(region.P).tolist())
+    ok, _, _ = check_level(loop, xs, region.P, flint.arb_mat(region.P.tolist()).inv(),
+                           region.c, region.mu)
+    assert ok
+    bad = region.P.copy()
+    bad[0, 0] = -bad[0, 0]
+    assert not check_level(loop, xs, bad, Pinv, region.c, region.mu)[0]
+    bad = region.P.copy()
+    bad[2, 4] += 0.5 * abs(bad).max()
+    bad[4, 2] = bad[2, 4]
+    assert not check_level(loop, xs, bad, Pinv, region.c, region.mu)[0]
+
+
+def test_block_diagonal_P_is_one_block_per_machine(case):
+    r = terminal_region(case, "case1", "paper", structure="block-diagonal")
+    n = case.n
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                assert np.all(r.P[np.ix_([i, n + i, 2 * n + i], [j, n + j, 2 * n + j])] == 0)
+    assert r.c > 0
