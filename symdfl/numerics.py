@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from .errors import DataError
+
 
 def bisect_boundary(ok: Callable[[float], bool], lo: float, hi: float, *, tol: float,
                     relative: bool = False, floor: float = 0.0) -> tuple[float, float]:
@@ -35,7 +37,7 @@ def bisect_boundary(ok: Callable[[float], bool], lo: float, hi: float, *, tol: f
         The final bracket.
     """
     if relative and not (lo > 0 or floor > 0):
-        raise ValueError("bisect_boundary: a relative tolerance needs lo > 0 or floor > 0")
+        raise DataError("bisect_boundary: a relative tolerance needs lo > 0 or floor > 0")
     while hi - lo > (tol * max(lo, floor) if relative else tol):
         mid = 0.5 * (lo + hi)
         if ok(mid):

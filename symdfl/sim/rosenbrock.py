@@ -40,6 +40,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..errors import DataError
+
 #: Rodas4: stage weights A (row-wise strictly lower), C, solution M, error E, gamma.
 GAMMA = 0.25
 _A = (1.544, 0.9466785280815826, 0.2557011698983284, 3.314825187068521, 2.896124015972201,
@@ -149,7 +151,7 @@ def _rodas4_core(f: ca.Function, lu: str) -> ca.Function:
     elif lu == "qr":
         solve = lambda b: ca.solve(W, b, "qr")  # noqa: E731
     else:
-        raise ValueError(f"lu: 'sx' or 'qr', got {lu!r}")
+        raise DataError(f"lu: 'sx' or 'qr', got {lu!r}")
     K, sw_st = [], {0: sw0}
     for i in range(STAGES):
         if i == 0:

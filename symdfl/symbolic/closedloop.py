@@ -19,6 +19,7 @@ import numpy as np
 
 from ..concurrency import locked_cache
 from ..data.types import Case
+from ..errors import DataError
 from .codegen import compile_function, numpy_call
 from .dfl import derive
 from .model import MACHINE_FIELDS, build_model, infinite_bus_phasor
@@ -90,7 +91,7 @@ class Layout:
             if nm == name:
                 return k
             k += r * c
-        raise KeyError(name)
+        raise DataError(f"layout: no block named {name!r} (blocks: {', '.join(p for p, _ in self.parts)})")
 
     def pack(self, **vals: np.ndarray) -> np.ndarray:
         """``p`` from the blocks' values (column-major, as CasADi reads it).

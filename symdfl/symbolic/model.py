@@ -36,6 +36,7 @@ import numpy as np
 
 from ..concurrency import locked_cache
 from ..data.types import Case
+from ..errors import DataError
 from ..grid.network import ReducedNetwork
 
 #: Columns of the machine-parameter matrix ``mach`` (n x len), in order.
@@ -127,7 +128,7 @@ def build_model(n: int) -> SymbolicModel:
     SymbolicModel
     """
     if n < 1:
-        raise ValueError(f"a model needs at least one machine, got n = {n}")
+        raise DataError(f"n: a model needs at least one machine, got n = {n}")
     machine, network = _machine_layer(n), _network_layer(n)
     x, u = ca.MX.sym("x", 3 * n), ca.MX.sym("u", n)
     mach = ca.MX.sym("mach", n, len(MACHINE_FIELDS))
