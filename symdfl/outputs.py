@@ -17,8 +17,13 @@ from pathlib import Path
 from .errors import DataError
 
 
-def _parent(p: Path) -> Path:
-    return p.parent if str(p.parent) else Path(".")
+def _writable_parent(p: Path, prefix: str) -> None:
+    d = p.parent if str(p.parent) else Path(".")
+    if not d.is_dir():
+        raise DataError(f"{prefix}directory {d} does not exist (symdfl creates no parent "
+                        f"directories)")
+    if not os.access(d, os.W_OK):
+        raise DataError(f"{prefix}directory {d} is not writable")
 
 
 def check_output_file(path: str | Path, what: str = "output") -> Path:
@@ -38,12 +43,7 @@ def check_output_file(path: str | Path, what: str = "output") -> Path:
     p = Path(path)
     if p.is_dir():
         raise DataError(f"{what}: {p} is a directory, expected a file name")
-    d = _parent(p)
-    if not d.is_dir():
-        raise DataError(f"{what}: directory {d} does not exist (symdfl creates no parent "
-                        f"directories)")
-    if not os.access(d, os.W_OK):
-        raise DataError(f"{what}: directory {d} is not writable")
+    _writable_parent(p, f"{what}: ")
     return p
 
 
@@ -68,12 +68,7 @@ def check_output_dir(path: str | Path, what: str = "output") -> Path:
         if not os.access(p, os.W_OK):
             raise DataError(f"{what}: directory {p} is not writable")
         return p
-    d = _parent(p)
-    if not d.is_dir():
-        raise DataError(f"{what}: cannot create {p}: its parent {d} does not exist (symdfl "
-                        f"creates no parent directories)")
-    if not os.access(d, os.W_OK):
-        raise DataError(f"{what}: cannot create {p}: directory {d} is not writable")
+    _writable_parent(p, f"{what}: cannot create {p}: ")
     return p
 
 
