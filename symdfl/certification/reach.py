@@ -1,0 +1,227 @@
+r"""Validated integration in ball arithmetic (issue 15, second part: a prototype, not yet the
+certified CCT).
+
+Measured on the built-in case 1 with the printed gains (2 ms steps): from the operating point
+(a set of width 0) the fault-on enclosure is 8e-4 wide after the 0.15 s fault, already wider
+than the terminal region (:mod:`.terminal`, ±7e-4 rad), and in the open-line stage the Jacobian
+enclosure loses all accuracy: this second-order method is sound (tested) but too loose for the
+certified CCT, which needs a higher-order (Taylor-model) step.
+
+A set of states is carried in Lohner's form X = m + A r (m a point, A an invertible matrix,
+r a vector of balls).  One step of length h from X:
+
+1. an a-priori enclosure Y of every trajectory from X over [0, h]: Y = hull(X) + [0, h] f(Y)
+   iterated from an inflated guess until it maps into itself (Picard–Lindelöf); the step is
+   halved when it does not;
+2. the centre x̂ = m + A mid(r) is advanced with a second-order Taylor step whose remainder
+   is enclosed over Y: x(h) ∈ x̂ + h f(x̂) + (h²/2) J(Y) f(Y) (valid for Lipschitz f, the
+   limiter's kinks included: J(Y) encloses both sides of a kink);
+3. the flow's derivative over the step (the variational equation Φ' = J Φ, Φ(0) = I) is
+   enclosed by S = I + h J(Y) + (h²/2) J(Y)² (I + E), E the a-priori bound of Φ − I over the
+   step (from h‖J(Y)‖ < 1/2), so φ(h, x) − φ(h, x̂) ∈ S (x − x̂);
+4. against the wrapping effect, A' = mid(S) A (the parallelepiped method, no wrapping) while
+   its condition number stays below :data:`COND_MAX`, else Lohner's QR (Q of mid(S) A with
+   its widest columns first); m' = mid(z), r' = A'⁻¹ S A (r − mid r) + A'⁻¹ (z − m'), with
+   A'⁻¹ enclosed in ball arithmetic.
+
+Every closed-loop evaluation is :class:`symdfl.certification.interval.IntervalFunction`
+over CasADi's own expressions (limiter and singularity guard included), so the enclosure is
+of the plant model (1)–(10) with the derived law, not of a re-typed copy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from flint import arb, arb_mat
+
+from ..errors import SolverError
+from .interval import IntervalFunction
+
+#: Largest condition number of the parallelepiped A before it is re-orthogonalized.
+COND_MAX = 1e4
+
+
+@dataclass
+class LohnerSet:
+    """X = m + A r: ``m`` (N floats), ``A`` (N x N floats), ``r`` (N balls)."""
+
+    m: np.ndarray
+    A: np.ndarray
+    r: list
+
+    @classmethod
+    def from_box(cls, lo, hi) -> "LohnerSet":
+        """The box [lo, hi] as a Lohner set.
+
+        Parameters
+        ----------
+        lo, hi : sequence of float
+            The box's corners.
+        """
+        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        m = (lo + hi) / 2
+        r = [arb(0, float(max(abs(h - c), abs(c - a))) * (1 + 1e-12)) for a, h, c in zip(lo, hi, m)]
+        return cls(m, np.eye(len(m)), r)
+
+    def hull(self) -> list:
+        """Balls enclosing every point of the set."""
+        Ar = arb_mat(self.A.tolist()) * arb_mat([[v] for v in self.r])
+        return [arb(float(self.m[i])) + Ar[i, 0] for i in range(len(self.m))]
+
+    def width(self) -> float:
+        """The largest width of the hull."""
+        return max(2 * float(b.rad()) for b in self.hull())
+
+
+def _mat(balls, N: int) -> arb_mat:
+    return arb_mat(N, N, [balls[j * N + i] for i in range(N) for j in range(N)])   # column-major
+
+
+def _contains(outer, inner) -> bool:
+    return all(o.contains(i) for o, i in zip(outer, inner))
+
+
+class StageFlow:
+    """The closed loop of one network stage, enclosed: f and its Jacobian (dense).
+
+    Parameters
+    ----------
+    rhs : casadi.Function
+        ``x -> xdot`` of the stage (SX or MX; expanded).
+    """
+
+    def __init__(self, rhs: ca.Function):
+        x = ca.SX.sym("x", rhs.size1_in(0))
+        fx = rhs.expand()(x) if not rhs.is_a("SXFunction") else rhs(x)
+        self.N = x.size1()
+        self.f = IntervalFunction(ca.Function("f_stage", [x], [fx]))
+        self.J = IntervalFunction(ca.Function("J_stage", [x], [ca.densify(ca.jacobian(fx, x))]))
+
+    def a_priori(self, X: list, h: float, tries: int = 8):
+        """An enclosure Y of every trajectory from the balls X over [0, h], or None.
+
+        Parameters
+        ----------
+        X : list of arb
+            The starting set's hull.
+        h : float
+            The step.
+        tries : int
+            Picard iterations.
+        """
+        H = arb(h / 2, h / 2)                                   # the time interval [0, h]
+        F = self.f(X)[0]
+        Y = [x + H * v for x, v in zip(X, F)]
+        Y = [y.mid() + arb(0, float(y.rad()) * 1.5 + 1e-15) if y.is_finite() else y for y in Y]
+        for _ in range(tries):
+            F = self.f(Y)[0]
+            Z = [x + H * v for x, v in zip(X, F)]
+            if all(z.is_finite() for z in Z) and _contains(Y, Z):
+                return Z
+            Y = [z.mid() + arb(0, float(z.rad()) * 1.5 + 1e-15) if z.is_finite() else z
+                 for z in Z]
+        return None
+
+    def step(self, S0: LohnerSet, h: float) -> tuple[LohnerSet, list] | None:
+        """One validated step (module docstring), or None when the a-priori enclosure fails.
+
+        Parameters
+        ----------
+        S0 : LohnerSet
+            The set at the step's start.
+        h : float
+            The step.
+
+        Returns
+        -------
+        (LohnerSet, list of arb) or None
+            The set at the step's end and the a-priori enclosure over the step.
+        """
+        N = self.N
+        X = S0.hull()
+        Y = self.a_priori(X, h)
+        if Y is None:
+            return None
+        JY = _mat(self.J(Y)[0], N)
+        FY = arb_mat([[v] for v in self.f(Y)[0]])
+        c = np.array([float(v.mid()) for v in S0.r])
+        xhat = S0.m + S0.A @ c
+        fx = self.f([arb(float(v)) for v in xhat])[0]
+        rem = JY * FY
+        z = [arb(float(xhat[i])) + h * fx[i] + (h * h / 2) * rem[i, 0] for i in range(N)]
+        # variational equation: Phi(s) - I bounded over [0, h] from ||h J(Y)||_inf < 1
+        nJ = max(sum(float(abs(JY[i, j]).upper()) for j in range(N)) for i in range(N))
+        q = h * nJ
+        if not q < 0.5:
+            return None
+        e = q / (1 - q)
+        E = arb_mat(N, N, [arb(0, e) for _ in range(N * N)])
+        eye = arb_mat(N, N, [int(i == j) for i in range(N) for j in range(N)])
+        S = eye + h * JY + (h * h / 2) * (JY * (JY * (eye + E)))
+        Smid = np.array([[float(S[i, j].mid()) for j in range(N)] for i in range(N)])
+        B = Smid @ S0.A
+        if not np.all(np.isfinite(B)):            # J(Y) lost all accuracy (a guard or a pole)
+            return None
+        if np.linalg.cond(B) < COND_MAX:          # the parallelepiped: no wrapping
+            Q = B
+        else:                                     # re-orthogonalize, widest columns first
+            order = np.argsort([-np.linalg.norm(B[:, j]) * float(S0.r[j].rad()) for j in range(N)])
+            Q, _ = np.linalg.qr(B[:, order])
+        Qinv = arb_mat(Q.tolist()).inv()
+        m_new = np.array([float(v.mid()) for v in z])
+        rc = arb_mat([[v - float(ci)] for v, ci in zip(S0.r, c)])
+        C = Qinv * (S * arb_mat(S0.A.tolist()))          # the matrix first: no wrapping
+        r_new = C * rc + Qinv * arb_mat([[z[i] - float(m_new[i])] for i in range(N)])
+        r_list = [r_new[i, 0] for i in range(N)]
+        if not all(v.is_finite() for v in r_list):
+            return None
+        return LohnerSet(m_new, Q, r_list), Y
+
+
+def integrate(flow: StageFlow, S0: LohnerSet, duration: float, h: float, *,
+              h_min: float = 1e-7) -> tuple[LohnerSet, list]:
+    """The set after ``duration`` seconds, and the a-priori enclosures of every step.
+
+    Parameters
+    ----------
+    flow : StageFlow
+        The stage's enclosed closed loop.
+    S0 : LohnerSet
+        The starting set.
+    duration : float
+        How long (s); the last step ends exactly there.
+    h : float
+        The step tried first (halved where the a-priori enclosure fails).
+    h_min : float
+        Below this step the integration gives up.
+
+    Returns
+    -------
+    (LohnerSet, list of (t0, t1, Y))
+
+    Raises
+    ------
+    SolverError
+        The step fell below ``h_min``: the enclosure cannot be continued.
+    """
+    t, S, tube = 0.0, S0, []
+    while t < duration:
+        hs = min(h, duration - t)
+        if duration - (t + hs) < 1e-9 * h:        # no sliver of a step at the end
+            hs = duration - t
+        while True:
+            res = flow.step(S, hs)
+            if res is not None:
+                break
+            hs /= 2
+            if hs < h_min:
+                raise SolverError(f"validated integration: no enclosure with steps above "
+                                  f"{h_min:g} s at t = {t:.6f} s (set width {S.width():.3g})")
+        S, Y = res
+        t_next = duration if duration - (t + hs) < 1e-9 * h else t + hs
+        tube.append((t, t_next, Y))
+        t = t_next
+    return S, tube
