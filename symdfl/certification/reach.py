@@ -3,9 +3,11 @@ certified CCT).
 
 Measured on the built-in case 1 with the printed gains (2 ms steps): from the operating point
 (a set of width 0) the fault-on enclosure is 8e-4 wide after the 0.15 s fault, already wider
-than the terminal region (:mod:`.terminal`, ±7e-4 rad), and in the open-line stage the Jacobian
-enclosure loses all accuracy: this second-order method is sound (tested) but too loose for the
-certified CCT, which needs a higher-order (Taylor-model) step.
+than the terminal region (:mod:`.terminal`, ±7e-4 rad), and 0.18 s into the open-line stage,
+where machine 1's E_f reaches its ceiling, the steps collapse (across the kink the Jacobian
+enclosure includes the unclipped law's steep branch; the variational bound needs
+h ‖J(Y)‖ < 1/2).  This second-order method is sound (tested) but too loose for the certified
+CCT, which needs the limiter switches as events and a higher-order (Taylor-model) step.
 
 A set of states is carried in Lohner's form X = m + A r (m a point, A an invertible matrix,
 r a vector of balls).  One step of length h from X:
