@@ -14,7 +14,7 @@ PKG = ROOT / "symdfl"
 
 #: The layers, lowest first.  A module may import only from its own layer or lower ones.
 LAYERS = [
-    ("errors", "options", "numerics", "parallel", "concurrency", "outputs"),   # foundation
+    ("errors", "options", "numerics", "parallel", "concurrency", "outputs", "chatter"),
     ("data",),
     ("grid",),
     ("symbolic",),

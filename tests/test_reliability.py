@@ -366,3 +366,23 @@ def test_a_batch_forked_while_another_thread_builds(case, tmp_path, monkeypatch)
         release.set()
         t.join()
     assert [r["scenario"] for r in rows] == ["case2", "case4"]
+
+
+def test_casadi_warnings_become_one_line():
+    """CasADi printed hundreds of 'Inf detected' lines (C++, straight to fd 2) before symdfl's
+    own message; inside casadi_warnings they become one Python warning with the count."""
+    code = (
+        "import casadi as ca, warnings\n"
+        "from symdfl.chatter import casadi_warnings\n"
+        "warnings.simplefilter('always')\n"
+        "x = ca.SX.sym('x')\n"
+        "rf = ca.rootfinder('rf', 'newton', ca.Function('g', [x], [x**2 - 1e300*x]),"
+        " {'error_on_fail': False})\n"
+        "with casadi_warnings('test solve'):\n"
+        "    for _ in range(5):\n"
+        "        rf(1e308)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    lines = [ln for ln in p.stderr.strip().splitlines() if "CasADi" in ln]
+    assert p.returncode == 0 and len(lines) == 1, p.stderr
+    assert "test solve: CasADi warned 5 time(s); the first: rf:jac_g_x failed: Inf detected" in lines[0]

@@ -41,6 +41,7 @@ import numpy as np
 import scipy.linalg as sla
 from flint import arb, arb_mat
 
+from ..chatter import casadi_warnings
 from ..control.controllers import KIND, closed_loop_parameters
 from ..data.types import Case
 from ..errors import DataError, SolverError
@@ -134,7 +135,8 @@ def final_loop(case: Case, scenario: str, controller: str, K=None) -> tuple[Fina
 def _equilibrium(loop: FinalLoop, x0: np.ndarray) -> np.ndarray:
     rf = ca.rootfinder("eq", "newton", loop.f, {"abstol": 1e-13, "max_iter": 50,
                                                  "error_on_fail": False})
-    xs = np.asarray(rf(x0), dtype=float).ravel()
+    with casadi_warnings("terminal region: equilibrium"):
+        xs = np.asarray(rf(x0), dtype=float).ravel()
     res = np.abs(np.asarray(loop.f(xs), dtype=float).ravel()).max()
     if not np.all(np.isfinite(xs)) or res > 1e-9:
         raise SolverError(f"terminal region: no closed-loop equilibrium found near the operating "

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..chatter import casadi_warnings
 from ..concurrency import BUILD_LOCK
 from ..data.types import Case, OperatingPointSpec
 from ..errors import PowerFlowError
@@ -110,7 +111,8 @@ def _newton(case: Case, spec: OperatingPointSpec, Y: np.ndarray, idx: dict, gen_
     rf = ca.rootfinder("pf", "newton", g, {"abstol": PF_ABSTOL, "max_iter": 60,
                                              "error_on_fail": False})
     z0 = np.r_[np.zeros(len(ang_buses)), np.ones(len(pq_buses))]
-    zs = np.asarray(rf(z0), dtype=float).ravel()
+    with casadi_warnings(f"{case.source}: operating point {spec.name!r}: power flow"):
+        zs = np.asarray(rf(z0), dtype=float).ravel()
     mis = np.abs(np.asarray(g(zs), dtype=float).ravel()) if zs.size else np.zeros(0)
     names = ([f"P at bus {case.buses[k].id}" for k in ang_buses]
              + [f"Q at bus {case.buses[k].id}" for k in pq_buses])
