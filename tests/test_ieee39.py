@@ -95,7 +95,7 @@ def test_fault_inside_tapped_branch_is_rejected():
              '[[scenario]]\nname = "bad"\noperating_point = "base"\n'
              'fault = { line = "T1-4b", location = 0.5, t_fault = 0.1, t_open = 0.2 }\nt_end = 1.0\n')
     with pytest.raises(DataError, match=r"fault\.location: a fault inside line 'T1-4b' is not "
-                                        r"defined: it has an off-nominal tap"):
+                                        r"defined: it is a transformer \(tap"):
         loads_case(text)
 
 

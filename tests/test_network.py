@@ -9,6 +9,8 @@ from symdfl.errors import NetworkError
 from symdfl.grid.network import kron_reduce, stage_networks, ybus
 from symdfl.grid.powerflow import solve_power_flow
 
+ROOT_CASE = __import__("pathlib").Path(__file__).resolve().parents[1] / "symdfl" / "data" / "cases" / "wang1997.toml"
+
 
 def _random_network(seed: int, nb: int, lossy: bool):
     rng = np.random.default_rng(seed)
@@ -95,3 +97,33 @@ def test_ybus_is_symmetric_and_rows_sum_to_zero_without_shunts(case):
     Y = ybus(case, case.lines)
     np.testing.assert_allclose(Y, Y.T)
     np.testing.assert_allclose(Y.sum(axis=1), 0, atol=1e-12)
+
+
+def test_bus_shunts_and_phase_shifters_in_the_admittance_matrix():
+    """A bus shunt adds gs + j bs on the diagonal; a phase shifter a = t e^{j theta} gives
+    Y_ft = -y/conj(a), Y_tf = -y/a (MATPOWER's makeYbus), against the hand formula; with
+    theta = 0 the matrix is the tap-only one."""
+    import math
+
+    import numpy as np
+
+    from symdfl.data.load import loads_case
+    text = ROOT_CASE.read_text()
+    assert 'id = "B1"' in text
+    base = text.replace('id = "B1"', 'id = "B1"\ngs = 0.05\nbs = -0.4', 1)
+    c0 = loads_case(base)
+    c1 = loads_case(base.replace('name = "L13"', 'name = "L13"\ntap = 0.97\nshift_deg = 12.0', 1))
+    Y0, Y1 = ybus(c0, c0.lines), ybus(c1, c1.lines)
+    idx = {b.id: k for k, b in enumerate(c0.buses)}
+    plain = loads_case(text)
+    d = Y0[idx["B1"], idx["B1"]] - ybus(plain, plain.lines)[idx["B1"], idx["B1"]]
+    assert abs(d - complex(0.05, -0.4)) < 1e-13
+    ln = c1.line("L13")
+    i, j = idx[ln.from_bus], idx[ln.to_bus]
+    y = 1 / complex(ln.r, ln.x)
+    a = 0.97 * complex(math.cos(math.radians(12)), math.sin(math.radians(12)))
+    y0 = 1 / complex(c0.line("L13").r, c0.line("L13").x)
+    np.testing.assert_allclose(Y1[i, j] - (Y0[i, j] + y0), -y / a.conjugate(), rtol=1e-14)
+    np.testing.assert_allclose(Y1[j, i] - (Y0[j, i] + y0), -y / a, rtol=1e-14)
+    assert abs(Y1[i, i] - (Y0[i, i] - (y0 + 0.5j * c0.line("L13").b)
+                           + (y + 0.5j * ln.b) / 0.97 ** 2)) < 1e-12

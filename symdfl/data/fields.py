@@ -18,7 +18,9 @@ LIMITS = {
     "omega0": (1.0, 1000.0),       # rad/s (50 Hz: 314.16, 60 Hz: 376.99)
     "load": (-1000.0, 1000.0),     # P, Q of a bus load, p.u.
     "x": (1e-5, 100.0),            # line reactance, p.u.
-    "r": (0.0, 100.0), "b": (0.0, 100.0),   # line resistance, total shunt susceptance, p.u.
+    "r": (0.0, 100.0), "b": (-100.0, 100.0),   # line resistance, total shunt susceptance, p.u.
+    "shift_deg": (-90.0, 90.0),    # phase shifter angle
+    "shunt": (-100.0, 100.0),      # bus shunt conductance and susceptance, p.u. at 1 p.u.
     "tap": (0.5, 2.0),             # off-nominal ratio
     "H": (1e-3, 1e4),              # s (an equivalent of a whole interconnection: 500 s in ieee39)
     "D": (0.0, 1e3),               # p.u.

@@ -39,9 +39,11 @@ def parse_buses(top: Table) -> tuple[Bus, ...]:
     buses = []
     for t in top.array("bus"):
         bid = named(t, "id")
-        t.unknown({"id", "load_p", "load_q", "name"})
+        t.unknown({"id", "load_p", "load_q", "gs", "bs", "name"})
         buses.append(Bus(bid, t.num("load_p", 0.0, lim=L["load"], unit="p.u."),
-                         t.num("load_q", 0.0, lim=L["load"], unit="p.u.")))
+                         t.num("load_q", 0.0, lim=L["load"], unit="p.u."),
+                         t.num("gs", 0.0, lim=L["shunt"], unit="p.u."),
+                         t.num("bs", 0.0, lim=L["shunt"], unit="p.u.")))
     unique(top.src, "bus", [b.id for b in buses])
     return tuple(buses)
 
@@ -59,7 +61,7 @@ def parse_lines(top: Table, bus_ids: set[str]) -> dict[str, Line]:
     lines: dict[str, Line] = {}
     for t in top.array("line"):
         lname = named(t, "name")
-        t.unknown({"name", "from", "to", "x", "r", "b", "tap"})
+        t.unknown({"name", "from", "to", "x", "r", "b", "tap", "shift_deg"})
         if lname in lines:
             raise DataError(f"{top.src}: line: duplicate name {lname!r}")
         a, b = t.str("from"), t.str("to")
@@ -70,8 +72,9 @@ def parse_lines(top: Table, bus_ids: set[str]) -> dict[str, Line]:
             raise t.err("to", f"a line must join two different buses, both are {a!r}")
         lines[lname] = Line(lname, a, b, t.num("x", positive=True, lim=L["x"], unit="p.u."),
                             t.num("r", 0.0, nonneg=True, lim=L["r"], unit="p.u."),
-                            t.num("b", 0.0, nonneg=True, lim=L["b"], unit="p.u."),
-                            t.num("tap", 1.0, positive=True, lim=L["tap"]))
+                            t.num("b", 0.0, lim=L["b"], unit="p.u."),
+                            t.num("tap", 1.0, positive=True, lim=L["tap"]),
+                            math.radians(t.num("shift_deg", 0.0, lim=L["shift_deg"], unit="deg")))
     return lines
 
 
@@ -185,9 +188,10 @@ def _fault(t: Table, lines: dict[str, Line]) -> Fault:
     loc = f.num("location")
     if not 0.0 <= loc <= 1.0:
         raise f.err("location", f"fault location must be in [0, 1], got {loc}")
-    if 0.0 < loc < 1.0 and lines[fline].tap != 1.0:
-        raise f.err("location", f"a fault inside line {fline!r} is not defined: it has an "
-                                f"off-nominal tap {lines[fline].tap} (use location 0 or 1)")
+    if 0.0 < loc < 1.0 and (lines[fline].tap != 1.0 or lines[fline].shift != 0.0):
+        raise f.err("location", f"a fault inside line {fline!r} is not defined: it is a "
+                                f"transformer (tap {lines[fline].tap}, shift "
+                                f"{math.degrees(lines[fline].shift):g} deg; use location 0 or 1)")
     t_fault = f.num("t_fault", nonneg=True, lim=L["t"], unit="s")
     t_open = f.num("t_open", nonneg=True, lim=L["t"], unit="s")
     t_reclose = f.num("t_reclose", nonneg=True, lim=L["t"], unit="s") if f.has("t_reclose") else None

@@ -14,17 +14,21 @@ from ..errors import DataError
 
 @dataclass(frozen=True, slots=True)
 class Bus:
-    """A network bus; ``load_p``/``load_q`` (p.u.) become constant impedances."""
+    """A network bus; ``load_p``/``load_q`` (p.u.) become constant impedances; ``gs + j bs``
+    (p.u. at 1 p.u. voltage) is a shunt admittance to ground (a reactor, a capacitor bank)."""
 
     id: str
     load_p: float = 0.0
     load_q: float = 0.0
+    gs: float = 0.0
+    bs: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
 class Line:
     """A line or transformer, pi model: series ``r + j x``, total shunt ``b`` (p.u.);
-    ``tap``: off-nominal ratio of an ideal transformer at the ``from`` end (1: none)."""
+    ``tap``: off-nominal ratio of an ideal transformer at the ``from`` end (1: none);
+    ``shift``: its phase shift (rad; 0: none)."""
 
     name: str
     from_bus: str
@@ -33,6 +37,7 @@ class Line:
     r: float = 0.0
     b: float = 0.0
     tap: float = 1.0
+    shift: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

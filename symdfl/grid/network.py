@@ -8,6 +8,8 @@ The reduced network keeps one node per machine (its internal EMF node behind
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -76,7 +78,9 @@ def bus_index(case: Case) -> dict[str, int]:
 
 def ybus(case: Case, lines: tuple[Line, ...], shunts: dict[str, complex] | None = None) -> np.ndarray:
     """Bus admittance matrix (complex, bus order of the case), pi-model lines; a tap t
-    (ideal transformer t:1 at the ``from`` end) gives Y_ff = (y + jb/2)/t^2, Y_ft = Y_tf = -y/t.
+    (ideal transformer t:1 at the ``from`` end) gives Y_ff = (y + jb/2)/t^2, Y_ft = Y_tf = -y/t;
+    with a phase shift θ, a = t e^{jθ}: Y_ft = -y/conj(a), Y_tf = -y/a.  Bus shunts gs + j bs
+    are added on the diagonal.
 
     Parameters
     ----------
@@ -96,8 +100,16 @@ def ybus(case: Case, lines: tuple[Line, ...], shunts: dict[str, complex] | None 
         t = ln.tap
         Y[i, i] += (y + ysh) / t ** 2
         Y[j, j] += y + ysh
-        Y[i, j] -= y / t
-        Y[j, i] -= y / t
+        if ln.shift == 0.0:
+            Y[i, j] -= y / t
+            Y[j, i] -= y / t
+        else:                              # complex ratio a = t e^{j shift}
+            a = t * complex(math.cos(ln.shift), math.sin(ln.shift))
+            Y[i, j] -= y / a.conjugate()
+            Y[j, i] -= y / a
+    for b in case.buses:                   # bus shunts (reactors, capacitor banks)
+        if b.gs or b.bs:
+            Y[idx[b.id], idx[b.id]] += complex(b.gs, b.bs)
     for bus, y in (shunts or {}).items():
         Y[idx[bus], idx[bus]] += y
     return Y
