@@ -8,6 +8,7 @@ from ..data.load import BUILTIN_CASES
 from ..control.controllers import CONTROLLERS
 from ..control.robust import READINGS
 from ..sim.simulate import METHODS
+from .importing import cmd_import
 from .commands import (cmd_audit, cmd_cct, cmd_check_proof, cmd_compare, cmd_certify, cmd_design,
                        cmd_modes, cmd_powerflow, cmd_run, cmd_simulate, cmd_study, cmd_synthesize)
 
@@ -143,6 +144,21 @@ def _add_run(sub, case_help: str) -> None:
 
 
 
+def _add_import(sub, case_help: str) -> None:
+    s = sub.add_parser("import", help="a MATPOWER .m file into a symdfl case file (checked "
+                                      "against the file's stored voltages)")
+    s.add_argument("source", help="a MATPOWER case file (.m)")
+    s.add_argument("--dyr", metavar="FILE.dyr", help="PSS/E dynamic data (not supported yet)")
+    s.add_argument("--infinite-bus", dest="infinite_bus", help="default: the slack bus")
+    s.add_argument("--typical-machines", dest="typical_machines", action="store_true",
+                   help="typical machine data by unit rating (Kundur 1994; marked as assumed)")
+    s.add_argument("--scenarios", choices=("lines", "none"), default="lines",
+                   help="a fault at each end of every line that does not island the grid")
+    s.add_argument("--out", metavar="CASE.toml", required=True, help="the case file to write")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_import)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``symdfl`` parser with every command.
 
@@ -157,6 +173,6 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     case_help = (f"case: a built-in name ({', '.join(BUILTIN_CASES)}; wang1997 is the default) "
                  f"or a TOML file")
-    for add in (_add_powerflow, _add_audit, _add_design, _add_certify, _add_synthesize, _add_cct, _add_compare, _add_modes, _add_study, _add_check_proof, _add_simulate, _add_run):
+    for add in (_add_import, _add_powerflow, _add_audit, _add_design, _add_certify, _add_synthesize, _add_cct, _add_compare, _add_modes, _add_study, _add_check_proof, _add_simulate, _add_run):
         add(sub, case_help)
     return p

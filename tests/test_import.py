@@ -1,0 +1,146 @@
+"""MATPOWER import (issue 16, first part): the network is MATPOWER's (its makeYbus formula,
+computed here independently), the power flow reproduces the stored voltages of a solved file,
+and bad files give one line.  The MATPOWER files are written by the test from the built-in
+39-bus case (MATPOWER's own case files are not shipped: their terms are not the BSD licence
+of MATPOWER's code)."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+pytest.importorskip("matpowercaseframes")
+
+import symdfl  # noqa: E402
+from symdfl.data.matpower import matpower_to_toml, read_matpower  # noqa: E402
+from symdfl.grid.network import ybus  # noqa: E402
+
+
+def _row(values):
+    return "\t" + "\t".join(repr(float(v)) for v in values) + ";"
+
+
+def write_m(path, case, op, *, extra_branch=None, shunt=None, base=100.0):
+    """A MATPOWER file of a symdfl case, its stored state the given power flow."""
+    slack = case.infinite_bus.bus
+    gens = {m.bus: (m, i) for i, m in enumerate(case.machines)}
+    bus, gen, branch = [], [], []
+    for k, b in enumerate(case.buses):
+        btype = 3 if b.id == slack else (2 if b.id in gens else 1)
+        gs, bs = (shunt[1], shunt[2]) if shunt and shunt[0] == b.id else (0.0, 0.0)
+        bus.append(_row([int(b.id), btype, b.load_p * base, b.load_q * base, gs * base, bs * base,
+                         1, abs(op.V[k]), math.degrees(np.angle(op.V[k])), 345, 1, 1.1, 0.9]))
+    pinf = 0.0
+    gen.append(_row([int(slack), pinf, 0, 999, -999, case.infinite_bus.V, 100, 1, 9999, 0]))
+    for busid, (m, i) in gens.items():
+        gen.append(_row([int(busid), op.Pm0[i] * base, 0, 999, -999, op.Vt[i], 100, 1,
+                         op.Pm0[i] * base + 100, 0]))
+    for ln in case.lines:
+        branch.append(_row([int(ln.from_bus), int(ln.to_bus), ln.r, ln.x, ln.b, 0, 0, 0,
+                            0 if ln.tap == 1 else ln.tap, 0, 1]))
+    if extra_branch:
+        branch.append(_row(extra_branch))
+    text = ("function mpc = gen39\nmpc.version = '2';\nmpc.baseMVA = %g;\n" % base
+            + "mpc.bus = [\n" + "\n".join(bus) + "\n];\n"
+            + "mpc.gen = [\n" + "\n".join(gen) + "\n];\n"
+            + "mpc.branch = [\n" + "\n".join(branch) + "\n];\n")
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def ieee39():
+    case = symdfl.load_case("ieee39")
+    return case, symdfl.solve_power_flow(case, case.operating_points[0])
+
+
+def test_import_reproduces_a_solved_file(ieee39, tmp_path):
+    case, op = ieee39
+    m = write_m(tmp_path / "gen39.m", case, op)
+    out = tmp_path / "c.toml"
+    p = subprocess.run([sys.executable, "-m", "symdfl.cli", "import", str(m), "--typical-machines",
+                        "--out", str(out), "--json"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    import json
+    rep = json.loads(p.stdout)
+    assert rep["stored_state"]["within"] and rep["stored_state"]["vm_pu"] < 1e-7
+    assert rep["stored_state"]["va_deg"] < 1e-5
+    assert rep["machines"] == case.n and rep["infinite_bus"] == "39" and rep["buses"] == 39
+    imported = symdfl.load_case(out)
+    order = [b.id for b in case.buses]
+    idx = {b.id: k for k, b in enumerate(imported.buses)}
+    perm = [idx[b] for b in order]
+    Yi = ybus(imported, imported.lines)[np.ix_(perm, perm)]
+    np.testing.assert_allclose(Yi, ybus(case, case.lines), rtol=0, atol=1e-9)
+    assert len(imported.scenarios) > 0 and all("@" in s.name for s in imported.scenarios)
+
+
+def _makeybus(bus, branch, base):
+    """MATPOWER's makeYbus, written from its documentation (for the check only)."""
+    ids = {int(b[0]): k for k, b in enumerate(bus)}
+    Y = np.zeros((len(bus), len(bus)), dtype=complex)
+    for br in branch:
+        f, t = ids[int(br[0])], ids[int(br[1])]
+        ys = 1 / complex(br[2], br[3])
+        tap = (br[8] or 1.0) * np.exp(1j * math.radians(br[9]))
+        Y[f, f] += (ys + 0.5j * br[4]) / (tap * tap.conjugate())
+        Y[t, t] += ys + 0.5j * br[4]
+        Y[f, t] += -ys / tap.conjugate()
+        Y[t, f] += -ys / tap
+    for b in bus:
+        Y[ids[int(b[0])], ids[int(b[0])]] += complex(b[4], b[5]) / base
+    return Y
+
+
+def test_network_equals_matpowers_admittance_matrix(ieee39, tmp_path):
+    """With a phase shifter and a bus shunt added, the imported network's Y_bus equals
+    MATPOWER's makeYbus of the file."""
+    case, op = ieee39
+    m = write_m(tmp_path / "gen39s.m", case, op, shunt=("5", 0.02, -0.3),
+                extra_branch=[3, 18, 0.001, 0.02, 0.01, 0, 0, 0, 1.02, 7.5, 1])
+    mp = read_matpower(m)
+    text, _ = matpower_to_toml(mp, typical_machines=True, scenarios="none")
+    c = symdfl.loads_case(text)
+    idx = {b.id: k for k, b in enumerate(c.buses)}
+    perm = [idx[str(int(b[0]))] for b in mp.bus]
+    Y = ybus(c, c.lines)[np.ix_(perm, perm)]
+    np.testing.assert_allclose(Y, _makeybus(mp.bus, mp.branch, mp.base_mva), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["import", "/no/such.m", "--typical-machines", "--out", "x.toml"], "no such MATPOWER file"),
+    (["import", "GEN", "--out", "x.toml"], "has no dynamic data"),
+    (["import", "GEN", "--dyr", "a.dyr", "--out", "x.toml"], "not supported yet"),
+    (["import", "GEN", "--typical-machines", "--infinite-bus", "777", "--out", "x.toml"],
+     "infinite bus: '777' is not a bus in service"),
+])
+def test_bad_imports_give_one_line(ieee39, tmp_path, args, message):
+    case, op = ieee39
+    m = write_m(tmp_path / "g.m", case, op)
+    args = [str(m) if a == "GEN" else (str(tmp_path / a) if a == "x.toml" else a) for a in args]
+    p = subprocess.run([sys.executable, "-m", "symdfl.cli", *args], capture_output=True, text=True)
+    assert p.returncode == 2 and message in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+@settings(max_examples=25, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cut=st.integers(0, 4000), junk=st.sampled_from(["", "nan", "[", "];", "x", "1e999", ";;"]))
+def test_fuzzed_matpower_files_never_give_a_traceback(ieee39, tmp_path_factory, cut, junk):
+    case, op = ieee39
+    d = tmp_path_factory.mktemp("m")
+    text = write_m(d / "g.m", case, op).read_text()
+    (d / "f.m").write_text(text[:cut] + junk + text[cut + len(junk):])
+    from symdfl.cli import main
+    import contextlib
+    import io
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = main(["import", str(d / "f.m"), "--typical-machines", "--scenarios", "none",
+                   "--out", str(d / "o.toml")])
+    assert rc in (0, 2, 5), err.getvalue()
+    lines = [ln for ln in err.getvalue().strip().splitlines() if ln]
+    assert all(ln.startswith("symdfl: ") for ln in lines) and "Traceback" not in err.getvalue()
