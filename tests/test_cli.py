@@ -20,6 +20,10 @@ def test_powerflow_json_contract():
     m = ops[0]["machines"][0]
     assert set(m) == {"name", "delta0_deg", "Eq_p0", "Ef0", "Pe0", "Qe0", "Vt"}
     assert abs(m["delta0_deg"] - 60.873) < 1e-3
+    buses = data["buses"]                     # solved voltages of the first operating point
+    assert [b["name"] for b in buses] == ["T1", "T2", "B1", "B2", "B3"]
+    assert all(set(b) == {"name", "vm_pu", "va_deg"} for b in buses)
+    assert abs(buses[0]["vm_pu"] - 1.0) < 1e-9 and abs(buses[4]["vm_pu"] - 1.0) < 1e-9  # Vt, V_inf
 
 
 def test_simulate_outputs(tmp_path):

@@ -73,7 +73,10 @@ def cmd_powerflow(args) -> int:
                 {"name": m.name, "delta0_deg": float(np.degrees(op.delta0[i])),
                  "Eq_p0": float(op.Eq_p0[i]), "Ef0": float(op.Ef0[i]), "Pe0": float(op.Pe0[i]),
                  "Qe0": float(op.Qe0[i]), "Vt": float(op.Vt[i])}
-                for i, m in enumerate(case.machines)]} for op in ops]}))
+                for i, m in enumerate(case.machines)]} for op in ops],
+            "buses": [{"name": b.id, "vm_pu": float(abs(ops[0].V[k])),
+                       "va_deg": float(np.degrees(np.angle(ops[0].V[k])))}
+                      for k, b in enumerate(case.buses)]}))
         return 0
     print(f"Operating points of {case.name} (delta in degrees from the infinite bus; p.u.)")
     print(f"{'point':<10s} {'machine':<8s} {'delta0':>9s} {'Eq_p0':>8s} {'Ef0':>8s} "
