@@ -265,3 +265,19 @@ def test_alpha_star_counts_unsettled_trials_as_not_certified(monkeypatch):
     monkeypatch.setattr(lmi, "solve_lmi", fails_at_one)
     with pytest.raises(SolverError):
         lmi.alpha_star(None, None, None, n=2)
+
+
+def test_full_P_is_solved_only_when_asked(case, monkeypatch):
+    """Issue 17: the dense 3n x 3n problem was solved even without --full-P."""
+    from symdfl.certification import certify as C
+    calls = []
+    real = C.solve_lmi
+
+    def spy(*a, **k):
+        calls.append(k.get("full_P", False))
+        return real(*a, **k)
+    monkeypatch.setattr(C, "solve_lmi", spy)
+    r = C.certify(case, "paper")
+    assert not any(calls) and r.full_P == {"feasible": None, "margin": None, "alpha_star": None}
+    r = C.certify(case, "paper", full_P=True)
+    assert any(calls) and isinstance(r.full_P["feasible"], bool) and r.full_P["alpha_star"] > 0

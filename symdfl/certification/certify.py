@@ -70,7 +70,8 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
     gains : str
         ``designed``, ``paper``, ``paper-alt`` or a JSON file ``{"K": [[...]]}``.
     full_P : bool
-        Also bisect alpha* with a full P.
+        Also solve with a full P (not decentralized) and bisect its alpha*; otherwise the
+        result's ``full_P`` entries are None.
     out : Path, optional
         Write a certificate there (at alpha = 1 if certified, else at the largest alpha found).
     case_file : Path, optional
@@ -85,9 +86,11 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
     n = case.n
     res = solve_lmi(Acl, G, Ns, alpha=1.0, n=n)
     a_star = alpha_star(Acl, G, Ns, n=n)
-    full = solve_lmi(Acl, G, Ns, alpha=1.0, n=n, full_P=True)
-    full_info = {"feasible": full.feasible, "margin": full.margin,
-                 "alpha_star": alpha_star(Acl, G, Ns, n=n, full_P=True) if full_P else None}
+    full_info = {"feasible": None, "margin": None, "alpha_star": None}
+    if full_P:                        # the dense 3n x 3n problem only when it is asked for
+        full = solve_lmi(Acl, G, Ns, alpha=1.0, n=n, full_P=True)
+        full_info = {"feasible": full.feasible, "margin": full.margin,
+                     "alpha_star": alpha_star(Acl, G, Ns, n=n, full_P=True)}
     # per-machine strict Riccati inequalities (25)-(26) for these gains
     des = design_case(case, search=False)
     machines = []

@@ -79,8 +79,11 @@ def certify_lines(case, res) -> list[str]:
     out.append(f"  whole system, block-diagonal P: {'CERTIFIED' if res.feasible else 'NOT certified'} at the "
                f"stated bounds (alpha = 1), margin {res.margin:.3g}; alpha* = {res.alpha_star:.4g}")
     fp = res.full_P
-    out.append(f"  full P (not decentralized): {'certified' if fp['feasible'] else 'not certified'}, "
-               f"margin {fp['margin']:.3g}" + (f", alpha* = {fp['alpha_star']:.4g}" if fp["alpha_star"] else ""))
+    if fp["feasible"] is None:
+        out.append("  full P (not decentralized): not computed (symdfl certify --full-P)")
+    else:
+        out.append(f"  full P (not decentralized): {'certified' if fp['feasible'] else 'not certified'}, "
+                   f"margin {fp['margin']:.3g}" + (f", alpha* = {fp['alpha_star']:.4g}" if fp["alpha_star"] else ""))
     out.append("  hypotheses of the certificate, against the model's true signals:")
     for a in res.assumptions:
         out.append(f"    {'holds   ' if a['holds'] else 'VIOLATED'} {a['name']}: worst ratio "

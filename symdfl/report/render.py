@@ -146,8 +146,8 @@ def certification(stage, full_p_max_n: int) -> list[str]:
               "so alpha* is a lower bound). Equal alpha* for block-diagonal and full P means "
               "decentralization costs nothing here."
               + ("" if stage.full_P_searched else
-                 f" The full-P search is skipped above {full_p_max_n} machines (its "
-                 f"certificate at alpha = 1 is still checked; `symdfl certify --full-P` runs it).")]
+                 f" The full-P problem is not solved above {full_p_max_n} machines "
+                 f"(`symdfl certify --full-P` solves it).")]
     low = [g for g, ab, af in alphas if af < ab * (1 - 1e-3)]
     if low:
         lines += ["", f"For {', '.join(low)} the full-P alpha* is below the block-diagonal one, "
