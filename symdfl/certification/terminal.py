@@ -47,11 +47,12 @@ from ..data.types import Case
 from ..errors import DataError, SolverError
 from ..grid.stages import prepare
 from ..numerics import bisect_boundary
+from ..options import DEFAULT_OPTIONS
 from ..symbolic.closedloop import Layout, closed_loop
 from .interval import IntervalFunction, box
 
-#: The singularity guard of the law (p.u.), as the simulator's default.
-IQ_GUARD = 1e-3
+#: The singularity guard of the law (p.u.): the simulator's.
+IQ_GUARD = DEFAULT_OPTIONS.iq_guard
 
 
 @dataclass(frozen=True)

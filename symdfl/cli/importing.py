@@ -6,8 +6,7 @@ import warnings
 from pathlib import Path
 
 from ..data.load import loads_case
-from ..data.matpower import read_matpower
-from ..data.matpower import matpower_to_toml
+from ..data.matpower import bus_id, matpower_to_toml, read_matpower
 from ..errors import DataError
 from ..grid.powerflow import solve_power_flow
 from ..grid.stored_state import compare_stored
@@ -36,8 +35,7 @@ def cmd_import(args) -> int:
     case = loads_case(text, str(out))
     out.write_text(text)
     op = solve_power_flow(case, case.operating_points[0])
-    stored = {str(int(b[0])) if float(b[0]).is_integer() else repr(float(b[0])): (b[7], b[8])
-              for b in mp.bus}
+    stored = {bus_id(b[0]): (b[7], b[8]) for b in mp.bus}
     cmp = compare_stored(case, op, stored)
     if not cmp["within"]:
         warnings.warn(f"{args.source}: the solved power flow differs from the file's stored "

@@ -97,7 +97,14 @@ def read_matpower(path: str | Path) -> MatpowerCase:
     return MatpowerCase(p.stem, base, tables["bus"], tables["gen"], tables["branch"], str(p))
 
 
-def _id(x: float) -> str:
+def bus_id(x: float) -> str:
+    """A MATPOWER bus number as symdfl's bus id (``39.0`` -> ``"39"``).
+
+    Parameters
+    ----------
+    x : float
+        The number.
+    """
     return str(int(x)) if float(x).is_integer() else repr(float(x))
 
 
@@ -106,7 +113,7 @@ def _machines(mp: MatpowerCase, buses: set[str], inf_bus: str):
     by_bus: dict[str, list] = {}
     dropped = 0
     for g in mp.gen:
-        bus = _id(g[0])
+        bus = bus_id(g[0])
         if g[7] <= 0 or bus not in buses:
             dropped += 1
             continue
@@ -139,7 +146,7 @@ def _lines(mp: MatpowerCase, buses: set[str]):
     """(line TOML blocks, [(name, from, to, is_transformer)], dropped count)."""
     blocks, lines, seen, dropped = [], [], {}, 0
     for br in mp.branch:
-        f, t = _id(br[0]), _id(br[1])
+        f, t = bus_id(br[0]), bus_id(br[1])
         if br[10] <= 0 or f not in buses or t not in buses:
             dropped += 1
             continue
@@ -221,15 +228,15 @@ def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
     if scenarios not in ("lines", "none"):
         raise DataError(f"scenarios: 'lines' or 'none', got {scenarios!r}")
     live = [b for b in mp.bus if b[1] != 4]
-    bus_ids = [_id(b[0]) for b in live]
+    bus_ids = [bus_id(b[0]) for b in live]
     buses = set(bus_ids)
-    slack = [_id(b[0]) for b in live if b[1] == 3]
+    slack = [bus_id(b[0]) for b in live if b[1] == 3]
     inf = infinite_bus or (slack[0] if slack else None)
     if inf is None or inf not in buses:
         raise DataError(f"{mp.source}: infinite bus: {inf!r} is not a bus in service "
                         f"(slack buses: {', '.join(slack) or 'none'})")
-    row = {_id(b[0]): b for b in live}
-    inf_gens = [g for g in mp.gen if _id(g[0]) == inf and g[7] > 0]
+    row = {bus_id(b[0]): b for b in live}
+    inf_gens = [g for g in mp.gen if bus_id(g[0]) == inf and g[7] > 0]
     V_inf = float(inf_gens[0][5]) if inf_gens else float(row[inf][7])
     machines, Pm, Vt, names, info = _machines(mp, buses, inf)
     line_blocks, lines, dropped_lines = _lines(mp, buses)
@@ -238,7 +245,7 @@ def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
            "[system]", f'name = "{mp.name}"', "omega0 = 314.159",
            f'source = "{Path(mp.source).name}"', ""]
     for b in live:
-        rows = ["[[bus]]", f'id = "{_id(b[0])}"']
+        rows = ["[[bus]]", f'id = "{bus_id(b[0])}"']
         for key, v in (("load_p", b[2]), ("load_q", b[3]), ("gs", b[4]), ("bs", b[5])):
             if v:
                 rows.append(f"{key} = {float(v) / mp.base_mva!r}")
