@@ -118,3 +118,41 @@ def test_paper_gains_alt_errors():
         loads_case(edited("G2 = [-31.07, -12.71, 77.39]", "G2 = [1, 2]"), "case.toml")
     with pytest.raises(DataError, match=r"paper_gains_alt: unknown field\(s\) G9"):
         loads_case(edited("G2 = [-31.07, -12.71, 77.39]", "G9 = [1, 2, 3]"), "case.toml")
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('id = "B1"', 'id = "B1"\nbs = nan', r"bus\[2\] \(B1\)\.bs: expected a finite number, got nan"),
+    ('id = "B1"', 'id = "B1"\ngs = 1e300', r"bus\[2\] \(B1\)\.gs: must be in \[-100, 100\] p\.u\."),
+    ('id = "B1"', 'id = "B1"\nbs = "x"', r"bus\[2\] \(B1\)\.bs: expected a finite number"),
+    ('name = "L13"', 'name = "L13"\nshift_deg = 200.0', r"line\[4\] \(L13\)\.shift_deg: must be in \[-90, 90\] deg"),
+    ('name = "L13"', 'name = "L13"\nshift_deg = inf', r"line\[4\] \(L13\)\.shift_deg: expected a finite number"),
+    ('name = "L13"', 'name = "L13"\nb = -1e300', r"line\[4\] \(L13\)\.b: must be in \[-100, 100\] p\.u\."),
+])
+def test_new_network_fields_refuse_bad_values(old, new, message):
+    assert old in BASE
+    with pytest.raises(DataError, match=message):
+        loads_case(BASE.replace(old, new, 1))
+
+
+def test_fault_inside_a_phase_shifter_is_refused():
+    text = BASE.replace('name = "L13"', 'name = "L13"\nshift_deg = 5.0', 1)
+    text = text.replace('fault = { line = "L12a", location = 0.1', 'fault = { line = "L13", location = 0.1', 1)
+    with pytest.raises(DataError, match=r"fault\.location: a fault inside line 'L13' is not defined: "
+                                        r"it is a transformer \(tap 1\.0, shift 5 deg"):
+        loads_case(text)
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('scenario = "case2"', 'scenario = "nope"', r"paper\.claim\[1\]\.scenario: no scenario named 'nope'"),
+    ('controller = "none"', 'controller = "robust"', r"paper\.claim\[6\]\.controller: expected 'paper' or 'none'"),
+    ('case1 = { G1 = 60.78, G2 = 60.64 }', 'case9 = { G1 = 60.78, G2 = 60.64 }',
+     r"paper\.printed_delta_deg: unknown field\(s\) case9"),
+    ('case1 = { G1 = 60.78, G2 = 60.64 }', 'case1 = { G1 = nan, G2 = 60.64 }',
+     r"paper\.printed_delta_deg\.case1\.G1: expected a finite number"),
+    ('t_end = 15.0\nlabel', 't_end = 1e9\nlabel', r"paper\.claim\[6\]\.t_end: must be in"),
+    ('claims_note = ', 'claims_nite = ', r"paper: unknown field\(s\) claims_nite"),
+])
+def test_paper_section_refuses_bad_values(old, new, message):
+    assert old in BASE, old
+    with pytest.raises(DataError, match=message):
+        loads_case(BASE.replace(old, new, 1))

@@ -144,3 +144,17 @@ def test_fuzzed_matpower_files_never_give_a_traceback(ieee39, tmp_path_factory, 
     assert rc in (0, 2, 5), err.getvalue()
     lines = [ln for ln in err.getvalue().strip().splitlines() if ln]
     assert all(ln.startswith("symdfl: ") for ln in lines) and "Traceback" not in err.getvalue()
+
+
+def test_import_flags_refuse_bad_values(ieee39, tmp_path):
+    case, op = ieee39
+    m = write_m(tmp_path / "g.m", case, op)
+    p = subprocess.run([sys.executable, "-m", "symdfl.cli", "import", str(m), "--typical-machines",
+                        "--scenarios", "all", "--out", str(tmp_path / "x.toml")],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "argument --scenarios: invalid choice: 'all'" in p.stderr
+    p = subprocess.run([sys.executable, "-m", "symdfl.cli", "import", str(m), "--typical-machines",
+                        "--out", "/no/such/dir/x.toml"], capture_output=True, text=True)
+    assert p.returncode == 2 and "--out: directory /no/such/dir does not exist" in p.stderr
+    with pytest.raises(symdfl.DataError, match="scenarios: 'lines' or 'none', got 'all'"):
+        matpower_to_toml(read_matpower(m), typical_machines=True, scenarios="all")

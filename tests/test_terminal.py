@@ -106,3 +106,13 @@ def test_block_diagonal_P_is_one_block_per_machine(case):
             if i != j:
                 assert np.all(r.P[np.ix_([i, n + i, 2 * n + i], [j, n + j, 2 * n + j])] == 0)
     assert r.c > 0
+
+
+def test_terminal_region_refuses_bad_arguments(case):
+    from symdfl.errors import DataError
+    with pytest.raises(DataError, match="structure: 'full' or 'block-diagonal', got 'diag'"):
+        terminal_region(case, "case1", "paper", structure="diag")
+    with pytest.raises(DataError, match="terminal region is certified for the DFL controllers"):
+        terminal_region(case, "case1", "avr")
+    with pytest.raises(DataError, match="no scenario named 'nope'"):
+        terminal_region(case, "nope", "paper")
