@@ -32,7 +32,7 @@ def cmd_import(args) -> int:
     mp = read_matpower(args.source)
     text, info = matpower_to_toml(mp, infinite_bus=args.infinite_bus, typical_machines=True,
                                   scenarios=args.scenarios)
-    case = loads_case(text, str(out))
+    case = loads_case(text, f"{args.source} (as imported)")
     out.write_text(text)
     op = solve_power_flow(case, case.operating_points[0])
     stored = {bus_id(b[0]): (b[7], b[8]) for b in mp.bus}

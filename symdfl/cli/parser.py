@@ -173,6 +173,6 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     case_help = (f"case: a built-in name ({', '.join(BUILTIN_CASES)}; wang1997 is the default) "
                  f"or a TOML file")
-    for add in (_add_import, _add_powerflow, _add_audit, _add_design, _add_certify, _add_synthesize, _add_cct, _add_compare, _add_modes, _add_study, _add_check_proof, _add_simulate, _add_run):
+    for add in (_add_powerflow, _add_audit, _add_design, _add_certify, _add_synthesize, _add_cct, _add_compare, _add_modes, _add_study, _add_check_proof, _add_simulate, _add_import, _add_run):
         add(sub, case_help)
     return p
