@@ -36,6 +36,31 @@ def test_enclosure_of_an_oscillator_contains_every_solution(cubic):
     assert np.all(hi - lo < 2 * (ends.max(axis=0) - ends.min(axis=0)) + 0.05)
 
 
+def test_enclosure_across_a_limiter_contains_every_solution():
+    """A damped oscillator driven through a saturating feedback, x'' = -4 x - 0.5 x' +
+    clip(-5 x', -0.5, 0.5): the set crosses both kinks several times in 2 s.  Every one of 30 sampled
+    solutions ends inside the enclosure (steps across a kink use the first-order form of the
+    variational bound); the crossings are kept short by ``h_switch``."""
+    x = ca.SX.sym("x", 2)
+    u = ca.fmin(ca.fmax(-5 * x[1], -0.5), 0.5)
+    f = ca.Function("sat", [x], [ca.vertcat(x[1], -4 * x[0] - 0.5 * x[1] + u)])
+    flow = StageFlow(f)
+    S, tube = integrate(flow, LohnerSet.from_box([0.99, -0.01], [1.01, 0.01]), 2.0, 0.004,
+                        h_switch=5e-4)
+    assert abs(tube[-1][1] - 2.0) < 1e-12
+    hull = S.hull()
+    lo, hi = np.array([float(b.lower()) for b in hull]), np.array([float(b.upper()) for b in hull])
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        sol = solve_ivp(lambda t, y: np.asarray(f(y)).ravel(), (0, 2),
+                        rng.uniform([0.99, -0.01], [1.01, 0.01]), rtol=1e-11, atol=1e-13,
+                        max_step=1e-3)
+        assert np.all(sol.y[:, -1] >= lo) and np.all(sol.y[:, -1] <= hi)
+    assert S.width() < 0.2
+    kinked = [flow.f.evaluate(Y)[1] for _, _, Y in tube]
+    assert not all(kinked) and any(kinked)
+
+
 def test_fault_on_enclosure_contains_the_trajectory(case):
     """The closed loop (printed gains) through case 1's 0.15 s fault from the operating
     point: the enclosure at the clearing contains the solution (Radau, rtol 1e-12)."""

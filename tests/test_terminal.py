@@ -45,6 +45,35 @@ def test_piecewise_operations_are_enclosed_on_both_sides():
     assert [float(v[0].mid()) for v in f([flint.arb(3)])] == [13.0, 3.0, 3.0, 0.0]
 
 
+def test_the_derivative_of_a_limiter_is_enclosed_across_its_kink():
+    """CasADi writes d fmin/d x as a/(a + b) of two comparisons; across the kink the replay
+    gives [0, 1] for it (not the NaN of a division by [0, 2]), so the Jacobian of the clipped
+    law contains both one-sided slopes, 0 and 3; decided balls give the exact slope."""
+    x = ca.SX.sym("x")
+    clip = ca.fmin(ca.fmax(3 * x, -1), 2)
+    f = IntervalFunction(ca.Function("f", [x], [ca.jacobian(clip, x)]))
+    for kink in (2 / 3, -1 / 3):
+        d = f([flint.arb(kink, 0.01)])[0][0]
+        assert d.is_finite() and d.contains(0) and d.contains(3)
+        lo, hi = bounds([d])
+        assert lo[0] >= -1e-6 and hi[0] <= 3 + 1e-6       # arb keeps radii to 30 bits
+    assert f([flint.arb(0, 0.1)])[0][0] == 3 and f([flint.arb(1, 0.1)])[0][0] == 0
+
+
+def test_smoothness_verdict_names_the_balls_that_straddle_a_kink():
+    """``evaluate`` says whether the expression is one smooth branch on the balls: False when
+    a limiter, a comparison, fabs or floor may switch on them, True otherwise."""
+    x = ca.SX.sym("x")
+    f = IntervalFunction(ca.Function("f", [x], [ca.fmin(ca.fmax(3 * x, -1), 2)]))
+    g = IntervalFunction(ca.Function("g", [x], [ca.if_else(x > 0.5, x, -x) + ca.fabs(x - 2)
+                                                + ca.floor(x)]))
+    assert f.evaluate([flint.arb(0.2, 0.01)])[1] and f.evaluate([flint.arb(5, 1)])[1]
+    assert not f.evaluate([flint.arb(2 / 3, 0.01)])[1]
+    assert g.evaluate([flint.arb(1.2, 0.1)])[1]
+    for straddling in (0.5, 2.0, 1.0):                  # the comparison, fabs, floor
+        assert not g.evaluate([flint.arb(straddling, 0.01)])[1]
+
+
 def test_an_operation_it_cannot_enclose_is_an_error():
     x = ca.SX.sym("x")
     with pytest.raises(IntervalError, match="OP_ERF"):

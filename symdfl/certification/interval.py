@@ -105,6 +105,55 @@ _UNARY = {
     ca.OP_CEIL: lambda a: a.ceil(),
 }
 _NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+_COMPARISONS = {ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_AND, ca.OP_OR}
+_KINKED_UNARY = {ca.OP_FABS, ca.OP_SIGN, ca.OP_FLOOR, ca.OP_CEIL, ca.OP_NOT}
+
+
+def _at_kink(op: int, a: arb) -> bool:
+    """Whether ``a`` may hold a kink (or jump) of the unary ``op``."""
+    if op in (ca.OP_FABS, ca.OP_SIGN):
+        return a.contains(0)
+    if op == ca.OP_NOT:
+        return not a.is_exact()
+    fl, ce = a.floor(), a.ceil()                 # floor, ceil: smooth strictly between integers
+    return not (fl.is_exact() and ce.is_exact() and ce - fl == 1)
+
+
+_OP_SELECTOR = -1                       # a/(a + b) of complementary comparisons (docstring)
+
+
+def _selector(a: arb, b: arb) -> arb:
+    q = a / b
+    return q if q.is_finite() else _UNDECIDED
+
+
+_BINARY[_OP_SELECTOR] = _selector
+
+
+def _selectors(f: ca.Function) -> set[int]:
+    """Indices of the instructions a/(a + b) with a = (x <= y) and b = (y <= x) (or one of
+    them strict): a value-numbering pass over the instruction list, whose work registers are
+    reused."""
+    reg, desc, found = {}, {}, set()
+    for k in range(f.n_instructions()):
+        op, i, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_OUTPUT:
+            continue
+        v = k                                       # the value's number: its instruction
+        args = [] if op in (ca.OP_INPUT, ca.OP_CONST) else [reg.get(r) for r in i]
+        if op in (ca.OP_LE, ca.OP_LT):
+            desc[v] = (op, args[0], args[1])
+        elif op == ca.OP_ADD:
+            desc[v] = ("add", args[0], args[1])
+        elif op == ca.OP_DIV:
+            num, den = desc.get(args[0]), desc.get(args[1])
+            if num and den and den[0] == "add" and args[0] in den[1:]:
+                other = desc.get(den[2] if den[1] == args[0] else den[1])
+                if (other and other[0] in (ca.OP_LE, ca.OP_LT) and num[1:] == other[2:0:-1]
+                        and ca.OP_LE in (num[0], other[0])):
+                    found.add(k)
+        reg[o[0]] = v
+    return found
 
 
 class IntervalError(SymdflError, ArithmeticError):
@@ -134,6 +183,7 @@ class IntervalFunction:
         self.n_in = [f.nnz_in(i) for i in range(f.n_in())]
         self.n_out = [f.nnz_out(i) for i in range(f.n_out())]
         self.program = []
+        selectors = _selectors(f)
         for k in range(f.n_instructions()):
             op = f.instruction_id(k)
             if op not in _BINARY and op not in _UNARY and op not in (ca.OP_CONST, ca.OP_INPUT,
@@ -141,6 +191,8 @@ class IntervalFunction:
                 raise IntervalError(f"{self.name}: operation {_NAMES.get(op, op)} cannot be "
                                     f"enclosed by symdfl's interval interpreter")
             const = f.instruction_constant(k) if op == ca.OP_CONST else None
+            if k in selectors:
+                op = _OP_SELECTOR
             self.program.append((op, tuple(f.instruction_input(k)),
                                  tuple(f.instruction_output(k)), const))
         self.work = f.sz_w()
@@ -158,6 +210,24 @@ class IntervalFunction:
         list of list of arb
             One list per output.
         """
+        return self.evaluate(*inputs)[0]
+
+    def evaluate(self, *inputs) -> tuple[list[list[arb]], bool]:
+        """Enclosures of every output nonzero, and whether the expression is one smooth branch
+        on the argument balls: no comparison undecided, no ``fmin``/``fmax`` of overlapping
+        balls, no ``fabs``/``sign``/``floor``/``ceil`` at its kink.  Where it is, the Function
+        is analytic on the balls (a Taylor remainder may use its higher derivatives there).
+
+        Parameters
+        ----------
+        *inputs : sequence of arb (or numbers)
+            One sequence per input, its nonzeros in order.
+
+        Returns
+        -------
+        (list of list of arb, bool)
+            One list per output; the smoothness verdict.
+        """
         if len(inputs) != len(self.n_in):
             raise IntervalError(f"{self.name}: {len(self.n_in)} inputs expected, got {len(inputs)}")
         args = []
@@ -168,6 +238,7 @@ class IntervalFunction:
             args.append(x)
         out = [[arb(0)] * n for n in self.n_out]
         w = [arb(0)] * max(self.work, 1)
+        smooth = True
         old = ctx.prec
         ctx.prec = PREC_BITS
         try:
@@ -179,12 +250,20 @@ class IntervalFunction:
                 elif op == ca.OP_CONST:
                     w[o[0]] = arb(const)
                 elif op in _UNARY:
+                    if smooth and op in _KINKED_UNARY and _at_kink(op, w[i[0]]):
+                        smooth = False
                     w[o[0]] = _UNARY[op](w[i[0]])
                 else:
-                    w[o[0]] = _BINARY[op](w[i[0]], w[i[1]])
+                    a, b = w[i[0]], w[i[1]]
+                    if smooth and (op in (ca.OP_FMIN, ca.OP_FMAX) and a.overlaps(b)
+                                   or op == ca.OP_IF_ELSE_ZERO and not (a == 0 or not a.contains(0))):
+                        smooth = False
+                    w[o[0]] = _BINARY[op](a, b)
+                    if smooth and op in _COMPARISONS and not w[o[0]].is_exact():
+                        smooth = False
         finally:
             ctx.prec = old
-        return out
+        return out, smooth
 
 
 def box(mid, rad) -> list[arb]:

@@ -1,13 +1,13 @@
 r"""Validated integration in ball arithmetic (issue 15, second part: a prototype, not yet the
 certified CCT).
 
-Measured on the built-in case 1 with the printed gains (2 ms steps): from the operating point
-(a set of width 0) the fault-on enclosure is 8e-4 wide after the 0.15 s fault, already wider
-than the terminal region (:mod:`.terminal`, ±7e-4 rad), and 0.18 s into the open-line stage,
-where machine 1's E_f reaches its ceiling, the steps collapse (across the kink the Jacobian
-enclosure includes the unclipped law's steep branch; the variational bound needs
-h ‖J(Y)‖ < 1/2).  This second-order method is sound (tested) but too loose for the certified
-CCT, which needs the limiter switches as events and a higher-order (Taylor-model) step.
+Measured on the built-in case 1 with the printed gains, from the operating point (a set of
+width 0) through the 0.15 s fault, the open line and the reclosing (2026-12-18, see
+``docs/certified-cct-progress.md``): with 0.1 ms steps the enclosure is 8e-7 wide at the
+clearing, 6e-5 at the reclosing, and stays below 1e-4 until about 0.9 s after the reclosing;
+then it grows without bound (the parallelepiped's condition number reaches 1e3-1e4 while the
+flow contracts, and the Jacobian's spread, amplified by it, feeds back into the set), so the
+terminal region (:mod:`.terminal`, ±7e-4 rad) is not reached yet.
 
 A set of states is carried in Lohner's form X = m + A r (m a point, A an invertible matrix,
 r a vector of balls).  One step of length h from X:
@@ -18,9 +18,10 @@ r a vector of balls).  One step of length h from X:
 2. the centre x̂ = m + A mid(r) is advanced with a second-order Taylor step whose remainder
    is enclosed over Y: x(h) ∈ x̂ + h f(x̂) + (h²/2) J(Y) f(Y) (valid for Lipschitz f, the
    limiter's kinks included: J(Y) encloses both sides of a kink);
-3. the flow's derivative over the step (the variational equation Φ' = J Φ, Φ(0) = I) is
-   enclosed by S = I + h J(Y) + (h²/2) J(Y)² (I + E), E the a-priori bound of Φ − I over the
-   step (from h‖J(Y)‖ < 1/2), so φ(h, x) − φ(h, x̂) ∈ S (x − x̂);
+3. the flow's derivative over the step is enclosed by S (:meth:`StageFlow.variational`:
+   second order, I + h J(X) + (h²/2) G(Y) W, where f is one smooth branch on Y; first order,
+   I + h J(Y) W, on a step across a kink, which :func:`integrate` keeps short), so
+   φ(h, x) − φ(h, x̂) ∈ S (x − x̂);
 4. against the wrapping effect, A' = mid(S) A (the parallelepiped method, no wrapping) while
    its condition number stays below :data:`COND_MAX`, else Lohner's QR (Q of mid(S) A with
    its widest columns first); m' = mid(z), r' = A'⁻¹ S A (r − mid r) + A'⁻¹ (z − m'), with
@@ -42,8 +43,10 @@ from flint import arb, arb_mat
 from ..errors import SolverError
 from .interval import IntervalFunction
 
-#: Largest condition number of the parallelepiped A before it is re-orthogonalized.
-COND_MAX = 1e4
+#: Largest condition number of the parallelepiped A before it is re-orthogonalized.  Measured
+#: on case 1 (printed gains, 0.1 ms steps): with 1e4 the tube blew up 1.0 s after the
+#: reclosing, with 1e3 1.6 s after, with 100 2.6 s after; always QR (1) failed earlier.
+COND_MAX = 100.0
 
 
 @dataclass
@@ -82,6 +85,17 @@ def _mat(balls, N: int) -> arb_mat:
     return arb_mat(N, N, [balls[j * N + i] for i in range(N) for j in range(N)])   # column-major
 
 
+def _eye(N: int) -> arb_mat:
+    return arb_mat(N, N, [int(i == j) for i in range(N) for j in range(N)])
+
+
+def _inflate(W: arb_mat) -> arb_mat:
+    """W with every radius widened by half (a Picard iteration's next guess)."""
+    N, M = W.nrows(), W.ncols()
+    return arb_mat(N, M, [W[i, j].mid() + arb(0, float(W[i, j].rad()) * 1.5 + 1e-15)
+                          for i in range(N) for j in range(M)])
+
+
 def _contains(outer, inner) -> bool:
     return all(o.contains(i) for o, i in zip(outer, inner))
 
@@ -100,7 +114,10 @@ class StageFlow:
         fx = rhs.expand()(x) if not rhs.is_a("SXFunction") else rhs(x)
         self.N = x.size1()
         self.f = IntervalFunction(ca.Function("f_stage", [x], [fx]))
-        self.J = IntervalFunction(ca.Function("J_stage", [x], [ca.densify(ca.jacobian(fx, x))]))
+        Jx = ca.jacobian(fx, x)
+        self.J = IntervalFunction(ca.Function("J_stage", [x], [ca.densify(Jx)]))
+        G = ca.jacobian(ca.mtimes(Jx, fx), x)                  # Φ'' = G Φ on a smooth branch
+        self.G = IntervalFunction(ca.Function("G_stage", [x], [ca.densify(G)]))
 
     def a_priori(self, X: list, h: float, tries: int = 8):
         """An enclosure Y of every trajectory from the balls X over [0, h], or None.
@@ -127,8 +144,46 @@ class StageFlow:
                  for z in Z]
         return None
 
-    def step(self, S0: LohnerSet, h: float) -> tuple[LohnerSet, list] | None:
-        """One validated step (module docstring), or None when the a-priori enclosure fails.
+    def variational(self, X: list, Y: list, h: float) -> tuple[arb_mat, bool] | None:
+        """An enclosure S of the flow's derivative over the step, for every start in X, and
+        whether the step was smooth; None when the a-priori bound of the derivative fails.
+
+        The derivative Φ of the flow solves Φ' = J Φ, Φ(0) = I (for a Lipschitz f, with J(s)
+        in the Clarke Jacobian: the difference of two solutions obeys u' = M(s) u with M(s) in
+        the convex hull J(Y)).  W ⊇ Φ([0, h]) comes from the Picard iteration
+        W = I + [0, h] J(Y) W.  Where f is one smooth branch on Y (no limiter, guard or
+        other kink undecided there) S = I + h J(X) + (h²/2) G(Y) W with G = ∂(J f)/∂x (so
+        Φ'' = G Φ): the spread of the step's motion enters only at h²; otherwise
+        S = I + h J(Y) W.
+
+        Parameters
+        ----------
+        X : list of arb
+            The hull of the set at the step's start.
+        Y : list of arb
+            The a-priori enclosure over the step.
+        h : float
+            The step.
+        """
+        N = self.N
+        JY = _mat(self.J(Y)[0], N)
+        eye = _eye(N)
+        H = arb(h / 2, h / 2)
+        W = _inflate(eye + H * JY)
+        for _ in range(10):
+            W2 = eye + H * (JY * W)
+            if all(W[i, j].contains(W2[i, j]) for i in range(N) for j in range(N)):
+                break
+            W = _inflate(W2)
+        else:
+            return None
+        _, smooth = self.f.evaluate(Y)
+        if smooth:
+            return eye + h * _mat(self.J(X)[0], N) + (h * h / 2) * (_mat(self.G(Y)[0], N) * W2), True
+        return eye + h * (JY * W2), False
+
+    def step(self, S0: LohnerSet, h: float) -> tuple[LohnerSet, list, bool] | None:
+        """One validated step (module docstring), or None when an a-priori enclosure fails.
 
         Parameters
         ----------
@@ -139,8 +194,9 @@ class StageFlow:
 
         Returns
         -------
-        (LohnerSet, list of arb) or None
-            The set at the step's end and the a-priori enclosure over the step.
+        (LohnerSet, list of arb, bool) or None
+            The set at the step's end, the a-priori enclosure over the step, and whether the
+            step was smooth (:meth:`variational`).
         """
         N = self.N
         X = S0.hull()
@@ -154,15 +210,10 @@ class StageFlow:
         fx = self.f([arb(float(v)) for v in xhat])[0]
         rem = JY * FY
         z = [arb(float(xhat[i])) + h * fx[i] + (h * h / 2) * rem[i, 0] for i in range(N)]
-        # variational equation: Phi(s) - I bounded over [0, h] from ||h J(Y)||_inf < 1
-        nJ = max(sum(float(abs(JY[i, j]).upper()) for j in range(N)) for i in range(N))
-        q = h * nJ
-        if not q < 0.5:
+        var = self.variational(X, Y, h)
+        if var is None:
             return None
-        e = q / (1 - q)
-        E = arb_mat(N, N, [arb(0, e) for _ in range(N * N)])
-        eye = arb_mat(N, N, [int(i == j) for i in range(N) for j in range(N)])
-        S = eye + h * JY + (h * h / 2) * (JY * (JY * (eye + E)))
+        S, smooth = var
         Smid = np.array([[float(S[i, j].mid()) for j in range(N)] for i in range(N)])
         B = Smid @ S0.A
         if not np.all(np.isfinite(B)):            # J(Y) lost all accuracy (a guard or a pole)
@@ -180,11 +231,11 @@ class StageFlow:
         r_list = [r_new[i, 0] for i in range(N)]
         if not all(v.is_finite() for v in r_list):
             return None
-        return LohnerSet(m_new, Q, r_list), Y
+        return LohnerSet(m_new, Q, r_list), Y, smooth
 
 
 def integrate(flow: StageFlow, S0: LohnerSet, duration: float, h: float, *,
-              h_min: float = 1e-7) -> tuple[LohnerSet, list]:
+              h_min: float = 1e-7, h_switch: float | None = None) -> tuple[LohnerSet, list]:
     """The set after ``duration`` seconds, and the a-priori enclosures of every step.
 
     Parameters
@@ -199,6 +250,10 @@ def integrate(flow: StageFlow, S0: LohnerSet, duration: float, h: float, *,
         The step tried first (halved where the a-priori enclosure fails).
     h_min : float
         Below this step the integration gives up.
+    h_switch : float, optional
+        The longest step across a kink (a limiter switching, the guard): there the Jacobian
+        enclosure holds both branches, and the enclosure widens in proportion to the time
+        spent on such steps' overlap, so they are kept short (default ``h``: no limit).
 
     Returns
     -------
@@ -214,15 +269,16 @@ def integrate(flow: StageFlow, S0: LohnerSet, duration: float, h: float, *,
         hs = min(h, duration - t)
         if duration - (t + hs) < 1e-9 * h:        # no sliver of a step at the end
             hs = duration - t
+        h_kink = h if h_switch is None else min(h, h_switch)
         while True:
             res = flow.step(S, hs)
-            if res is not None:
+            if res is not None and (res[2] or hs <= h_kink):
                 break
-            hs /= 2
+            hs = hs / 2 if res is None else h_kink
             if hs < h_min:
                 raise SolverError(f"validated integration: no enclosure with steps above "
                                   f"{h_min:g} s at t = {t:.6f} s (set width {S.width():.3g})")
-        S, Y = res
+        S, Y, _ = res
         t_next = duration if duration - (t + hs) < 1e-9 * h else t + hs
         tube.append((t, t_next, Y))
         t = t_next
