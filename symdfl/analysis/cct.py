@@ -12,11 +12,12 @@ from dataclasses import replace
 import numpy as np
 
 from ..data.types import Case
-from ..control.controllers import check_controller
+from ..control.controllers import KIND, check_controller
 from ..errors import DataError
 from ..grid.stages import prepare
 from ..numerics import bisect_boundary
-from ..parallel import parallel_map
+from ..parallel import run_batch
+from ..sim.integrators import integrator
 from ..sim.simulate import simulate
 
 #: Bisection tolerance (s) and the search range of the fault duration (s).
@@ -106,8 +107,23 @@ def _cct_job(case: Case, job: tuple[str, str]) -> dict:
     return critical_clearing_time(case, *job)
 
 
+def warm_up(case: Case, controllers) -> None:
+    """Build or load the compiled code ``controllers`` need for ``case`` (once per worker).
+
+    Parameters
+    ----------
+    case : Case
+        The case (its machine count).
+    controllers : sequence of str
+        The controllers.
+    """
+    for kind in sorted({KIND[c] for c in controllers}):
+        integrator(case.n, kind)
+
+
 def batch(case: Case, controllers: list[str], *, workers: int | None = None,
-          scenarios: list[str] | None = None, progress=None) -> list[dict]:
+          scenarios: list[str] | None = None, progress=None,
+          scheduler: str | None = None) -> list[dict]:
     """CCT of every scenario with every controller, on all cores.
 
     Parameters
@@ -122,11 +138,14 @@ def batch(case: Case, controllers: list[str], *, workers: int | None = None,
         A subset of the scenarios (default all).
     progress : callable, optional
         ``progress(done, total, row)`` after each row.
+    scheduler : str, optional
+        A Dask scheduler's address: run on its workers (``symdfl[dask]``).
 
     Returns
     -------
     list of dict
-        One row per (scenario, controller), scenario-major (:func:`critical_clearing_time`).
+        One row per (scenario, controller), scenario-major (:func:`critical_clearing_time`),
+        each with ``backend`` (``"local"`` or ``"dask"``) and ``worker`` (host:pid).
     """
     for c in controllers:
         check_controller(c)
@@ -134,4 +153,6 @@ def batch(case: Case, controllers: list[str], *, workers: int | None = None,
     for nm in names:
         case.scenario(nm)
     jobs = [(nm, c) for nm in names for c in controllers]
-    return parallel_map(_cct_job, case, jobs, workers=workers, progress=progress)
+    b = run_batch(_cct_job, case, jobs, workers=workers, progress=progress, scheduler=scheduler,
+                  warm_up=(warm_up, tuple(controllers)))
+    return [dict(r, backend=b.backend, worker=w) for r, w in zip(b.results, b.placed)]

@@ -24,10 +24,10 @@ import numpy as np
 
 from ..data.types import Case
 from ..control.controllers import check_controller
-from ..parallel import parallel_map
+from ..parallel import run_batch
 from ..sim.simulate import simulate
 from ..sim.trajectory import Trajectory
-from .cct import critical_clearing_time
+from .cct import critical_clearing_time, warm_up
 
 #: Terminal-voltage band of the recovery time (p.u.).
 VT_BAND = 0.05
@@ -99,7 +99,8 @@ class Comparison:
 
 
 def compare(case: Case, controllers: list[str], *, scenarios: list[str] | None = None,
-            with_cct: bool = True, workers: int | None = None, progress=None) -> Comparison:
+            with_cct: bool = True, workers: int | None = None, progress=None,
+            scheduler: str | None = None) -> Comparison:
     """Every scenario with every controller: stability, CCT, swing, settling, E_f use and
     terminal-voltage recovery (module docstring), on all cores.
 
@@ -117,10 +118,13 @@ def compare(case: Case, controllers: list[str], *, scenarios: list[str] | None =
         Worker processes (default one per core).
     progress : callable, optional
         ``progress(done, total, (row, thin))`` after each run.
+    scheduler : str, optional
+        A Dask scheduler's address: run on its workers (``symdfl[dask]``).
 
     Returns
     -------
     Comparison
+        Each row with ``backend`` (``"local"`` or ``"dask"``) and ``worker`` (host:pid).
     """
     for c in controllers:
         check_controller(c)
@@ -128,6 +132,8 @@ def compare(case: Case, controllers: list[str], *, scenarios: list[str] | None =
     for nm in names:
         case.scenario(nm)                                   # unknown names: DataError now
     jobs = [(nm, c, with_cct) for nm in names for c in controllers]
-    res = parallel_map(_compare_job, case, jobs, workers=workers, progress=progress)
-    return Comparison([r for r, _ in res], {(r["scenario"], r["controller"]): th for r, th in res},
+    b = run_batch(_compare_job, case, jobs, workers=workers, progress=progress,
+                  scheduler=scheduler, warm_up=(warm_up, tuple(controllers)))
+    res = b.results
+    return Comparison([dict(r, backend=b.backend, worker=w) for (r, _), w in zip(res, b.placed)], {(r["scenario"], r["controller"]): th for r, th in res},
                       tuple(controllers), tuple(names))

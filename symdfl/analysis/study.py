@@ -21,8 +21,9 @@ import numpy as np
 from ..data.types import Case
 from ..control.controllers import applicable_controllers, check_controller, controller_gains
 from ..errors import NetworkError, PowerFlowError
-from ..parallel import default_workers, parallel_map
+from ..parallel import default_workers, run_batch
 from ..sim.simulate import simulate
+from .cct import warm_up
 
 
 def draw(case: Case, rng: np.random.Generator) -> dict:
@@ -117,7 +118,7 @@ def _study_job(case: Case, job) -> list[dict]:
 
 
 def study(case: Case, *, samples: int, seed: int = 0, controllers: list[str] | None = None,
-          workers: int | None = None, progress=None) -> dict:
+          workers: int | None = None, progress=None, scheduler: str | None = None) -> dict:
     """Draw ``samples`` samples and simulate each with every controller (all cores).
 
     Parameters
@@ -134,11 +135,14 @@ def study(case: Case, *, samples: int, seed: int = 0, controllers: list[str] | N
         Worker processes.
     progress : callable, optional
         ``progress(done_samples, total_samples)``.
+    scheduler : str, optional
+        A Dask scheduler's address: the ``workers`` chunks run on its workers
+        (``symdfl[dask]``); the rows are the same as a local run's.
 
     Returns
     -------
     dict
-        ``{"summary", "rows"}``.
+        ``{"summary", "rows"}``; the summary says where it ran (``backend``, ``where``).
     """
     ctls = controllers or applicable_controllers(case)
     for c in ctls:
@@ -154,10 +158,12 @@ def study(case: Case, *, samples: int, seed: int = 0, controllers: list[str] | N
         rows.extend(part)
         if progress:
             progress(len(rows), samples)
-    parallel_map(_study_job, case, [(ch, gains) for ch in chunks], workers=workers, progress=done)
+    b = run_batch(_study_job, case, [(ch, gains) for ch in chunks], workers=workers,
+                  progress=done, scheduler=scheduler, warm_up=(warm_up, tuple(ctls)))
     ok = [r for r in rows if r["status"] == "ok"]
     summary = {"samples": samples, "seed": seed, "simulated": len(ok),
-               "skipped": len(rows) - len(ok), "controllers": {}}
+               "skipped": len(rows) - len(ok), "controllers": {}, "backend": b.backend,
+               "where": b.where}
     for c in ctls:
         st = np.array([r["results"][c]["stable"] for r in ok])
         peaks = np.array([r["results"][c]["peak_swing_deg"] for r in ok if r["results"][c]["stable"]])

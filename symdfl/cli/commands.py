@@ -6,55 +6,29 @@ rejected, 2 bad input, 3 design without solution, 4 not certified, 5 solver fail
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..analysis.audit import run_audit
-from ..analysis.cct import batch, critical_clearing_time
-from ..analysis.compare import compare
 from ..analysis.hypotheses import audit_assumptions
 from ..analysis.modes import modes
-from ..analysis.study import study
 from ..certification.certify import certify, synthesize
 from ..certification.proofcheck import main as check_main
 from ..data.load import load_case
-from ..control.controllers import CONTROLLERS, applicable_controllers, resolve_gains
+from ..control.controllers import resolve_gains
 from ..control.robust import design_case, with_design_v
 from ..errors import DataError
 from ..grid.powerflow import solve_power_flow
 from ..outputs import check_output_dir, check_output_file, json_text
 from ..report.audit_report import summary_lines, write_report
-from ..report.cct_report import write_cct_table
-from ..report.compare_report import progress_line, verdict, write_outputs
 from ..report.mainjob import run
 from ..report.plots import plot_trajectory
-from ..report.study_report import write_study
-from ..report.tables import fmt, write_csv
+from ..report.tables import write_csv
 from ..sim.simulate import simulate
+from .helpers import name_list, scheduler_address
 from .text import certify_lines, design_lines, synthesize_lines
-
-
-def _progress(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
-
-
-def _names(arg: str) -> list[str]:
-    """A comma-separated option value as a list of names."""
-    return [x.strip() for x in arg.split(",") if x.strip()]
-
-
-def _controller_list(case, arg: str | None) -> list[str]:
-    """--controllers: a comma-separated subset (checked), default every applicable one."""
-    if not arg:
-        return applicable_controllers(case)
-    ctls = _names(arg)
-    for c in ctls:
-        if c not in CONTROLLERS:
-            raise DataError(f"--controllers: unknown controller {c!r} (choose from {', '.join(CONTROLLERS)})")
-    return ctls
 
 
 def cmd_powerflow(args) -> int:
@@ -182,92 +156,6 @@ def cmd_synthesize(args) -> int:
     return 0 if r["feasible"] else 4
 
 
-def _cct_progress(k: int, total: int, r: dict) -> None:
-    cct = "-" if r["cct_s"] is None else f"{r['cct_s']:.3f} s"
-    _progress(f"  [{k}/{total}] {r['scenario']} / {r['controller']}: {cct}")
-
-
-def cmd_cct(args) -> int:
-    """Critical clearing times: one scenario, or ``--all`` on every core.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        The parsed command line.
-    """
-    if args.out:
-        check_output_dir(args.out, "--out")
-    case = load_case(args.case)
-    if args.all:
-        ctls = _controller_list(case, args.controllers)
-        print(f"CCT of {len(case.scenarios)} scenarios x {len(ctls)} controllers", file=sys.stderr)
-        rows = batch(case, ctls, progress=_cct_progress)
-        if args.out:
-            write_cct_table(rows, Path(args.out))
-    else:
-        if args.scenario is None:
-            raise DataError(f"{case.source}: --scenario: required unless --all")
-        if args.controller not in CONTROLLERS:
-            raise DataError(f"--controller: unknown controller {args.controller!r}")
-        rows = [critical_clearing_time(case, args.scenario, args.controller)]
-    if args.json:
-        print(json_text({"cct": rows}))
-    else:
-        for r in rows:
-            cct = "beyond range / none" if r["cct_s"] is None else f"{r['cct_s']:.3f} s"
-            print(f"{r['scenario']:<20s} {r['controller']:<8s} CCT {cct:<20s} ({r['note']})")
-        if args.all and args.out:
-            print(f"tables: {Path(args.out) / 'cct.csv'}, {Path(args.out) / 'cct.md'}")
-    return 0
-
-
-def _compare_progress(k: int, total: int, res) -> None:
-    _progress(progress_line(k, total, res))
-
-
-def _compare_table(rows: list[dict]) -> list[str]:
-    out = [f"{'scenario':<16s} {'controller':<9s} {'stable':<7s} {'CCT (s)':>8s} {'swing':>7s} "
-           f"{'settle':>7s} {'Ef lim':>7s} {'Vt rec':>8s}"]
-    for r in rows:
-        out.append(f"{r['scenario']:<16s} {r['controller']:<9s} {'yes' if r['stable'] else 'NO':<7s} "
-                   f"{fmt(r['cct_s']):>8s} {fmt(r['peak_swing_deg'], '{:.1f}'):>7s} "
-                   f"{fmt(r['settling_time_s'], '{:.2f}'):>7s} {fmt(r['Ef_time_at_limit_s'], '{:.2f}'):>7s} "
-                   f"{fmt(r['Vt_recovery_s'], '{:.2f}', 'not back'):>8s}")
-    return out
-
-
-def cmd_compare(args) -> int:
-    """Every scenario x controller, with tables and plots under ``--out``.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        The parsed command line.
-    """
-    if args.out:
-        check_output_dir(args.out, "--out")
-    case = load_case(args.case)
-    ctls = _controller_list(case, args.controllers)
-    names = _names(args.scenarios) if args.scenarios else None
-    for nm in names or []:
-        case.scenario(nm)
-    out = Path(args.out) if args.out else None
-    print(f"comparison of {len(names or case.scenarios)} scenarios x {len(ctls)} controllers"
-          + ("" if args.no_cct else " (with CCT bisection)"), file=sys.stderr)
-    cmp = compare(case, ctls, scenarios=names, with_cct=not args.no_cct, progress=_compare_progress)
-    if out is not None:
-        write_outputs(case, cmp, out)
-    if args.json:
-        print(json_text({"rows": cmp.rows}))
-        return 0
-    print("\n".join(_compare_table(cmp.rows)))
-    print()
-    print("\n".join(verdict(cmp.rows, ctls)))
-    if out:
-        print(f"\ntables and plots: {out / 'compare.md'}, {out / 'compare.csv'}, {out / 'figures'}")
-    return 0
-
-
 def cmd_modes(args) -> int:
     """Small-signal modes of a closed loop.
 
@@ -290,37 +178,6 @@ def cmd_modes(args) -> int:
             continue
         d = "-" if m["damping"] is None else f"{m['damping']:.3f}"
         print(f"{m['re']:12.4f} {m['im']:13.4f} {d:>8s} {m['freq_hz']:10.4f}")
-    return 0
-
-
-def cmd_study(args) -> int:
-    """The robustness study.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        The parsed command line.
-    """
-    if args.samples < 1:
-        raise DataError(f"--samples: must be at least 1, got {args.samples}")
-    if args.out:
-        check_output_dir(args.out, "--out")
-    case = load_case(args.case)
-    res = study(case, samples=args.samples, seed=args.seed,
-                progress=lambda k, n: _progress(f"  study: {k}/{n} samples"))
-    paths = write_study(res, Path(args.out)) if args.out else []
-    s = res["summary"]
-    if args.json:
-        print(json_text(s))
-        return 0
-    print(f"Robustness study of {case.name}: {s['samples']} samples (seed {s['seed']}), "
-          f"{s['simulated']} simulated, {s['skipped']} skipped")
-    for c, v in s["controllers"].items():
-        pk = v["peak_swing_deg_percentiles"]
-        print(f"  {c:<8s} stable {v['stable_fraction']:.3f}" + ("" if pk is None else
-              f"; peak swing median {pk[50]:.1f} deg (90 %: {pk[90]:.1f})"))
-    for p in paths:
-        print(f"  wrote {p}")
     return 0
 
 
@@ -391,9 +248,9 @@ def cmd_run(args) -> int:
     check_output_dir(args.out, "--out")
     case = load_case(args.case)
     if args.scenarios:
-        case = replace(case, scenarios=tuple(case.scenario(x) for x in _names(args.scenarios)))
+        case = replace(case, scenarios=tuple(case.scenario(x) for x in name_list(args.scenarios)))
     if args.points < 1:
         raise DataError(f"--points: must be >= 1, got {args.points}")
-    path = run(case, Path(args.out), audit_points=args.points)
+    path = run(case, Path(args.out), audit_points=args.points, scheduler=scheduler_address(args))
     print(f"report: {path}")
     return 0

@@ -9,8 +9,9 @@ from ..control.controllers import CONTROLLERS
 from ..control.robust import READINGS
 from ..sim.simulate import METHODS
 from .importing import cmd_import
-from .commands import (cmd_audit, cmd_cct, cmd_check_proof, cmd_compare, cmd_certify, cmd_design,
-                       cmd_modes, cmd_powerflow, cmd_run, cmd_simulate, cmd_study, cmd_synthesize)
+from .batches import cmd_cct, cmd_compare, cmd_study
+from .commands import (cmd_audit, cmd_check_proof, cmd_certify, cmd_design, cmd_modes,
+                       cmd_powerflow, cmd_run, cmd_simulate, cmd_synthesize)
 
 
 def _add_powerflow(sub, case_help: str) -> None:
@@ -75,6 +76,8 @@ def _add_cct(sub, case_help: str) -> None:
     s.add_argument("--controllers", help="with --all: comma-separated subset")
     s.add_argument("--out", metavar="DIR", help="with --all: write cct.csv and cct.md")
     s.add_argument("--json", action="store_true", help="print {\"cct\": [...]}")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask cluster (default $DASK_SCHEDULER_ADDRESS, else local processes)")
     s.set_defaults(func=cmd_cct)
 
 
@@ -87,6 +90,8 @@ def _add_compare(sub, case_help: str) -> None:
     s.add_argument("--no-cct", dest="no_cct", action="store_true", help="skip the CCT bisections")
     s.add_argument("--out", metavar="DIR", help="write compare.md/.csv/.json and figures/")
     s.add_argument("--json", action="store_true", help="print {\"rows\": [...]}")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask cluster (default $DASK_SCHEDULER_ADDRESS, else local processes)")
     s.set_defaults(func=cmd_compare)
 
 
@@ -106,6 +111,8 @@ def _add_study(sub, case_help: str) -> None:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", metavar="DIR", help="write study.json, study.md, study.png")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask cluster (default $DASK_SCHEDULER_ADDRESS, else local processes)")
     s.set_defaults(func=cmd_study)
 
 
@@ -127,6 +134,8 @@ def _add_simulate(sub, case_help: str) -> None:
     s.add_argument("--out", metavar="FILE.csv", help="write the trajectory as CSV")
     s.add_argument("--plot", metavar="FILE.png", help="write a plot")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask cluster (default $DASK_SCHEDULER_ADDRESS, else local processes)")
     s.add_argument("--integrator", choices=METHODS, default="auto",
                    help="rk4: fixed-step RK4, limiter switches located; rodas4: stiff, adaptive "
                         "Rodas4; auto (default): rodas4 where RK4's step would be below 1 ms")
@@ -140,6 +149,8 @@ def _add_run(sub, case_help: str) -> None:
     s.add_argument("--points", type=int, default=10_000, help="audit points per identity")
     s.add_argument("--scenarios", help="comma-separated subset of the scenarios (default: all; the "
                                        "39-bus case's 66 took 10.6 min)")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the comparison on a Dask cluster (default $DASK_SCHEDULER_ADDRESS)")
     s.set_defaults(func=cmd_run)
 
 

@@ -211,7 +211,7 @@ def _compare_progress(k: int, total: int, res) -> None:
     _progress(progress_line(k, total, res))
 
 
-def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
+def run(case: Case, out: Path, *, audit_points: int = 10_000, scheduler: str | None = None) -> Path:
     """Run everything and write ``out/report.md`` (figures, certificates and tables beside it).
 
     Parameters
@@ -222,6 +222,8 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
         The report directory (created).
     audit_points : int
         Sampled points per identity in the derivation audit.
+    scheduler : str, optional
+        A Dask scheduler's address: the comparison (the main job's batch) runs on its workers.
 
     Returns
     -------
@@ -253,8 +255,9 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000) -> Path:
     _progress(f"[5/5] simulations: {len(case.scenarios)} scenarios x {len(controllers)} controllers")
     sims = stage_simulations(case, controllers, K_robust, out)
     rep += render.simulations(case, sims)
-    _progress("      comparison with critical clearing times (both cores)")
-    cmp: Comparison = compare(case, controllers, progress=_compare_progress)
+    _progress("      comparison with critical clearing times ("
+              + (f"Dask scheduler {scheduler})" if scheduler else "local processes)"))
+    cmp: Comparison = compare(case, controllers, progress=_compare_progress, scheduler=scheduler)
     write_outputs(case, cmp, out)
     rep += render.clearing_times(case, cmp) + render.conventional(cmp)
     if case.paper is not None and case.paper.claims:

@@ -18,9 +18,11 @@ one compiled Function can be called from several threads at once.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import logging
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -141,9 +143,27 @@ def compiler() -> str | None:
     return shutil.which("cc") or shutil.which("gcc")
 
 
+@functools.lru_cache(maxsize=8)
+def compiler_id(cc: str) -> str:
+    """The compiler's first line of ``--version`` (its identity in the cache key), or its path.
+
+    Parameters
+    ----------
+    cc : str
+        The compiler's path.
+    """
+    try:
+        p = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return cc
+    return (p.stdout.splitlines() or [cc])[0]
+
+
 def cache_key(fun: ca.Function, cc: str, flags: tuple[str, ...], extra: str = "") -> str:
-    """The cache key of a Function: sha256 of its serialization, the compiler, the flags, the
-    CasADi version and ``extra`` (the simulator's baked options).
+    """The cache key of a Function: sha256 of its serialization, the compiler (path and
+    version), the flags, the platform (system, machine), the CasADi version and ``extra`` (the
+    simulator's baked options): a cache shared by several machines (Dask workers on a network
+    file system) never loads a library built elsewhere.
 
     Parameters
     ----------
@@ -164,7 +184,8 @@ def cache_key(fun: ca.Function, cc: str, flags: tuple[str, ...], extra: str = ""
     h = hashlib.sha256()
     ser = fun.serialize()
     h.update(ser.encode() if isinstance(ser, str) else ser)
-    h.update(("\0".join((cc, *flags, ca.__version__, extra))).encode())
+    h.update(("\0".join((cc, compiler_id(cc), *flags, platform.system(), platform.machine(),
+                          ca.__version__, extra))).encode())
     return h.hexdigest()[:32]
 
 
