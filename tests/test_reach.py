@@ -8,6 +8,7 @@ from scipy.integrate import solve_ivp
 flint = pytest.importorskip("flint")
 
 from symdfl.certification.reach import LohnerSet, StageFlow, integrate  # noqa: E402
+from symdfl.errors import DataError  # noqa: E402
 from symdfl.control.controllers import closed_loop_parameters  # noqa: E402
 from symdfl.grid.stages import prepare  # noqa: E402
 from symdfl.symbolic.closedloop import Layout, closed_loop  # noqa: E402
@@ -75,3 +76,11 @@ def test_fault_on_enclosure_contains_the_trajectory(case):
                     rtol=1e-12, atol=1e-14)
     assert all(b.contains(flint.arb(float(v))) for b, v in zip(S.hull(), sol.y[:, -1]))
     assert S.width() < 1e-4
+
+
+@pytest.mark.parametrize("bad", [0.0, -1e-4, float("nan"), float("inf")])
+def test_a_bad_kink_step_is_named(bad):
+    x = ca.SX.sym("x", 2)
+    flow = StageFlow(ca.Function("osc", [x], [ca.mtimes(ca.DM(A), x)]))
+    with pytest.raises(DataError, match="h_switch: a positive step"):
+        integrate(flow, LohnerSet.from_box([0.9, -0.1], [1.1, 0.1]), 0.1, 0.01, h_switch=bad)

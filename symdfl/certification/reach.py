@@ -34,13 +34,14 @@ of the plant model (1)–(10) with the derived law, not of a re-typed copy.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 from flint import arb, arb_mat
 
-from ..errors import SolverError
+from ..errors import DataError, SolverError
 from .interval import IntervalFunction
 
 #: Largest condition number of the parallelepiped A before it is re-orthogonalized.  Measured
@@ -261,9 +262,13 @@ def integrate(flow: StageFlow, S0: LohnerSet, duration: float, h: float, *,
 
     Raises
     ------
+    DataError
+        ``h_switch`` is not a positive number.
     SolverError
         The step fell below ``h_min``: the enclosure cannot be continued.
     """
+    if h_switch is not None and not (math.isfinite(h_switch) and h_switch > 0):
+        raise DataError(f"h_switch: a positive step in seconds, got {h_switch!r}")
     t, S, tube = 0.0, S0, []
     while t < duration:
         hs = min(h, duration - t)
