@@ -114,17 +114,38 @@ def test_a_wrong_P_is_not_certified(case, region):
     """The proof does not trust P: an indefinite or perturbed P fails at the same level."""
     loop, x0 = final_loop(case, "case1", "paper")
     xs = _equilibrium(loop, x0)
-    Pinv = flint.arb_mat(np.linalg.inv(region.P).tolist())
-    ok, _, _ = check_level(loop, xs, region.P, flint.arb_mat(region.P.tolist()).inv(),
-                           region.c, region.mu)
-    assert ok
+    ok, _, _, mu = check_level(loop, xs, region.P, region.c, region.q)
+    assert ok and mu == pytest.approx(region.mu)
     bad = region.P.copy()
     bad[0, 0] = -bad[0, 0]
-    assert not check_level(loop, xs, bad, Pinv, region.c, region.mu)[0]
+    assert check_level(loop, xs, bad, region.c, region.q)[1] == "P is not proved positive definite"
     bad = region.P.copy()
     bad[2, 4] += 0.5 * abs(bad).max()
     bad[4, 2] = bad[2, 4]
-    assert not check_level(loop, xs, bad, Pinv, region.c, region.mu)[0]
+    assert not check_level(loop, xs, bad, region.c, region.q)[0]
+    assert not check_level(loop, xs, region.P, region.c, 1.01 * region.q / 0.999)[0]
+    assert not check_level(loop, xs, region.P, 1.5 * region.c, region.q)[0]
+
+
+def test_a_level_where_V_grows_somewhere_is_not_certified(case, region):
+    """Soundness from the other side: find by float sampling a level of the same P where V̇ > 0
+    somewhere on {V = c} (E_f reaches its ceiling there, the remainder wins); check_level must
+    refuse it, and every level it accepts has V̇ < 0 on 2000 sampled boundary points."""
+    loop, x0 = final_loop(case, "case1", "paper")
+    xs = _equilibrium(loop, x0)
+    L = np.linalg.cholesky(np.linalg.inv(region.P))
+    rng = np.random.default_rng(2)
+    Z = rng.normal(size=(2000, 6))
+    Z /= np.linalg.norm(Z, axis=1)[:, None]
+
+    def grows(c):
+        X = xs[:, None] + np.sqrt(c) * (L @ Z.T)
+        F = np.asarray(loop.f.map(X.shape[1])(X)).reshape(6, -1)
+        return np.any(np.einsum("ik,ij,jk->k", X - xs[:, None], region.P, F) > 0)
+    bad = next(c for c in region.c * np.logspace(0, 4, 17) if grows(c))
+    assert not check_level(loop, xs, region.P, bad, region.q)[0]
+    for c in region.c * np.array([1e-3, 0.1, 1.0]):
+        assert check_level(loop, xs, region.P, c, region.q)[0] and not grows(c)
 
 
 def test_block_diagonal_P_is_one_block_per_machine(case):

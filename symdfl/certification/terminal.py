@@ -9,26 +9,40 @@ limiter, on the final network of a scenario (reclosed, or open if the line stays
 2. P from the Lyapunov equation AᵀP + PA = −I of the Jacobian A = f'(x*) (``structure="full"``),
    or a block-diagonal P (one 3 x 3 block per machine) from an LMI (cvxpy + Clarabel,
    ``structure="block-diagonal"``); P is only a candidate, the proof does not trust it;
-3. for a level c, the box B ⊇ {x̃ᵀPx̃ ≤ c} with half-widths sqrt(c (P⁻¹)_ii) (P⁻¹ enclosed in
-   ball arithmetic), and over B, in ball arithmetic (:mod:`.interval`): the Jacobian J(B) of
-   the closed loop (CasADi's, replayed), E_f before the limiter, and the law's singularity
-   guard.  The level is certified when, on B, E_f stays strictly within its limits and the
-   guard never acts (the law is smooth there) and every symmetric matrix in
-   M(B) = P J(B) + J(B)ᵀ P is below −μ I: −mid(M) − (‖rad(M)‖_F + μ) I is proved positive
-   definite by an elimination whose pivots are certainly positive.  Then, with x̃ = x − x*,
+3. for a level c, the box B ⊇ E = {x̃ᵀPx̃ ≤ c} with half-widths sqrt(c (P⁻¹)_ii) (P⁻¹
+   enclosed in ball arithmetic).  The proof uses the *smooth* law (no limiter, no guard) and
+   shows that it is the physical one on E: the guard never acts on B, and E_f before the
+   limiter stays strictly within its limits on E (E_f(x) = E_f(x*) + ∇E_f(ξ)·x̃ with ∇E_f over
+   B, and |g·x̃| ≤ √c ‖g‖_{P⁻¹}).  Then, with x̃ = x − x*, A = f'(x*) (enclosed) and the
+   Taylor remainder R_i = ½ x̃ᵀ H_i(ξ_i) x̃, ξ_i ∈ E (E is convex), H_i the Hessian of f_i
+   over B:
+
+   * the linear part: −(PA + AᵀP) − qP is proved positive definite, so
+     x̃ᵀ(PA + AᵀP)x̃ ≤ −q V;
+   * the remainder: |x̃ᵀH_i x̃| ≤ η_i V with η_i = λ_i + dᵀ rad(H_i) d, where λ_i P ∓ mid(H_i)
+     are proved positive semi-definite and d_j = sqrt((P⁻¹)_jj) (so |x̃_j| ≤ d_j √V).  The
+     bound is taken for the combinations (LᵀR)_k = ½ x̃ᵀ(Σ_i L_ik H_i)x̃, P = LLᵀ + E (L the
+     float Cholesky factor, E enclosed), so that signs cancel before any absolute value; by
+     Cauchy–Schwarz in the P inner product |2x̃ᵀPR| ≤ 2√V sqrt(RᵀPR) ≤ κ V^{3/2} with
+     κ = ‖η̃‖ sqrt(1 + ‖L⁻¹EL⁻ᵀ‖_F), or κ = sqrt(ηᵀ|P|η) from the H_i themselves (|P|
+     entrywise), whichever is smaller;
+   * the equilibrium's residual: |2x̃ᵀPf(x*)| ≤ 2√V φ with φ = ‖f(x*)‖_P.
 
    .. math::
-       \dot V = 2 x̃ᵀ P f(x^*) + x̃ᵀ (P \bar J + \bar Jᵀ P) x̃
-             \le 2 \|P\| \|f(x^*)\| \|x̃\| - \mu \|x̃\|^2 < 0
-       \quad\text{for } \varepsilon < \|x̃\|,\ x̃ᵀPx̃ \le c,
+       \dot V \le \sqrt V\,\bigl(-(q - κ\sqrt c)\sqrt V + 2φ\bigr) < 0
+       \quad\text{for } 2φ/(q - κ\sqrt c) < \sqrt V \le \sqrt c,
 
-   (J̄ ∈ J(B) by the mean-value theorem on the convex box), with ε = 2‖P‖‖f(x*)‖/μ, which is
-   reported (of the order of the float equilibrium's residual, ~1e-12).  So {V ≤ c} is
-   positively invariant and every trajectory in it reaches the ball ‖x̃‖ ≤ ε.
+   so the level is certified when q − κ√c > 0 (certainly); μ = q − κ√c is the decay rate
+   reported and ε (in ‖x̃‖) bounds the ball around x* inside which nothing is claimed (of the
+   order of the float equilibrium's residual, ~1e-12).  {V ≤ c} is positively invariant and
+   every trajectory in it reaches that ball.  This second-order form replaced one that asked
+   every matrix of P J(B) + J(B)ᵀP to be negative definite, J(B) the interval Jacobian over
+   B: on case 1 (printed gains, Lyapunov P) the certified level rose from 6.3e-7 to 3.5e-5
+   (2026-12-18); float sampling of V̇ on {V = c} puts this P's own limit between 1e-4 and 1e-3.
 
 The largest certified c is found by bisection on log c.  This is the terminal region of the
-certified critical clearing time (issue 15); reachability (the enclosure of the fault
-transient up to this region) is not implemented yet.
+certified critical clearing time (issue 15); the enclosure of the fault transient up to this
+region is :mod:`.reach`.
 """
 
 from __future__ import annotations
@@ -59,7 +73,8 @@ IQ_GUARD = DEFAULT_OPTIONS.iq_guard
 class TerminalRegion:
     """A certified sublevel set {(x − x*)ᵀP(x − x*) ≤ c} (module docstring).
 
-    ``eps`` bounds ‖x − x*‖ below which the proof says nothing (the float equilibrium's
+    On it V̇ ≤ −mu V + 2φ√V (φ = ‖f(x*)‖_P), negative outside the ball ‖x − x*‖ ≤ eps; ``q``
+    is the linear part's decay rate that was proved.  ``eps`` bounds ‖x − x*‖ below which the proof says nothing (the float equilibrium's
     residual); ``half_widths`` are those of the box B that was checked; ``c = 0`` means no level
     was certified (``reason`` says why)."""
 
@@ -73,6 +88,7 @@ class TerminalRegion:
     mu: float
     half_widths: np.ndarray
     f_star_max: float
+    q: float
     reason: str = ""
 
     @property
@@ -85,13 +101,16 @@ class TerminalRegion:
 class FinalLoop:
     """The closed loop on a scenario's final network: ``f`` and ``Jf`` (CasADi, floats), and
     ball enclosures of the Jacobian ``J``, of ``aux`` = (E_f before the limiter, guard) and of
-    ``fI`` = f; the limits of E_f."""
+    ``fI`` = f; of the smooth law (no limiter, no guard): ``H`` the Hessian of f (column-major
+    N² x N) and ``gE`` = (∂E_f/∂x, E_f); the limits of E_f."""
 
     f: ca.Function
     Jf: ca.Function
     J: IntervalFunction
     aux: IntervalFunction
     fI: IntervalFunction
+    H: IntervalFunction
+    gE: IntervalFunction
     Ef_min: np.ndarray
     Ef_max: np.ndarray
 
@@ -128,8 +147,13 @@ def final_loop(case: Case, scenario: str, controller: str, K=None) -> tuple[Fina
     f = ca.Function("f_final", [x], [xdot])
     J = ca.Function("J_final", [x], [ca.densify(ca.jacobian(xdot, x))])
     aux = ca.Function("aux_final", [x], [Ef_raw, guard])
+    smooth = closed_loop(n, "dfl", iq_guard=0.0).expand()     # guard 0: it never acts
+    s_dot, _, _, _, _, s_Ef = smooth(x, p, ca.DM.zeros(n))     # m = 0: E_f unclipped
+    H = ca.Function("H_final", [x], [ca.densify(ca.jacobian(ca.vec(ca.jacobian(s_dot, x)), x))])
+    gE = ca.Function("gE_final", [x], [ca.densify(ca.jacobian(s_Ef, x)), s_Ef])
     loop = FinalLoop(f, J, IntervalFunction(J), IntervalFunction(aux), IntervalFunction(f),
-                 np.array(common["Ef_min"], dtype=float), np.array(common["Ef_max"], dtype=float))
+                     IntervalFunction(H), IntervalFunction(gE),
+                     np.array(common["Ef_min"], dtype=float), np.array(common["Ef_max"], dtype=float))
     return loop, x0
 
 
@@ -184,18 +208,61 @@ def _pd_margin_certified(S: arb_mat) -> bool:
     return True
 
 
-def _frobenius_upper(M: arb_mat) -> arb:
+def _sym_mid(M: arb_mat) -> np.ndarray:
     n = M.nrows()
-    s = arb(0)
-    for i in range(n):
-        for j in range(n):
-            r = M[i, j].rad()
-            s += r * r
-    return arb(s.upper()).sqrt()
+    m = np.array([[float(M[i, j].mid()) for j in range(n)] for i in range(n)])
+    return (m + m.T) / 2
 
 
-def check_level(loop: FinalLoop, x_star: np.ndarray, P: np.ndarray, Pinv: arb_mat, c: float,
-                mu: float) -> tuple[bool, str, np.ndarray]:
+def _remainder_bound(Hi: arb_mat, P: np.ndarray, Pa: arb_mat, d: list) -> arb | None:
+    """η with |x̃ᵀ H x̃| ≤ η x̃ᵀPx̃ for every H in the ball matrix ``Hi`` (module docstring)."""
+    mid = _sym_mid(Hi)
+    lam = float(np.abs(np.linalg.eigvals(np.linalg.solve(P, mid)).real).max()) * (1 + 1e-6) + 1e-12
+    Ma = arb_mat(mid.tolist())
+    if not (_pd_margin_certified(lam * Pa - Ma) and _pd_margin_certified(lam * Pa + Ma)):
+        return None
+    N = len(d)
+    spread = arb(0)
+    for j in range(N):
+        for k in range(N):
+            spread += d[j] * d[k] * arb(abs(Hi[j, k] - mid[j, k]).upper())
+    return arb(lam) + spread
+
+
+def _kappa_entrywise(Hs: list, P: np.ndarray, Pa: arb_mat, d: list) -> float:
+    """κ = sqrt(ηᵀ|P|η), η_i the bound of H_i (module docstring), or inf."""
+    N = len(d)
+    eta = [_remainder_bound(Hi, P, Pa, d) for Hi in Hs]
+    if any(e is None for e in eta):
+        return math.inf
+    ea = arb_mat([[e] for e in eta])
+    absP = arb_mat(N, N, [abs(Pa[a, b]) for a in range(N) for b in range(N)])
+    return float((ea.transpose() * absP * ea)[0, 0].sqrt().upper())
+
+
+def _kappa_cholesky(Hs: list, P: np.ndarray, Pa: arb_mat, d: list) -> float:
+    """κ = ‖η̃‖ sqrt(1 + ‖L⁻¹EL⁻ᵀ‖_F), η̃_k the bound of Σ_i L_ik H_i (module docstring), or
+    inf."""
+    N = len(d)
+    Lf = np.linalg.cholesky(P)                       # P = L Lᵀ + E, E enclosed
+    La = arb_mat(Lf.tolist())
+    Linv = La.inv()
+    M = Linv * (Pa - La * La.transpose()) * Linv.transpose()
+    m2 = sum(abs(M[a, b]) ** 2 for a in range(N) for b in range(N))
+    eta2 = arb(0)
+    for k in range(N):                               # (Lᵀ R)_k = ½ x̃ᵀ (Σ_i L_ik H_i) x̃
+        Hk = Hs[0] * arb(Lf[0, k])
+        for i in range(1, N):
+            Hk = Hk + Hs[i] * arb(Lf[i, k])
+        e = _remainder_bound(Hk, P, Pa, d)
+        if e is None:
+            return math.inf
+        eta2 += e * e
+    return float((eta2 * (1 + arb(m2.upper()).sqrt())).sqrt().upper())
+
+
+def check_level(loop: FinalLoop, x_star: np.ndarray, P: np.ndarray, c: float,
+                q: float) -> tuple[bool, str, np.ndarray, float]:
     """Whether level ``c`` is certified (module docstring, step 3).
 
     Parameters
@@ -205,37 +272,54 @@ def check_level(loop: FinalLoop, x_star: np.ndarray, P: np.ndarray, Pinv: arb_ma
     x_star : ndarray
         The equilibrium.
     P : ndarray
-        The candidate P (its float entries are used exactly).
-    Pinv : arb_mat
-        An enclosure of P⁻¹.
+        The candidate P (its float entries are used exactly; nothing about it is trusted).
     c : float
         The level.
-    mu : float
-        The margin asked for: every matrix in M(B) below −mu I.
+    q : float
+        The decay rate of the linear part claimed: −(PA + AᵀP) − qP ≻ 0 is proved.
 
     Returns
     -------
-    (certified, reason, half-widths of the box)
+    (certified, reason, half-widths of the box, mu = q − κ√c)
     """
     N = len(x_star)
-    hw = np.array([math.sqrt(c * float(Pinv[i, i].upper())) for i in range(N)]) * (1 + 1e-12)
-    B = box(x_star, hw)
-    Ef_raw, guard = loop.aux(B)
-    for i, e in enumerate(Ef_raw):
-        if not (e > loop.Ef_min[i] and e < loop.Ef_max[i]):
-            return False, f"E_f of machine {i + 1} may reach a limit on the box", hw
-    if not guard[0] == 0:
-        return False, "the law's singularity guard may act on the box", hw
-    Jb = loop.J(B)[0]
-    J = arb_mat(N, N, [Jb[j * N + i] for i in range(N) for j in range(N)])   # column-major
     Pa = arb_mat(P.tolist())
-    M = Pa * J + J.transpose() * Pa
-    rho = _frobenius_upper(M)
-    S = arb_mat(N, N, [-(M[i, j].mid()) - ((rho + mu) if i == j else 0)
-                       for i in range(N) for j in range(N)])
-    if not _pd_margin_certified(S):
-        return False, "P J + Jᵀ P is not proved below -mu I on the box", hw
-    return True, "", hw
+    if not _pd_margin_certified(Pa):
+        return False, "P is not proved positive definite", np.zeros(N), 0.0
+    Pinv = Pa.inv()
+    d = [Pinv[j, j].sqrt() for j in range(N)]
+    hw = np.array([math.sqrt(c) * float(dj.upper()) for dj in d]) * (1 + 1e-12)
+    B = box(x_star, hw)
+    if not loop.aux(B)[1][0] == 0:
+        return False, "the law's singularity guard may act on the box", hw, 0.0
+    grad, Ef0 = loop.gE(B)[0], loop.gE(box(x_star, np.zeros(N)))[1]
+    n = len(Ef0)
+    for i in range(n):
+        g = [grad[i + n * k] for k in range(N)]
+        gm = arb_mat([[v.mid()] for v in g])
+        gr = arb_mat([[arb(v.rad())] for v in g])
+        absPinv = arb_mat(N, N, [abs(Pinv[a, b]) for a in range(N) for b in range(N)])
+        dev = arb(c).sqrt() * ((gm.transpose() * Pinv * gm)[0, 0].sqrt()
+                               + (gr.transpose() * absPinv * gr)[0, 0].sqrt())
+        if not (Ef0[i] - dev > loop.Ef_min[i] and Ef0[i] + dev < loop.Ef_max[i]):
+            return False, f"E_f of machine {i + 1} may reach a limit on the level set", hw, 0.0
+    A = _col_major(loop.J(box(x_star, np.zeros(N)))[0], N)
+    if not _pd_margin_certified(-(Pa * A + A.transpose() * Pa) - arb(q) * Pa):
+        return False, f"the linear part is not proved to decay at rate {q:.3g}", hw, 0.0
+    H = loop.H(B)[0]
+    Hs = [arb_mat(N, N, [H[i + N * j + N * N * k] for j in range(N) for k in range(N)])
+          for i in range(N)]
+    kappa = min(_kappa_entrywise(Hs, P, Pa, d), _kappa_cholesky(Hs, P, Pa, d))
+    if not math.isfinite(kappa):
+        return False, "no bound of the Hessian of f on the box", hw, 0.0
+    mu = arb(q) - arb(kappa) * arb(c).sqrt()
+    if not mu > 0:
+        return False, "the Taylor remainder outweighs the linear decay on the level set", hw, 0.0
+    return True, "", hw, float(mu.lower())
+
+
+def _col_major(balls, N: int) -> arb_mat:
+    return arb_mat(N, N, [balls[j * N + i] for i in range(N) for j in range(N)])
 
 
 def terminal_region(case: Case, scenario: str, controller: str, *, K=None,
@@ -272,27 +356,27 @@ def terminal_region(case: Case, scenario: str, controller: str, *, K=None,
                           f"is not exponentially stable (largest real part "
                           f"{np.linalg.eigvals(A).real.max():.3g})")
     P = _lyapunov_P(A) if structure == "full" else _block_diagonal_P(A, case.n)
-    Pinv = arb_mat(P.tolist()).inv()
-    mu = 0.25 * -float(np.linalg.eigvalsh(P @ A + A.T @ P).max())       # a quarter of A's margin
+    q = 0.999 * float(np.linalg.eigvals(np.linalg.solve(P, -(P @ A + A.T @ P))).real.min())
     f_star = loop.fI(box(xs, np.zeros(len(xs))))[0]
     f_max = max(float(abs(v).upper()) for v in f_star)
-    normP = float(np.linalg.eigvalsh(P).max())
-    eps = 2 * normP * f_max * math.sqrt(len(xs)) / mu
+    ev = np.linalg.eigvalsh(P)
+    phi = math.sqrt(ev.max() * len(xs)) * f_max                       # ≥ ‖f(x*)‖_P
     reasons = {}
 
     def ok(logc: float) -> bool:
-        good, why, _ = check_level(loop, xs, P, Pinv, 10 ** logc, mu)
+        good, why, _, _ = check_level(loop, xs, P, 10 ** logc, q)
         reasons[logc] = why
         return good
     if not ok(-12.0):
-        return TerminalRegion(scenario, controller, structure, xs, P, 0.0, eps, mu,
-                              np.zeros(len(xs)), f_max, reasons[-12.0])
+        return TerminalRegion(scenario, controller, structure, xs, P, 0.0, math.inf, 0.0,
+                              np.zeros(len(xs)), f_max, q, reasons[-12.0])
     hi = math.log10(c_max)
     if ok(hi):
         lo = hi
     else:
         lo, hi = bisect_boundary(ok, -12.0, hi, tol=0.01)
     c = 10 ** lo
-    _, _, hw = check_level(loop, xs, P, Pinv, c, mu)
-    return TerminalRegion(scenario, controller, structure, xs, P, c, eps, mu, hw, f_max,
+    _, _, hw, mu = check_level(loop, xs, P, c, q)
+    eps = 2 * phi / mu / math.sqrt(ev.min()) * (1 + 1e-6)
+    return TerminalRegion(scenario, controller, structure, xs, P, c, eps, mu, hw, f_max, q,
                           reasons.get(hi, ""))
