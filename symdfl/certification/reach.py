@@ -1,13 +1,12 @@
-r"""Validated integration in ball arithmetic (issue 15, second part: a prototype, not yet the
-certified CCT).
+r"""Validated integration in ball arithmetic (issue 15, second part).
 
-Measured on the built-in case 1 with the printed gains, from the operating point (a set of
-width 0) through the 0.15 s fault, the open line and the reclosing (2026-12-18, see
-``docs/certified-cct-progress.md``): with 0.1 ms steps the enclosure is 8e-7 wide at the
-clearing, 6e-5 at the reclosing, and stays below 1e-4 until about 0.9 s after the reclosing;
-then it grows without bound (the parallelepiped's condition number reaches 1e3-1e4 while the
-flow contracts, and the Jacobian's spread, amplified by it, feeds back into the set), so the
-terminal region (:mod:`.terminal`, ±7e-4 rad) is not reached yet.
+Measured on the built-in case 1 with the printed gains, from the operating point through the
+0.15 s fault, the open line and the reclosing (``docs/certified-cct-progress.md``): with 0.1 ms
+steps the enclosure is 2e-6 wide at the clearing, 5e-5 at the reclosing and 5e-4 when it
+enters the certified terminal region (:mod:`.terminal`) 2.2 s after the reclosing, ~100 s of
+wall time (:mod:`.clearing` chains the stages).  Left alone it grows without bound ~2.6 s after
+the reclosing (the parallelepiped's condition number and the Jacobian's spread feed back),
+and a range of fault durations wider than ~1e-5 s does not reach the region.
 
 A set of states is carried in Lohner's form X = m + A r (m a point, A an invertible matrix,
 r a vector of balls).  One step of length h from X:

@@ -1,0 +1,276 @@
+r"""A proof that the plant survives one fault: the enclosure of its trajectory from the operating
+point through the fault, the clearing, the open line and the reclosing, until it lies inside a
+certified terminal region (issue 15, third part; the certified CCT over a whole range of
+durations is not reached yet, see ``docs/certified-cct-progress.md``).
+
+For a scenario, a DFL controller and a fault duration d (or every duration in [d, d + w]):
+
+1. **the operating point.** Krawczyk's test on the pre-fault closed loop proves that a ball of
+   radius ``r0`` around the float operating point x0 holds exactly one equilibrium x_op:
+   K(X) = x0 − Y f(x0) + (I − Y J(X))(X − x0) ⊂ int X with Y ≈ J(x0)⁻¹, all in ball
+   arithmetic.  The proof starts from that ball, so it is about the true operating point;
+2. **the fault-on stage** from the ball for d seconds (:func:`.reach.integrate`);
+3. **a range of durations** [d, d + w]: the set {φ_F(τ, X) : 0 ≤ τ ≤ w} is enclosed as a
+   parallelepiped with one edge along f_F, x(τ) ∈ x̂ + τ f_F(x) + (τ²/2)(J f)_F(Y), Y the
+   a-priori enclosure over [0, w] (the reclose interval is kept, as for the simulated CCT, so
+   what follows the clearing does not depend on when it happened);
+4. **the open line** for t_reclose − t_open, then **the final network** in chunks of
+   ``check_every`` seconds; after each chunk the set's hull is tested against the terminal
+   region (:mod:`.terminal`): sup (x − x*)ᵀP(x − x*) over the hull, in ball arithmetic, < c.
+
+When the test passes, every trajectory of the plant (1)-(10) with saturation, the derived law,
+its limiter and guard, from the operating point and a fault of any duration in the range,
+enters {V ≤ c} and so converges to the post-fault equilibrium (up to the terminal region's
+ε).  The enclosures are of CasADi's own closed loop, replayed in arb (:mod:`.interval`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from flint import arb, arb_mat
+
+from ..control.controllers import KIND, closed_loop_parameters
+from ..data.types import Case
+from ..errors import DataError, SolverError
+from ..grid.stages import prepare
+from ..symbolic.closedloop import Layout, closed_loop
+from .interval import bounds
+from .reach import LohnerSet, StageFlow, integrate
+from .terminal import IQ_GUARD, TerminalRegion, terminal_region
+
+
+@dataclass(frozen=True)
+class FaultProof:
+    """The verdict of :func:`certify_fault`.
+
+    ``duration`` is the range of fault durations covered (s); ``t_inside_s`` the time after the
+    last switching (the reclosing, or the clearing) at which the set lay inside the terminal
+    region (None when it did not); ``widths`` the set's largest hull width at the clearing, the
+    reclosing and the end; ``V_over_c`` the bound of V/c over the last set; ``r0`` the radius
+    of the ball proved to hold the operating point; ``hull`` the (lower, upper) corners of the
+    last set's hull, at ``t_end_s`` after the last switching."""
+
+    scenario: str
+    controller: str
+    duration: tuple
+    certified: bool
+    reason: str
+    t_inside_s: float | None
+    widths: dict
+    V_over_c: float
+    steps: int
+    wall_time_s: float
+    r0: float
+    terminal: TerminalRegion
+    hull: tuple = ()
+    t_end_s: float = 0.0
+
+
+def stage_flows(case: Case, scenario: str, controller: str, K=None) -> tuple[list, list, np.ndarray]:
+    """The enclosed closed loop of every network stage of ``scenario``.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    scenario : str
+        The scenario.
+    controller : str
+        A DFL controller.
+    K : ndarray, optional
+        Gains replacing the controller's own.
+
+    Returns
+    -------
+    (list of StageFlow, list of ReducedNetwork, x0)
+        One flow per stage (prefault, fault, open and, if the line recloses, reclosed), the
+        stages, and the float operating point.
+    """
+    if KIND.get(controller) != "dfl":
+        raise DataError(f"controller: a fault is certified for the DFL controllers (robust, "
+                        f"paper, or gains), not {controller!r}")
+    prep = prepare(case, scenario)
+    _, common, x0, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], controller, K=K)
+    rhs = closed_loop(case.n, "dfl", iq_guard=IQ_GUARD).expand()
+    x = ca.SX.sym("x", 3 * case.n)
+    flows = []
+    for st in prep.stages:
+        p = Layout(case.n).pack(G=st.G, B=st.B, v0=v0, **common)
+        xdot = rhs(x, p, ca.DM.ones(case.n) * 2)[0]             # m = 2: the physical limiter
+        flows.append(StageFlow(ca.Function(f"f_{st.name}", [x], [xdot])))
+    return flows, list(prep.stages), np.asarray(x0, dtype=float)
+
+
+def operating_ball(flow: StageFlow, x0: np.ndarray, r0: float = 1e-9) -> bool:
+    """Whether the ball |x − x0|_∞ ≤ r0 provably holds exactly one equilibrium of ``flow``
+    (Krawczyk's test, module docstring, step 1).
+
+    Parameters
+    ----------
+    flow : StageFlow
+        The pre-fault closed loop.
+    x0 : ndarray
+        The float operating point.
+    r0 : float
+        The ball's radius.
+    """
+    N = len(x0)
+    X = [arb(float(v), r0) for v in x0]
+    J0 = np.array([[float(flow.J([arb(float(v)) for v in x0])[0][j * N + i].mid())
+                    for j in range(N)] for i in range(N)])
+    Y = arb_mat(np.linalg.inv(J0).tolist())
+    fx0 = arb_mat([[v] for v in flow.f([arb(float(v)) for v in x0])[0]])
+    JX = arb_mat(N, N, [flow.J(X)[0][j * N + i] for i in range(N) for j in range(N)])
+    eye = arb_mat(N, N, [int(i == j) for i in range(N) for j in range(N)])
+    dX = arb_mat([[arb(0, r0)] for _ in range(N)])
+    K = Y * fx0 * -1 + (eye - Y * JX) * dX                   # K(X) − x0
+    return all(abs(K[i, 0]) < r0 for i in range(N))
+
+
+def duration_arc(flow: StageFlow, S: LohnerSet, w: float) -> LohnerSet:
+    """The set {φ(τ, x) : x ∈ S, 0 ≤ τ ≤ w} as a parallelepiped with one edge along f
+    (module docstring, step 3).
+
+    Parameters
+    ----------
+    flow : StageFlow
+        The fault-on closed loop.
+    S : LohnerSet
+        The set at the shortest duration.
+    w : float
+        The width of the range of durations (s).
+    """
+    N = flow.N
+    X = S.hull()
+    Y = flow.a_priori(X, w)
+    if Y is None:
+        raise SolverError(f"certified fault: no a-priori enclosure over the {w:g} s range of "
+                          f"fault durations; take a narrower range")
+    c = np.array([float(v.mid()) for v in S.r])
+    xhat = S.m + S.A @ c
+    fx = flow.f([arb(float(v)) for v in xhat])[0]
+    g = np.array([float(v.mid()) for v in fx]) * (w / 2)
+    JX = arb_mat(N, N, [flow.J(X)[0][j * N + i] for i in range(N) for j in range(N)])
+    dx = arb_mat(S.A.tolist()) * arb_mat([[v - float(ci)] for v, ci in zip(S.r, c)])
+    df = JX * dx                                               # f(x) − f(x̂) for x in S
+    JfY = arb_mat(N, N, [flow.J(Y)[0][j * N + i] for i in range(N) for j in range(N)]) * \
+        arb_mat([[v] for v in flow.f(Y)[0]])
+    tau, one_rho = arb(w / 2, w / 2), arb(1, 1)                # τ = (w/2)(1 + ρ), ρ ∈ [−1, 1]
+    e = [dx[i, 0] + one_rho * (arb(w) / 2 * fx[i] - float(g[i])) + tau * df[i, 0]
+         + tau * tau / 2 * JfY[i, 0] for i in range(N)]
+    Q, _ = np.linalg.qr(np.column_stack([g, S.A]))
+    A = np.column_stack([g, Q[:, 1:N]])
+    r = arb_mat(A.tolist()).inv() * arb_mat([[v] for v in e])
+    return LohnerSet(xhat + g, A, [r[0, 0] + arb(0, 1)] + [r[i, 0] for i in range(1, N)])
+
+
+def _inside(S: LohnerSet, region: TerminalRegion) -> float:
+    """An upper bound of V/c over the hull of S."""
+    X = S.hull()
+    d = arb_mat([[X[i] - float(region.x_star[i])] for i in range(len(X))])
+    V = (d.transpose() * arb_mat(region.P.tolist()) * d)[0, 0]
+    return float(V.upper()) / region.c if region.c > 0 else math.inf
+
+
+def _advance(flow: StageFlow, S: LohnerSet, duration: float, h: float, h_switch: float,
+             steps: list) -> LohnerSet:
+    S, tube = integrate(flow, S, duration, h, h_switch=h_switch)
+    steps[0] += len(tube)
+    return S
+
+
+def certify_fault(case: Case, scenario: str, controller: str, duration: float | None = None, *,
+                  width: float = 0.0, K=None, structure: str = "full",
+                  region: TerminalRegion | None = None, h: float = 1e-4, h_switch: float = 5e-6,
+                  t_max: float = 5.0, check_every: float = 0.01, r0: float = 1e-9) -> FaultProof:
+    """Try to prove that the plant survives the scenario's fault for every duration in
+    [duration, duration + width] (module docstring).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    scenario : str
+        The scenario.
+    controller : str
+        A DFL controller (``robust``, ``paper``), or one with gains ``K``.
+    duration : float, optional
+        The shortest fault duration (s); default the scenario's t_open − t_fault.
+    width : float
+        The width of the range of durations (s); 0 for one duration.
+    K : ndarray, optional
+        Gains replacing the controller's own.
+    structure : {"full", "block-diagonal"}
+        The terminal region's P (:func:`.terminal.terminal_region`), unless ``region`` is given.
+    region : TerminalRegion, optional
+        A terminal region of this scenario and controller, certified before.
+    h, h_switch : float
+        The validated integrator's step, and its longest step across a kink (s).
+    t_max : float
+        How long after the last switching to wait for the set to enter the region (s).
+    check_every : float
+        How often the set is tested against the region (s).
+    r0 : float
+        The radius of the ball proved to hold the operating point.
+
+    Returns
+    -------
+    FaultProof
+        ``certified`` False with a ``reason`` when the enclosure grew too wide, could not be
+        continued, or did not enter the region within ``t_max``.
+    """
+    t_start = time.perf_counter()
+    sc = next((s for s in case.scenarios if s.name == scenario), None)
+    if sc is None:
+        raise DataError(f"scenario: no scenario named {scenario!r}")
+    f = sc.fault
+    d = (f.t_open - f.t_fault) if duration is None else float(duration)
+    if not (math.isfinite(d) and d > 0) or not (math.isfinite(width) and width >= 0):
+        raise DataError(f"duration, width: a positive fault duration and a width >= 0 (s), got "
+                        f"{duration!r} and {width!r}")
+    for name, v in (("h", h), ("h_switch", h_switch), ("t_max", t_max), ("check_every", check_every),
+                    ("r0", r0)):
+        if not (math.isfinite(v) and v > 0):
+            raise DataError(f"{name}: a positive number, got {v!r}")
+    region = region or terminal_region(case, scenario, controller, K=K, structure=structure)
+    flows, stages, x0 = stage_flows(case, scenario, controller, K)
+    steps, widths, now = [0], {}, [0.0]
+    S = LohnerSet(x0.copy(), np.eye(len(x0)), [arb(0, r0)] * len(x0))
+
+    def proof(ok: bool, why: str, t_in=None, v=math.inf) -> FaultProof:
+        lo, hi = bounds(S.hull())
+        return FaultProof(scenario, controller, (d, d + width), ok, why, t_in, widths, v,
+                          steps[0], time.perf_counter() - t_start, r0, region,
+                          (tuple(lo), tuple(hi)), now[0])
+    if region.c <= 0:
+        return proof(False, f"no terminal region: {region.reason}")
+    if not operating_ball(flows[0], x0, r0):
+        return proof(False, f"the operating point is not proved inside a ball of radius {r0:g}")
+    try:
+        S = _advance(flows[1], S, d, h, h_switch, steps)
+        if width > 0:
+            S = duration_arc(flows[1], S, width)
+        widths["clearing"] = S.width()
+        for k in range(2, len(stages) - 1):                      # the open line, if it recloses
+            S = _advance(flows[k], S, stages[k + 1].t_start - stages[k].t_start, h, h_switch, steps)
+        widths["reclosing" if len(stages) > 3 else "open"] = S.width()
+        t = 0.0
+        while t < t_max:
+            S = _advance(flows[-1], S, check_every, h, h_switch, steps)
+            t += check_every
+            now[0] = t
+            v = _inside(S, region)
+            if v < 1:
+                widths["inside"] = S.width()
+                return proof(True, "", t, v)
+    except SolverError as err:
+        widths["failed"] = S.width()
+        return proof(False, str(err))
+    widths["end"] = S.width()
+    return proof(False, f"the set did not enter the terminal region within {t_max:g} s "
+                        f"(V/c <= {v:.3g} at the end)", None, v)
