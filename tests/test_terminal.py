@@ -21,15 +21,15 @@ def test_enclosures_contain_every_sampled_value(case):
     rng = np.random.default_rng(0)
     for scale in (1.0, 0.1, 0.01):
         rad = scale * np.array([0.05, 0.05, 0.5, 0.5, 0.02, 0.02])
-        f_lo, f_hi = bounds(loop.fI(box(x0, rad))[0])
-        j_lo, j_hi = bounds(loop.J(box(x0, rad))[0])
+        f_lo, f_hi = bounds(loop.fI(box(x0, rad), loop.theta)[0])
+        j_lo, j_hi = bounds(loop.J(box(x0, rad), loop.theta)[0])
         for _ in range(2000):
             xs = x0 + rad * rng.uniform(-1, 1, 6)
             v = np.asarray(loop.f(xs)).ravel()
             jv = np.asarray(loop.Jf(xs)).ravel(order="F")
             assert np.all(v >= f_lo) and np.all(v <= f_hi)
             assert np.all(jv >= j_lo) and np.all(jv <= j_hi)
-    pt = loop.fI(box(x0, np.zeros(6)))[0]
+    pt = loop.fI(box(x0, np.zeros(6)), loop.theta)[0]
     np.testing.assert_allclose([float(a.mid()) for a in pt], np.asarray(loop.f(x0)).ravel(),
                                rtol=0, atol=1e-13)
 
@@ -158,6 +158,36 @@ def test_block_diagonal_P_is_one_block_per_machine(case):
     assert r.c > 0
 
 
+def test_robust_region_holds_for_every_plant_in_the_Td0_box(case):
+    """e = 0.1 (every machine's T'd0 in [0.9, 1.1] x nominal): a level is certified, and for
+    plants built independently (``closed_loop_parameters(Td0_scale=...)``, not the region's own
+    parametrization) at the corners and inside the box, the equilibrium is the same and V
+    decreases on 1000 sampled boundary points each."""
+    import casadi as ca
+    from symdfl.control.controllers import closed_loop_parameters
+    from symdfl.grid.stages import prepare
+    from symdfl.symbolic.closedloop import Layout, closed_loop
+    r = terminal_region(case, "case1", "paper", Td0_uncertainty=0.1)
+    assert r.c > 0 and r.Td0_uncertainty == 0.1
+    prep = prepare(case, "case1")
+    _, nominal, _, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], "paper")
+    L = np.linalg.cholesky(np.linalg.inv(r.P))
+    rng = np.random.default_rng(3)
+    rhs = closed_loop(case.n, "dfl").expand()
+    for th in ([0.9, 0.9], [1.1, 0.9], [0.9, 1.1], [1.1, 1.1], [1.03, 0.95]):
+        _, common, _, _ = closed_loop_parameters(case, prep.op, prep.stages[0], "paper",
+                                                 Td0_scale=np.array(th))
+        common["mach_law"] = nominal["mach_law"]            # the law keeps the nominal T'd0
+        p = Layout(case.n).pack(G=prep.stages[-1].G, B=prep.stages[-1].B, v0=v0, **common)
+        x = ca.SX.sym("x", 6)
+        f = ca.Function("f", [x], [rhs(x, p, ca.DM.ones(2) * 2)[0]])
+        assert np.abs(np.asarray(f(r.x_star))).max() < 1e-9
+        Z = rng.normal(size=(1000, 6))
+        X = r.x_star[:, None] + np.sqrt(r.c) * (L @ (Z / np.linalg.norm(Z, axis=1)[:, None]).T)
+        F = np.asarray(f.map(1000)(X))
+        assert np.all(np.einsum("ik,ij,jk->k", X - r.x_star[:, None], r.P, F) < 0)
+
+
 def test_terminal_region_refuses_bad_arguments(case):
     from symdfl.errors import DataError
     with pytest.raises(DataError, match="structure: 'full' or 'block-diagonal', got 'diag'"):
@@ -166,3 +196,5 @@ def test_terminal_region_refuses_bad_arguments(case):
         terminal_region(case, "case1", "avr")
     with pytest.raises(DataError, match="no scenario named 'nope'"):
         terminal_region(case, "nope", "paper")
+    with pytest.raises(DataError, match=r"Td0_uncertainty: a fraction in \[0, 1\), got 1.5"):
+        terminal_region(case, "case1", "paper", Td0_uncertainty=1.5)

@@ -41,7 +41,7 @@ from ..grid.stages import prepare
 from ..symbolic.closedloop import Layout, closed_loop
 from .interval import bounds
 from .reach import LohnerSet, StageFlow, integrate
-from .terminal import IQ_GUARD, TerminalRegion, terminal_region
+from .terminal import IQ_GUARD, TerminalRegion, terminal_region, with_Td0_scale
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ class FaultProof:
     ``duration`` is the range of fault durations covered (s); ``t_inside_s`` the time after the
     last switching (the reclosing, or the clearing) at which the set lay inside the terminal
     region (None when it did not); ``widths`` the set's largest hull width at the clearing, the
-    reclosing and the end; ``V_over_c`` the bound of V/c over the last set; ``r0`` the radius
+    reclosing and the end (of the 3n machine states); ``V_over_c`` the bound of V/c over the last set; ``r0`` the radius
     of the ball proved to hold the operating point; ``hull`` the (lower, upper) corners of the
     last set's hull, at ``t_end_s`` after the last switching."""
 
@@ -69,9 +69,11 @@ class FaultProof:
     terminal: TerminalRegion
     hull: tuple = ()
     t_end_s: float = 0.0
+    Td0_uncertainty: float = 0.0
 
 
-def stage_flows(case: Case, scenario: str, controller: str, K=None) -> tuple[list, list, np.ndarray]:
+def stage_flows(case: Case, scenario: str, controller: str, K=None,
+                Td0_uncertainty: float = 0.0) -> tuple[list, list, np.ndarray]:
     """The enclosed closed loop of every network stage of ``scenario``.
 
     Parameters
@@ -84,48 +86,64 @@ def stage_flows(case: Case, scenario: str, controller: str, K=None) -> tuple[lis
         A DFL controller.
     K : ndarray, optional
         Gains replacing the controller's own.
+    Td0_uncertainty : float
+        e > 0: the state is augmented with the n plant T'd0 scale factors θ (θ' = 0), so a set
+        of states carries every plant with T'd0 in [1 − e, 1 + e] x nominal, the flow's
+        dependence on θ tracked like that on the initial state.
 
     Returns
     -------
     (list of StageFlow, list of ReducedNetwork, x0)
         One flow per stage (prefault, fault, open and, if the line recloses, reclosed), the
-        stages, and the float operating point.
+        stages, and the float operating point (3n states).
     """
     if KIND.get(controller) != "dfl":
         raise DataError(f"controller: a fault is certified for the DFL controllers (robust, "
                         f"paper, or gains), not {controller!r}")
+    if not (math.isfinite(Td0_uncertainty) and 0 <= Td0_uncertainty < 1):
+        raise DataError(f"Td0_uncertainty: a fraction in [0, 1), got {Td0_uncertainty!r}")
     prep = prepare(case, scenario)
     _, common, x0, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], controller, K=K)
     rhs = closed_loop(case.n, "dfl", iq_guard=IQ_GUARD).expand()
-    x = ca.SX.sym("x", 3 * case.n)
+    x, th = ca.SX.sym("x", 3 * case.n), ca.SX.sym("theta", case.n)
     flows = []
     for st in prep.stages:
         p = Layout(case.n).pack(G=st.G, B=st.B, v0=v0, **common)
-        xdot = rhs(x, p, ca.DM.ones(case.n) * 2)[0]             # m = 2: the physical limiter
-        flows.append(StageFlow(ca.Function(f"f_{st.name}", [x], [xdot])))
+        if Td0_uncertainty > 0:
+            xdot = rhs(x, with_Td0_scale(p, case.n, th), ca.DM.ones(case.n) * 2)[0]
+            f = ca.Function(f"f_{st.name}", [ca.vertcat(x, th)], [ca.vertcat(xdot, ca.SX.zeros(case.n))])
+        else:
+            xdot = rhs(x, p, ca.DM.ones(case.n) * 2)[0]           # m = 2: the physical limiter
+            f = ca.Function(f"f_{st.name}", [x], [xdot])
+        flows.append(StageFlow(f))
     return flows, list(prep.stages), np.asarray(x0, dtype=float)
 
 
-def operating_ball(flow: StageFlow, x0: np.ndarray, r0: float = 1e-9) -> bool:
+def operating_ball(flow: StageFlow, x0: np.ndarray, r0: float = 1e-9, theta=()) -> bool:
     """Whether the ball |x − x0|_∞ ≤ r0 provably holds exactly one equilibrium of ``flow``
-    (Krawczyk's test, module docstring, step 1).
+    (Krawczyk's test, module docstring, step 1), for every parameter in ``theta``.
 
     Parameters
     ----------
     flow : StageFlow
-        The pre-fault closed loop.
+        The pre-fault closed loop (its state may be augmented with parameters θ, θ' = 0).
     x0 : ndarray
         The float operating point.
     r0 : float
         The ball's radius.
+    theta : sequence of arb
+        The balls of the augmenting parameters (none for a plain flow).
     """
-    N = len(x0)
-    X = [arb(float(v), r0) for v in x0]
-    J0 = np.array([[float(flow.J([arb(float(v)) for v in x0])[0][j * N + i].mid())
-                    for j in range(N)] for i in range(N)])
+    N, M = len(x0), flow.N
+
+    def J(z):
+        Jz = flow.J(z)[0]
+        return arb_mat(N, N, [Jz[j * M + i] for i in range(N) for j in range(N)])
+    pt = [arb(float(v)) for v in x0] + list(theta)
+    J0 = np.array([[float(J(pt)[i, j].mid()) for j in range(N)] for i in range(N)])
     Y = arb_mat(np.linalg.inv(J0).tolist())
-    fx0 = arb_mat([[v] for v in flow.f([arb(float(v)) for v in x0])[0]])
-    JX = arb_mat(N, N, [flow.J(X)[0][j * N + i] for i in range(N) for j in range(N)])
+    fx0 = arb_mat([[v] for v in flow.f(pt)[0][:N]])
+    JX = J([arb(float(v), r0) for v in x0] + list(theta))
     eye = arb_mat(N, N, [int(i == j) for i in range(N) for j in range(N)])
     dX = arb_mat([[arb(0, r0)] for _ in range(N)])
     K = Y * fx0 * -1 + (eye - Y * JX) * dX                   # K(X) − x0
@@ -172,9 +190,13 @@ def duration_arc(flow: StageFlow, S: LohnerSet, w: float) -> LohnerSet:
 def _inside(S: LohnerSet, region: TerminalRegion) -> float:
     """An upper bound of V/c over the hull of S."""
     X = S.hull()
-    d = arb_mat([[X[i] - float(region.x_star[i])] for i in range(len(X))])
+    d = arb_mat([[X[i] - float(region.x_star[i])] for i in range(len(region.x_star))])
     V = (d.transpose() * arb_mat(region.P.tolist()) * d)[0, 0]
     return float(V.upper()) / region.c if region.c > 0 else math.inf
+
+
+def _xwidth(S: LohnerSet, N: int) -> float:
+    return max(2 * float(b.rad()) for b in S.hull()[:N])
 
 
 def _advance(flow: StageFlow, S: LohnerSet, duration: float, h: float, h_switch: float,
@@ -187,7 +209,8 @@ def _advance(flow: StageFlow, S: LohnerSet, duration: float, h: float, h_switch:
 def certify_fault(case: Case, scenario: str, controller: str, duration: float | None = None, *,
                   width: float = 0.0, K=None, structure: str = "full",
                   region: TerminalRegion | None = None, h: float = 1e-4, h_switch: float = 5e-6,
-                  t_max: float = 5.0, check_every: float = 0.01, r0: float = 1e-9) -> FaultProof:
+                  t_max: float = 5.0, check_every: float = 0.01, r0: float = 1e-9,
+                  Td0_uncertainty: float = 0.0) -> FaultProof:
     """Try to prove that the plant survives the scenario's fault for every duration in
     [duration, duration + width] (module docstring).
 
@@ -217,6 +240,10 @@ def certify_fault(case: Case, scenario: str, controller: str, duration: float | 
         How often the set is tested against the region (s).
     r0 : float
         The radius of the ball proved to hold the operating point.
+    Td0_uncertainty : float
+        e: prove it for every plant with each machine's T'd0 anywhere in [1 − e, 1 + e] x
+        nominal (the state carries the scale factors, :func:`stage_flows`; the terminal region
+        is certified for the same set).
 
     Returns
     -------
@@ -237,28 +264,35 @@ def certify_fault(case: Case, scenario: str, controller: str, duration: float | 
                     ("r0", r0)):
         if not (math.isfinite(v) and v > 0):
             raise DataError(f"{name}: a positive number, got {v!r}")
-    region = region or terminal_region(case, scenario, controller, K=K, structure=structure)
-    flows, stages, x0 = stage_flows(case, scenario, controller, K)
+    e = Td0_uncertainty
+    region = region or terminal_region(case, scenario, controller, K=K, structure=structure,
+                                       Td0_uncertainty=e)
+    if region.Td0_uncertainty < e:
+        raise DataError(f"region: certified for T'd0 within ±{region.Td0_uncertainty:g}, not the "
+                        f"±{e:g} asked for")
+    flows, stages, x0 = stage_flows(case, scenario, controller, K, Td0_uncertainty=e)
+    theta = [arb(1, e) for _ in range(case.n)] if e > 0 else []
     steps, widths, now = [0], {}, [0.0]
-    S = LohnerSet(x0.copy(), np.eye(len(x0)), [arb(0, r0)] * len(x0))
+    S = LohnerSet(np.concatenate([x0, np.ones(len(theta))]), np.eye(len(x0) + len(theta)),
+                  [arb(0, r0)] * len(x0) + [t - 1 for t in theta])
 
     def proof(ok: bool, why: str, t_in=None, v=math.inf) -> FaultProof:
         lo, hi = bounds(S.hull())
         return FaultProof(scenario, controller, (d, d + width), ok, why, t_in, widths, v,
                           steps[0], time.perf_counter() - t_start, r0, region,
-                          (tuple(lo), tuple(hi)), now[0])
+                          (tuple(lo), tuple(hi)), now[0], e)
     if region.c <= 0:
         return proof(False, f"no terminal region: {region.reason}")
-    if not operating_ball(flows[0], x0, r0):
+    if not operating_ball(flows[0], x0, r0, theta):
         return proof(False, f"the operating point is not proved inside a ball of radius {r0:g}")
     try:
         S = _advance(flows[1], S, d, h, h_switch, steps)
         if width > 0:
             S = duration_arc(flows[1], S, width)
-        widths["clearing"] = S.width()
+        widths["clearing"] = _xwidth(S, len(x0))
         for k in range(2, len(stages) - 1):                      # the open line, if it recloses
             S = _advance(flows[k], S, stages[k + 1].t_start - stages[k].t_start, h, h_switch, steps)
-        widths["reclosing" if len(stages) > 3 else "open"] = S.width()
+        widths["reclosing" if len(stages) > 3 else "open"] = _xwidth(S, len(x0))
         t = 0.0
         while t < t_max:
             S = _advance(flows[-1], S, check_every, h, h_switch, steps)
@@ -266,11 +300,11 @@ def certify_fault(case: Case, scenario: str, controller: str, duration: float | 
             now[0] = t
             v = _inside(S, region)
             if v < 1:
-                widths["inside"] = S.width()
+                widths["inside"] = _xwidth(S, len(x0))
                 return proof(True, "", t, v)
     except SolverError as err:
-        widths["failed"] = S.width()
+        widths["failed"] = _xwidth(S, len(x0))
         return proof(False, str(err))
-    widths["end"] = S.width()
+    widths["end"] = _xwidth(S, len(x0))
     return proof(False, f"the set did not enter the terminal region within {t_max:g} s "
                         f"(V/c <= {v:.3g} at the end)", None, v)

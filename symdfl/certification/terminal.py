@@ -63,6 +63,7 @@ from ..grid.stages import prepare
 from ..numerics import bisect_boundary
 from ..options import DEFAULT_OPTIONS
 from ..symbolic.closedloop import Layout, closed_loop
+from ..symbolic.model import MACHINE_FIELDS
 from .interval import IntervalFunction, box
 
 #: The singularity guard of the law (p.u.): the simulator's.
@@ -74,7 +75,8 @@ class TerminalRegion:
     """A certified sublevel set {(x − x*)ᵀP(x − x*) ≤ c} (module docstring).
 
     On it V̇ ≤ −mu V + 2φ√V (φ = ‖f(x*)‖_P), negative outside the ball ‖x − x*‖ ≤ eps; ``q``
-    is the linear part's decay rate that was proved.  ``eps`` bounds ‖x − x*‖ below which the proof says nothing (the float equilibrium's
+    is the linear part's decay rate that was proved; all of it holds for every plant T'd0 in
+    [1 − Td0_uncertainty, 1 + Td0_uncertainty] x nominal.  ``eps`` bounds ‖x − x*‖ below which the proof says nothing (the float equilibrium's
     residual); ``half_widths`` are those of the box B that was checked; ``c = 0`` means no level
     was certified (``reason`` says why)."""
 
@@ -90,6 +92,7 @@ class TerminalRegion:
     f_star_max: float
     q: float
     reason: str = ""
+    Td0_uncertainty: float = 0.0
 
     @property
     def P_eig(self) -> np.ndarray:
@@ -102,7 +105,8 @@ class FinalLoop:
     """The closed loop on a scenario's final network: ``f`` and ``Jf`` (CasADi, floats), and
     ball enclosures of the Jacobian ``J``, of ``aux`` = (E_f before the limiter, guard) and of
     ``fI`` = f; of the smooth law (no limiter, no guard): ``H`` the Hessian of f (column-major
-    N² x N) and ``gE`` = (∂E_f/∂x, E_f); the limits of E_f."""
+    N² x N) and ``gE`` = (∂E_f/∂x, E_f); the limits of E_f; ``theta``, the balls of the plant
+    T'd0 scale factors (the interval functions take (x, theta); ``f`` and ``Jf`` are nominal)."""
 
     f: ca.Function
     Jf: ca.Function
@@ -113,9 +117,31 @@ class FinalLoop:
     gE: IntervalFunction
     Ef_min: np.ndarray
     Ef_max: np.ndarray
+    theta: list
 
 
-def final_loop(case: Case, scenario: str, controller: str, K=None) -> tuple[FinalLoop, np.ndarray]:
+def with_Td0_scale(p: np.ndarray, n: int, theta: ca.SX) -> ca.SX:
+    """The packed parameters ``p`` with every machine's plant T'd0 multiplied by ``theta``
+    (the law keeps the nominal T'd0, which it was designed with).
+
+    Parameters
+    ----------
+    p : ndarray
+        The packed parameter vector (:class:`symdfl.symbolic.closedloop.Layout`).
+    n : int
+        Machines.
+    theta : casadi.SX
+        n scale factors.
+    """
+    ps = ca.SX(ca.DM(p))
+    k0 = Layout(n).offset("mach") + n * MACHINE_FIELDS.index("Td0_p")
+    for i in range(n):
+        ps[k0 + i] = p[k0 + i] * theta[i]
+    return ps
+
+
+def final_loop(case: Case, scenario: str, controller: str, K=None,
+               Td0_uncertainty: float = 0.0) -> tuple[FinalLoop, np.ndarray]:
     """The closed loop on the final network of ``scenario`` and the pre-fault operating state.
 
     Parameters
@@ -128,6 +154,9 @@ def final_loop(case: Case, scenario: str, controller: str, K=None) -> tuple[Fina
         A DFL controller.
     K : ndarray, optional
         Gains replacing the controller's own.
+    Td0_uncertainty : float
+        e: every plant T'd0 anywhere in [1 − e, 1 + e] x nominal (the enclosures ``J``, ``fI``
+        and ``H`` hold for all of them; ``f`` and ``Jf`` are the nominal plant's).
 
     Returns
     -------
@@ -136,24 +165,31 @@ def final_loop(case: Case, scenario: str, controller: str, K=None) -> tuple[Fina
     if KIND.get(controller) != "dfl":
         raise DataError(f"controller: a terminal region is certified for the DFL controllers "
                         f"(robust, paper, or gains), not {controller!r}")
+    if not (math.isfinite(Td0_uncertainty) and 0 <= Td0_uncertainty < 1):
+        raise DataError(f"Td0_uncertainty: a fraction in [0, 1), got {Td0_uncertainty!r}")
     prep = prepare(case, scenario)
     _, common, x0, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], controller, K=K)
     final = prep.stages[-1]
     n = case.n
     p = Layout(n).pack(G=final.G, B=final.B, v0=v0, **common)
     rhs = closed_loop(n, "dfl", iq_guard=IQ_GUARD).expand()
-    x = ca.SX.sym("x", 3 * n)
+    x, th = ca.SX.sym("x", 3 * n), ca.SX.sym("theta", n)
     xdot, _, _, _, guard, Ef_raw = rhs(x, p, ca.DM.ones(n) * 2)
+    xdot_t = rhs(x, with_Td0_scale(p, n, th), ca.DM.ones(n) * 2)[0]
     f = ca.Function("f_final", [x], [xdot])
-    J = ca.Function("J_final", [x], [ca.densify(ca.jacobian(xdot, x))])
-    aux = ca.Function("aux_final", [x], [Ef_raw, guard])
+    J = ca.Function("J_final", [x, th], [ca.densify(ca.jacobian(xdot_t, x))])
+    aux = ca.Function("aux_final", [x], [Ef_raw, guard])       # the law: no plant T'd0 in it
     smooth = closed_loop(n, "dfl", iq_guard=0.0).expand()     # guard 0: it never acts
-    s_dot, _, _, _, _, s_Ef = smooth(x, p, ca.DM.zeros(n))     # m = 0: E_f unclipped
-    H = ca.Function("H_final", [x], [ca.densify(ca.jacobian(ca.vec(ca.jacobian(s_dot, x)), x))])
-    gE = ca.Function("gE_final", [x], [ca.densify(ca.jacobian(s_Ef, x)), s_Ef])
-    loop = FinalLoop(f, J, IntervalFunction(J), IntervalFunction(aux), IntervalFunction(f),
+    s_dot, _, _, _, _, s_Ef = smooth(x, with_Td0_scale(p, n, th), ca.DM.zeros(n))  # m = 0
+    H = ca.Function("H_final", [x, th], [ca.densify(ca.jacobian(ca.vec(ca.jacobian(s_dot, x)), x))])
+    gE = ca.Function("gE_final", [x, th], [ca.densify(ca.jacobian(s_Ef, x)), s_Ef])
+    theta = [arb(1, Td0_uncertainty) for _ in range(n)]
+    loop = FinalLoop(f, ca.Function("Jf_final", [x], [ca.densify(ca.jacobian(xdot, x))]),
+                     IntervalFunction(J), IntervalFunction(aux),
+                     IntervalFunction(ca.Function("fI_final", [x, th], [xdot_t])),
                      IntervalFunction(H), IntervalFunction(gE),
-                     np.array(common["Ef_min"], dtype=float), np.array(common["Ef_max"], dtype=float))
+                     np.array(common["Ef_min"], dtype=float), np.array(common["Ef_max"], dtype=float),
+                     theta)
     return loop, x0
 
 
@@ -174,21 +210,28 @@ def _lyapunov_P(A: np.ndarray) -> np.ndarray:
     return (P + P.T) / 2
 
 
-def _block_diagonal_P(A: np.ndarray, n: int) -> np.ndarray:
-    import cvxpy as cp   # heavy; only the block-diagonal variant needs it
+def _lmi_P(As: list, n: int, block: bool) -> np.ndarray:
+    """P ⪰ I with AᵀP + PA ⪯ −tI for every A in ``As`` (the vertices of the plant set), t as
+    large as it goes (trace(P) ≤ 1e6); one 3 x 3 block per machine when ``block``."""
+    import cvxpy as cp   # heavy; only the LMI variants need it
     N = 3 * n
-    perm = np.array([k * n + i for i in range(n) for k in range(3)])   # machine-major order
-    T = np.eye(N)[perm]                                                 # z = T x
-    blocks = [cp.Variable((3, 3), symmetric=True) for _ in range(n)]
-    Pz = cp.bmat([[blocks[i] if i == j else np.zeros((3, 3)) for j in range(n)] for i in range(n)])
+    if block:
+        perm = np.array([k * n + i for i in range(n) for k in range(3)])   # machine-major order
+        T = np.eye(N)[perm]                                                 # z = T x
+        blocks = [cp.Variable((3, 3), symmetric=True) for _ in range(n)]
+        Pz = cp.bmat([[blocks[i] if i == j else np.zeros((3, 3)) for j in range(n)]
+                      for i in range(n)])
+    else:
+        T, Pz = np.eye(N), cp.Variable((N, N), symmetric=True)
     P = T.T @ Pz @ T
     t = cp.Variable()
-    cons = [Pz >> np.eye(N), A.T @ P + P @ A << -t * np.eye(N), cp.trace(Pz) <= 1e6]
+    cons = [Pz >> np.eye(N), cp.trace(Pz) <= 1e6] + [A.T @ P + P @ A << -t * np.eye(N) for A in As]
     prob = cp.Problem(cp.Maximize(t), cons)
     prob.solve(solver="CLARABEL")
     if prob.status != "optimal" or t.value is None or t.value <= 0:
-        raise SolverError(f"terminal region: no block-diagonal P (one block per machine) with "
-                          f"AᵀP + PA < 0 (Clarabel: {prob.status}, margin {t.value})")
+        what = "block-diagonal P (one block per machine)" if block else "P"
+        raise SolverError(f"terminal region: no {what} with AᵀP + PA < 0 at every vertex of the "
+                          f"plant set (Clarabel: {prob.status}, margin {t.value})")
     Pv = T.T @ np.asarray(Pz.value) @ T
     return (Pv + Pv.T) / 2
 
@@ -227,6 +270,31 @@ def _remainder_bound(Hi: arb_mat, P: np.ndarray, Pa: arb_mat, d: list) -> arb | 
         for k in range(N):
             spread += d[j] * d[k] * arb(abs(Hi[j, k] - mid[j, k]).upper())
     return arb(lam) + spread
+
+
+def _linear_decay(loop: FinalLoop, x_star: np.ndarray, Pa: arb_mat, q: float) -> bool:
+    """Whether −(PA + AᵀP) − qP ≻ 0 is proved for A = f'(x*) of every plant in the T'd0 box:
+    on the whole box, or else on each of k^n sub-boxes (k = 2, 4, ..., 32), since the
+    elimination's wrapping grows with the box (case 1, e = 0.1: k = 16 or 32 was needed)."""
+    N, n = len(x_star), len(loop.theta)
+    xb = box(x_star, np.zeros(N))
+    for k in (1, 2, 4, 8, 16, 32):
+        ok = True
+        for idx in range(k ** n if loop.theta[0].rad() > 0 else 1):
+            th = []
+            for i, t in enumerate(loop.theta):
+                j = idx // k ** i % k
+                lo, w = float(t.lower()), float(t.rad()) * 2 / k
+                th.append(t if k == 1 else arb(lo + (j + 0.5) * w, w / 2 * (1 + 1e-12)))
+            A = _col_major(loop.J(xb, th)[0], N)
+            if not _pd_margin_certified(-(Pa * A + A.transpose() * Pa) - arb(q) * Pa):
+                ok = False
+                break
+        if ok:
+            return True
+        if not loop.theta[0].rad() > 0:
+            return False
+    return False
 
 
 def _kappa_entrywise(Hs: list, P: np.ndarray, Pa: arb_mat, d: list) -> float:
@@ -292,7 +360,7 @@ def check_level(loop: FinalLoop, x_star: np.ndarray, P: np.ndarray, c: float,
     B = box(x_star, hw)
     if not loop.aux(B)[1][0] == 0:
         return False, "the law's singularity guard may act on the box", hw, 0.0
-    grad, Ef0 = loop.gE(B)[0], loop.gE(box(x_star, np.zeros(N)))[1]
+    grad, Ef0 = loop.gE(B, loop.theta)[0], loop.gE(box(x_star, np.zeros(N)), loop.theta)[1]
     n = len(Ef0)
     for i in range(n):
         g = [grad[i + n * k] for k in range(N)]
@@ -303,10 +371,9 @@ def check_level(loop: FinalLoop, x_star: np.ndarray, P: np.ndarray, c: float,
                                + (gr.transpose() * absPinv * gr)[0, 0].sqrt())
         if not (Ef0[i] - dev > loop.Ef_min[i] and Ef0[i] + dev < loop.Ef_max[i]):
             return False, f"E_f of machine {i + 1} may reach a limit on the level set", hw, 0.0
-    A = _col_major(loop.J(box(x_star, np.zeros(N)))[0], N)
-    if not _pd_margin_certified(-(Pa * A + A.transpose() * Pa) - arb(q) * Pa):
+    if not _linear_decay(loop, x_star, Pa, q):
         return False, f"the linear part is not proved to decay at rate {q:.3g}", hw, 0.0
-    H = loop.H(B)[0]
+    H = loop.H(B, loop.theta)[0]
     Hs = [arb_mat(N, N, [H[i + N * j + N * N * k] for j in range(N) for k in range(N)])
           for i in range(N)]
     kappa = min(_kappa_entrywise(Hs, P, Pa, d), _kappa_cholesky(Hs, P, Pa, d))
@@ -322,8 +389,33 @@ def _col_major(balls, N: int) -> arb_mat:
     return arb_mat(N, N, [balls[j * N + i] for i in range(N) for j in range(N)])
 
 
+def _vertex_jacobians(loop: FinalLoop, xs: np.ndarray) -> list:
+    """A = f'(x*) at every vertex of the T'd0 box (one matrix for the nominal plant)."""
+    n, N = len(loop.theta), len(xs)
+    e = float(loop.theta[0].rad()) if n else 0.0
+    if e == 0:
+        return [np.asarray(loop.Jf(xs), dtype=float)]
+    return [_sym_free_mid(loop.J(box(xs, np.zeros(N)), [1 + e * (1 if c >> i & 1 else -1)
+                                                         for i in range(n)])[0], N)
+            for c in range(2 ** n)]
+
+
+def _decay_over_vertices(P: np.ndarray, As: list) -> float:
+    """The decay rate q to claim: −(PA + AᵀP) − qP ≻ 0 is affine in A, and A is affine in the
+    reciprocals of the T'd0 scales, so the worst case is at a vertex of the box; 0.999 of it
+    for the nominal plant, 0.9 for a box (its interval enclosure is wider than the polytope)."""
+    worst = min(float(np.linalg.eigvals(np.linalg.solve(P, -(P @ A + A.T @ P))).real.min())
+                for A in As)
+    return (0.999 if len(As) == 1 else 0.9) * worst
+
+
+def _sym_free_mid(balls, N: int) -> np.ndarray:
+    return np.array([[float(balls[j * N + i].mid()) for j in range(N)] for i in range(N)])
+
+
 def terminal_region(case: Case, scenario: str, controller: str, *, K=None,
-                    structure: str = "full", c_max: float = 1e4) -> TerminalRegion:
+                    structure: str = "full", c_max: float = 1e4,
+                    Td0_uncertainty: float = 0.0) -> TerminalRegion:
     """The largest certified level c of V = x̃ᵀPx̃ on a scenario's final network (module
     docstring), by bisection on log c between 1e-12 and ``c_max``.
 
@@ -341,6 +433,10 @@ def terminal_region(case: Case, scenario: str, controller: str, *, K=None,
         The structure of P.
     c_max : float
         The largest level tried.
+    Td0_uncertainty : float
+        e: the region holds for every plant with each T'd0 in [1 − e, 1 + e] x nominal (the
+        equilibrium does not move: T'd0 only divides the flux equation; the decay of A and the
+        Hessian bound are proved over the whole set).
 
     Returns
     -------
@@ -348,16 +444,20 @@ def terminal_region(case: Case, scenario: str, controller: str, *, K=None,
     """
     if structure not in ("full", "block-diagonal"):
         raise DataError(f"structure: 'full' or 'block-diagonal', got {structure!r}")
-    loop, x0 = final_loop(case, scenario, controller, K)
+    loop, x0 = final_loop(case, scenario, controller, K, Td0_uncertainty)
     xs = _equilibrium(loop, x0)
     A = np.asarray(loop.Jf(xs), dtype=float)
     if np.linalg.eigvals(A).real.max() >= 0:
         raise SolverError(f"terminal region: the closed loop's equilibrium on the final network "
                           f"is not exponentially stable (largest real part "
                           f"{np.linalg.eigvals(A).real.max():.3g})")
-    P = _lyapunov_P(A) if structure == "full" else _block_diagonal_P(A, case.n)
-    q = 0.999 * float(np.linalg.eigvals(np.linalg.solve(P, -(P @ A + A.T @ P))).real.min())
-    f_star = loop.fI(box(xs, np.zeros(len(xs))))[0]
+    As = _vertex_jacobians(loop, xs)
+    if structure == "full" and len(As) == 1:
+        P = _lyapunov_P(A)
+    else:
+        P = _lmi_P(As, case.n, block=structure == "block-diagonal")
+    q = _decay_over_vertices(P, As)
+    f_star = loop.fI(box(xs, np.zeros(len(xs))), loop.theta)[0]
     f_max = max(float(abs(v).upper()) for v in f_star)
     ev = np.linalg.eigvalsh(P)
     phi = math.sqrt(ev.max() * len(xs)) * f_max                       # ≥ ‖f(x*)‖_P
@@ -369,7 +469,7 @@ def terminal_region(case: Case, scenario: str, controller: str, *, K=None,
         return good
     if not ok(-12.0):
         return TerminalRegion(scenario, controller, structure, xs, P, 0.0, math.inf, 0.0,
-                              np.zeros(len(xs)), f_max, q, reasons[-12.0])
+                              np.zeros(len(xs)), f_max, q, reasons[-12.0], Td0_uncertainty)
     hi = math.log10(c_max)
     if ok(hi):
         lo = hi
@@ -379,4 +479,4 @@ def terminal_region(case: Case, scenario: str, controller: str, *, K=None,
     _, _, hw, mu = check_level(loop, xs, P, c, q)
     eps = 2 * phi / mu / math.sqrt(ev.min()) * (1 + 1e-6)
     return TerminalRegion(scenario, controller, structure, xs, P, c, eps, mu, hw, f_max, q,
-                          reasons.get(hi, ""))
+                          reasons.get(hi, ""), Td0_uncertainty)
