@@ -33,6 +33,24 @@ def test_the_operating_point_is_proved_inside_its_ball(flows):
     assert not operating_ball(fl[1], x0, 1e-9)
 
 
+def test_the_Td0_factors_ride_along_as_states(case, flows):
+    """With Td0_uncertainty the state carries the n plant T'd0 factors: their derivative is 0,
+    at θ = 1 the machine part is the nominal loop's, at θ = 2 the flux derivative halves, and
+    the operating point is proved for the whole box (it does not move with T'd0)."""
+    fl, _, x0 = flows
+    aug, _, _ = stage_flows(case, "case1", "paper", Td0_uncertainty=0.1)
+    assert aug[1].N == 8
+    x = x0 + 0.01
+    nominal = [float(v.mid()) for v in fl[1].f(list(x))[0]]
+    at_one = [float(v.mid()) for v in aug[1].f(list(x) + [1.0, 1.0])[0]]
+    at_two = [float(v.mid()) for v in aug[1].f(list(x) + [2.0, 2.0])[0]]
+    np.testing.assert_allclose(at_one[:6], nominal, rtol=1e-14, atol=1e-14)
+    assert at_one[6:] == [0.0, 0.0] and at_two[6:] == [0.0, 0.0]
+    np.testing.assert_allclose(at_two[4:6], np.array(nominal[4:6]) / 2, rtol=1e-12)
+    np.testing.assert_allclose(at_two[:4], nominal[:4], rtol=1e-14, atol=1e-14)
+    assert operating_ball(aug[0], x0, 1e-9, [flint.arb(1, 0.1), flint.arb(1, 0.1)])
+
+
 def test_a_range_of_durations_is_enclosed(flows):
     """The states at the clearing for every duration in [0.05, 0.052] s: 200 of them from a
     Radau solution lie in the parallelepiped (in its own coordinates, not only its hull), and
