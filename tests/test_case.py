@@ -34,8 +34,8 @@ BAD = [
     ("duplicate machine", ('name = "G2"', 'name = "G1"'), r"machine: duplicate name 'G1'"),
     ("machine without bus", ('bus = "T1"\n', ''), r"machine\[0\] \(G1\)\.bus: machine has no terminal bus"),
     ("machine on unknown bus", ('bus = "T1"\n', 'bus = "X"\n'), r"machine\[0\] \(G1\)\.bus: unknown bus 'X'"),
-    ("non-positive reactance", ('x = 0.53', 'x = 0.0'), r"line\[4\] \(L13\)\.x: must be > 0, got 0.0"),
-    ("negative reactance", ('x = 0.129', 'x = -0.129'), r"line\[0\] \(T1-B1\)\.x: must be > 0"),
+    ("tiny reactance", ('x = 0.53', 'x = -1e-9'), r"line\[4\] \(L13\)\.x: \|x\| must be in \[1e-05, 100\] p\.u\. \(x < 0 is a series capacitor\), got -1e-09"),
+    ("zero reactance", ('x = 0.129', 'x = 0.0'), r"line\[0\] \(T1-B1\)\.x: \|x\| must be in \[1e-05, 100\]"),
     ("negative xd_p", ('xd_p = 0.257', 'xd_p = -0.257'), r"machine\[0\] \(G1\)\.xd_p: must be > 0"),
     ("fault location > 1", ('location = 0.2,', 'location = 1.2,'),
      r"scenario\[0\] \(case1\)\.fault\.location: fault location must be in \[0, 1\], got 1.2"),
@@ -101,13 +101,13 @@ def test_invalid_toml_and_missing_file(tmp_path):
 
 def test_cli_bad_case_exits_2_with_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text(edited('x = 0.53', 'x = -1'))
+    bad.write_text(edited('x = 0.53', 'x = 0'))
     proc = subprocess.run([sys.executable, "-m", "symdfl.cli", "powerflow", str(bad)],
                           capture_output=True, text=True)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1
-    assert re.search(rf"{re.escape(str(bad))}: line\[4\] \(L13\)\.x: must be > 0", lines[0])
+    assert re.search(rf"{re.escape(str(bad))}: line\[4\] \(L13\)\.x: \|x\| must be in", lines[0])
 
 
 def test_paper_gains_alt_errors():

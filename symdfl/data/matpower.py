@@ -24,7 +24,7 @@ MATPOWER's field (docs/case-format.md, "Importing MATPOWER files"):
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +41,10 @@ TYPICAL_MACHINE = {"H": 4.25, "D": 0.0, "xd": 1.65, "xd_p": 0.275, "Td0_p": 6.5,
 
 @dataclass(frozen=True)
 class MatpowerCase:
-    """The tables of a MATPOWER case, as float arrays in MATPOWER's column order."""
+    """The tables of a MATPOWER case, as float arrays in MATPOWER's column order (a PSS/E file
+    is read into the same tables, :mod:`.psse`): ``gen_ids`` the (bus, ID) of each generator
+    row when the source names them, ``notes`` what its reader converted, ``frequency`` the
+    system frequency (Hz) when the source gives it."""
 
     name: str
     base_mva: float
@@ -49,6 +52,9 @@ class MatpowerCase:
     gen: np.ndarray
     branch: np.ndarray
     source: str
+    gen_ids: tuple = ()
+    notes: dict = field(default_factory=dict)
+    frequency: float | None = None
 
 
 def read_matpower(path: str | Path) -> MatpowerCase:

@@ -49,7 +49,8 @@ def parse_buses(top: Table) -> tuple[Bus, ...]:
 
 
 def parse_lines(top: Table, bus_ids: set[str]) -> dict[str, Line]:
-    """``[[line]]``: both ends known and different, x > 0, r, b >= 0, tap > 0.
+    """``[[line]]``: both ends known and different, x nonzero (< 0 for a series capacitor, or
+    a star equivalent's branch), r, b >= 0, tap > 0.
 
     Parameters
     ----------
@@ -70,7 +71,12 @@ def parse_lines(top: Table, bus_ids: set[str]) -> dict[str, Line]:
                 raise t.err(key, f"unknown bus {bid!r}")
         if a == b:
             raise t.err("to", f"a line must join two different buses, both are {a!r}")
-        lines[lname] = Line(lname, a, b, t.num("x", positive=True, lim=L["x"], unit="p.u."),
+        x = t.num("x", unit="p.u.")
+        lo, hi = L["x"]
+        if not lo <= abs(x) <= hi:
+            raise t.err("x", f"|x| must be in [{lo:g}, {hi:g}] p.u. (x < 0 is a series capacitor), "
+                             f"got {x!r}")
+        lines[lname] = Line(lname, a, b, x,
                             t.num("r", 0.0, nonneg=True, lim=L["r"], unit="p.u."),
                             t.num("b", 0.0, lim=L["b"], unit="p.u."),
                             t.num("tap", 1.0, positive=True, lim=L["tap"]),
