@@ -1,4 +1,4 @@
-"""The ``symdfl import`` command: a MATPOWER file into a symdfl case file, checked."""
+"""The ``symdfl import`` command: a MATPOWER or PSS/E file into a symdfl case file, checked."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ import warnings
 from pathlib import Path
 
 from ..data.load import loads_case
+from ..data.dyr import read_dyr
 from ..data.matpower import bus_id, matpower_to_toml, read_matpower
+from ..data.psse import read_raw
 from ..errors import DataError
 from ..grid.powerflow import solve_power_flow
 from ..grid.stored_state import compare_stored
@@ -14,8 +16,8 @@ from ..outputs import check_output_file, json_text
 
 
 def cmd_import(args) -> int:
-    """Import SOURCE (MATPOWER ``.m``), write the case, compare its power flow with the file's
-    stored voltages.
+    """Import SOURCE (MATPOWER ``.m`` or PSS/E ``.raw``), write the case, compare its power
+    flow with the file's stored voltages.
 
     Parameters
     ----------
@@ -23,15 +25,23 @@ def cmd_import(args) -> int:
         The parsed command line.
     """
     out = check_output_file(args.out, "--out")
+    if args.dyr and args.typical_machines:
+        raise DataError("--dyr, --typical-machines: give one source of machine data, not both")
+    if not args.dyr and not args.typical_machines:
+        raise DataError(f"{args.source}: no dynamic data: give --dyr FILE.dyr or "
+                        f"--typical-machines")
+    psse = Path(args.source).suffix.lower() == ".raw"
+    if args.dyr and not psse:
+        raise DataError(f"--dyr: PSS/E dynamic data goes with a PSS/E .raw file, not "
+                        f"{Path(args.source).name}")
+    mp = read_raw(args.source) if psse else read_matpower(args.source)
+    dyn, others = None, {}
     if args.dyr:
-        raise DataError("--dyr: PSS/E dynamic data is not supported yet (issue 16); use "
-                        "--typical-machines")
-    if not args.typical_machines:
-        raise DataError(f"{args.source}: a MATPOWER file has no dynamic data: give --dyr FILE.dyr "
-                        f"or --typical-machines")
-    mp = read_matpower(args.source)
-    text, info = matpower_to_toml(mp, infinite_bus=args.infinite_bus, typical_machines=True,
-                                  scenarios=args.scenarios)
+        recs, others = read_dyr(args.dyr)
+        dyn = (recs, args.dyr)
+    text, info = matpower_to_toml(mp, infinite_bus=args.infinite_bus,
+                                  typical_machines=args.typical_machines,
+                                  scenarios=args.scenarios, dynamics=dyn)
     case = loads_case(text, f"{args.source} (as imported)")
     out.write_text(text)
     op = solve_power_flow(case, case.operating_points[0])
@@ -44,13 +54,26 @@ def cmd_import(args) -> int:
                       f"this model's solution (e.g. solved with generator Q limits, or rounded)",
                       RuntimeWarning, stacklevel=1)
     report = {"source": args.source, "case": str(out), **info, "stored_state": cmp,
-              "scenarios": len(case.scenarios), "machine_data": "assumed (typical values)"}
+              "scenarios": len(case.scenarios),
+              "machine_data": "assumed (typical values)" if dyn is None else
+              f"{args.dyr} (GENROU/GENSAL; excitation assumed)"}
+    if psse:
+        report["converted"] = mp.notes
+    if dyn is not None:
+        report["dyr_records_left_out"] = others
     if args.json:
         print(json_text(report))
     else:
+        data = "typical data, assumed" if dyn is None else f"data from {Path(args.dyr).name}"
         print(f"{Path(args.source).name} -> {out}: {info['buses']} buses, {info['lines']} lines, "
-              f"{info['machines']} machines (typical data, assumed), infinite bus "
+              f"{info['machines']} machines ({data}), infinite bus "
               f"{info['infinite_bus']}, {len(case.scenarios)} scenarios")
+        if dyn is not None:
+            worst = max(info["Xq_p_over_Xd_p"].items(), key=lambda kv: abs(kv[1] - 1), default=None)
+            if worst:
+                print(f"model error: X'q/X'd up to {worst[1]:.3g} ({worst[0]}; the flux-decay "
+                      f"model takes 1); dyr records left out: "
+                      f"{', '.join(f'{k} x{v}' for k, v in others.items()) or 'none'}")
         print(f"power flow against the stored voltages: worst {cmp['vm_pu']:.2e} p.u. "
               f"(bus {cmp['vm_bus']}), {cmp['va_deg']:.2e} deg (bus {cmp['va_bus']})")
     return 0

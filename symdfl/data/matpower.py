@@ -23,6 +23,8 @@ MATPOWER's field (docs/case-format.md, "Importing MATPOWER files"):
 
 from __future__ import annotations
 
+import json
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,38 +116,76 @@ def bus_id(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else repr(float(x))
 
 
-def _machines(mp: MatpowerCase, buses: set[str], inf_bus: str):
-    """(machine TOML blocks, Pm, Vt, counts) of the in-service generators, aggregated per bus."""
+def _machine_block(name: str, bus: str, d: dict, note: str) -> str:
+    rows = ["[[machine]]", f'name = "{name}"', f'bus = "{bus}"']
+    rows += [f"{k} = {float(d[k])!r}" for k in ("H", "D", "xd", "xd_p", "Td0_p", "kc", "xad",
+                                                 "Ef_min", "Ef_max")]
+    if d.get("saturation"):
+        s = d["saturation"]
+        rows.append(f"saturation = {{ a = {s['a']!r}, b = {s['b']!r}, n = {s['n']!r} }}")
+    return "\n".join(rows + [f"# {note}"])
+
+
+def _dynamic_data(mp: MatpowerCase, rows: list, bus: str, dynamics, name: str):
+    """(machine fields, note, X'q/X'd) of the one generator on ``bus`` from its dyr record."""
+    from .dyr import ASSUMED_EXCITATION, flux_decay_machine
+    if len(rows) > 1:
+        ids = ", ".join(repr(mp.gen_ids[k][1]) for k, _ in rows)
+        raise DataError(f"{mp.source}: bus {bus} has {len(rows)} generators in service ({ids}) "
+                        f"with their own dynamic data: aggregate them in the source, symdfl "
+                        f"has one machine per bus")
+    k, g = rows[0]
+    key = mp.gen_ids[k] if k < len(mp.gen_ids) else (bus, "1")
+    rec = dynamics[0].get(key)
+    if rec is None:
+        raise DataError(f"{dynamics[1]}: no generator record (GENROU, GENSAL, GENCLS) for "
+                        f"generator {key[1]!r} at bus {bus}")
+    mbase = float(g[6]) if g[6] > 0 else mp.base_mva
+    d, ratio = flux_decay_machine(rec, mbase, mp.base_mva, dynamics[1])
+    d.update(ASSUMED_EXCITATION)
+    note = (f"{rec.model} of {Path(dynamics[1]).name} line {rec.line} on {mbase:g} MVA; "
+            f"X'q/X'd = {ratio:.3g}; kc and the E_f limits assumed")
+    return d, note, ratio
+
+
+def _machines(mp: MatpowerCase, buses: set[str], inf_bus: str, dynamics=None):
+    """(machine TOML blocks, Pm, Vt, names, counts) of the in-service generators, aggregated
+    per bus; ``dynamics`` = (records by (bus, ID), file) maps each from its dyr record."""
     by_bus: dict[str, list] = {}
     dropped = 0
-    for g in mp.gen:
+    for k, g in enumerate(mp.gen):
         bus = bus_id(g[0])
         if g[7] <= 0 or bus not in buses:
             dropped += 1
             continue
-        by_bus.setdefault(bus, []).append(g)
-    blocks, Pm, Vt, names = [], {}, {}, []
-    for bus, gs in by_bus.items():
+        by_bus.setdefault(bus, []).append((k, g))
+    blocks, Pm, Vt, names, ratios = [], {}, {}, [], {}
+    for bus, rows in by_bus.items():
         if bus == inf_bus:
             continue
         name = f"G{bus}"
-        # the unit's rating: MBASE, but at least PMAX at a 0.85 power factor (files often
-        # leave MBASE at the system base for units far larger)
-        mbase = float(sum(max(g[6] if g[6] > 0 else mp.base_mva, g[8] / 0.85) for g in gs))
-        k = float(mp.base_mva / mbase)                 # machine base -> system base (impedance)
-        t = TYPICAL_MACHINE
-        blocks.append("\n".join([
-            "[[machine]]", f'name = "{name}"', f'bus = "{bus}"',
-            f"H = {t['H'] / k!r}", f"D = {t['D']!r}", f"xd = {t['xd'] * k!r}",
-            f"xd_p = {t['xd_p'] * k!r}", f"Td0_p = {t['Td0_p']!r}", f"kc = {t['kc']!r}",
-            f"xad = {(t['xd'] - t['xl']) * k!r}", f"Ef_min = {t['Ef_min']!r}",
-            f"Ef_max = {t['Ef_max']!r}",
-            f"# assumed: typical values (symdfl.data.matpower.TYPICAL_MACHINE) on {mbase:g} MVA"]))
+        gs = [g for _, g in rows]
+        if dynamics is not None:
+            d, note, ratios[name] = _dynamic_data(mp, rows, bus, dynamics, name)
+        else:
+            # the unit's rating: MBASE, but at least PMAX at a 0.85 power factor (files often
+            # leave MBASE at the system base for units far larger)
+            mbase = float(sum(max(g[6] if g[6] > 0 else mp.base_mva, g[8] / 0.85) for g in gs))
+            k = float(mp.base_mva / mbase)             # machine base -> system base (impedance)
+            t = TYPICAL_MACHINE
+            d = {"H": t["H"] / k, "D": t["D"], "xd": t["xd"] * k, "xd_p": t["xd_p"] * k,
+                 "Td0_p": t["Td0_p"], "kc": t["kc"], "xad": (t["xd"] - t["xl"]) * k,
+                 "Ef_min": t["Ef_min"], "Ef_max": t["Ef_max"]}
+            note = f"assumed: typical values (symdfl.data.matpower.TYPICAL_MACHINE) on {mbase:g} MVA"
+        blocks.append(_machine_block(name, bus, d, note))
         Pm[name] = float(sum(g[1] for g in gs) / mp.base_mva)
         Vt[name] = float(gs[0][5])
         names.append(name)
-    return blocks, Pm, Vt, names, {"generators_dropped": dropped,
-                                   "generators_aggregated": sum(len(v) - 1 for v in by_bus.values())}
+    info = {"generators_dropped": dropped,
+            "generators_aggregated": sum(len(v) - 1 for v in by_bus.values())}
+    if dynamics is not None:
+        info["Xq_p_over_Xd_p"] = ratios
+    return blocks, Pm, Vt, names, info
 
 
 def _lines(mp: MatpowerCase, buses: set[str]):
@@ -205,7 +245,8 @@ def _scenarios(lines, bus_ids: list[str], root: str) -> tuple[list[str], int]:
 
 
 def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
-                     typical_machines: bool = False, scenarios: str = "lines") -> tuple[str, dict]:
+                     typical_machines: bool = False, scenarios: str = "lines",
+                     dynamics=None) -> tuple[str, dict]:
     """A symdfl case file (TOML text) from a MATPOWER case (module docstring).
 
     Parameters
@@ -219,6 +260,9 @@ def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
         files have no dynamic data).
     scenarios : {"lines", "none"}
         Generate a fault at each end of every line whose opening does not island the grid.
+    dynamics : (dict, str), optional
+        The generator records of a dyr file by (bus, ID) and the file's name
+        (:func:`symdfl.data.dyr.read_dyr`): each machine's data comes from its record.
 
     Returns
     -------
@@ -228,9 +272,9 @@ def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
         service), ``generators_aggregated``, ``infinite_bus``, ``lines_islanding`` (lines whose
         opening would island buses: no scenario).
     """
-    if not typical_machines:
-        raise DataError(f"{mp.source}: a MATPOWER file has no dynamic data: import it with a "
-                        f"dyr file or with typical machines")
+    if not typical_machines and dynamics is None:
+        raise DataError(f"{mp.source}: no dynamic data: import it with a dyr file or with "
+                        f"typical machines")
     if scenarios not in ("lines", "none"):
         raise DataError(f"scenarios: 'lines' or 'none', got {scenarios!r}")
     live = [b for b in mp.bus if b[1] != 4]
@@ -244,12 +288,16 @@ def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
     row = {bus_id(b[0]): b for b in live}
     inf_gens = [g for g in mp.gen if bus_id(g[0]) == inf and g[7] > 0]
     V_inf = float(inf_gens[0][5]) if inf_gens else float(row[inf][7])
-    machines, Pm, Vt, names, info = _machines(mp, buses, inf)
+    machines, Pm, Vt, names, info = _machines(mp, buses, inf, dynamics)
     line_blocks, lines, dropped_lines = _lines(mp, buses)
-    out = [f"# Imported by symdfl from {Path(mp.source).name} (MATPOWER format); machine data "
-           f"assumed (typical values), see docs/case-format.md.",
-           "[system]", f'name = "{mp.name}"', "omega0 = 314.159",
-           f'source = "{Path(mp.source).name}"', ""]
+    fmt = "MATPOWER format" if mp.frequency is None else "PSS/E raw"
+    origin = ("assumed (typical values)" if dynamics is None else
+              f"from {Path(dynamics[1]).name}, excitation assumed")
+    omega0 = 314.159 if mp.frequency is None else 2 * math.pi * mp.frequency
+    out = [f"# Imported by symdfl from {Path(mp.source).name} ({fmt}); machine data {origin}, "
+           f"see docs/case-format.md.",
+           "[system]", f"name = {json.dumps(mp.name)}", f"omega0 = {omega0!r}",
+           f"source = {json.dumps(Path(mp.source).name)}", ""]
     for b in live:
         rows = ["[[bus]]", f'id = "{bus_id(b[0])}"']
         for key, v in (("load_p", b[2]), ("load_q", b[3]), ("gs", b[4]), ("bs", b[5])):
