@@ -113,8 +113,9 @@ def test_network_equals_matpowers_admittance_matrix(ieee39, tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["import", "/no/such.m", "--typical-machines", "--out", "x.toml"], "no such MATPOWER file"),
-    (["import", "GEN", "--out", "x.toml"], "has no dynamic data"),
-    (["import", "GEN", "--dyr", "a.dyr", "--out", "x.toml"], "not supported yet"),
+    (["import", "GEN", "--out", "x.toml"], "no dynamic data: give --dyr FILE.dyr or --typical-machines"),
+    (["import", "GEN", "--dyr", "a.dyr", "--out", "x.toml"], "PSS/E dynamic data goes with a PSS/E .raw file"),
+    (["import", "GEN", "--dyr", "a.dyr", "--typical-machines", "--out", "x.toml"], "give one source of machine data"),
     (["import", "GEN", "--typical-machines", "--infinite-bus", "777", "--out", "x.toml"],
      "infinite bus: '777' is not a bus in service"),
 ])

@@ -41,7 +41,8 @@ from ..grid.stages import prepare
 from ..symbolic.closedloop import Layout, closed_loop
 from .interval import bounds
 from .reach import LohnerSet, StageFlow, integrate
-from .terminal import IQ_GUARD, TerminalRegion, terminal_region, with_Td0_scale
+from .finalloop import IQ_GUARD, with_Td0_scale
+from .terminal import TerminalRegion, terminal_region
 
 
 @dataclass(frozen=True)
@@ -195,17 +196,6 @@ def _inside(S: LohnerSet, region: TerminalRegion) -> float:
     return float(V.upper()) / region.c if region.c > 0 else math.inf
 
 
-def _xwidth(S: LohnerSet, N: int) -> float:
-    return max(2 * float(b.rad()) for b in S.hull()[:N])
-
-
-def _advance(flow: StageFlow, S: LohnerSet, duration: float, h: float, h_switch: float,
-             steps: list) -> LohnerSet:
-    S, tube = integrate(flow, S, duration, h, h_switch=h_switch)
-    steps[0] += len(tube)
-    return S
-
-
 def certify_fault(case: Case, scenario: str, controller: str, duration: float | None = None, *,
                   width: float = 0.0, K=None, structure: str = "full",
                   region: TerminalRegion | None = None, h: float = 1e-4, h_switch: float = 5e-6,
@@ -252,18 +242,8 @@ def certify_fault(case: Case, scenario: str, controller: str, duration: float | 
         continued, or did not enter the region within ``t_max``.
     """
     t_start = time.perf_counter()
-    sc = next((s for s in case.scenarios if s.name == scenario), None)
-    if sc is None:
-        raise DataError(f"scenario: no scenario named {scenario!r}")
-    f = sc.fault
-    d = (f.t_open - f.t_fault) if duration is None else float(duration)
-    if not (math.isfinite(d) and d > 0) or not (math.isfinite(width) and width >= 0):
-        raise DataError(f"duration, width: a positive fault duration and a width >= 0 (s), got "
-                        f"{duration!r} and {width!r}")
-    for name, v in (("h", h), ("h_switch", h_switch), ("t_max", t_max), ("check_every", check_every),
-                    ("r0", r0)):
-        if not (math.isfinite(v) and v > 0):
-            raise DataError(f"{name}: a positive number, got {v!r}")
+    d = _checked_duration(case, scenario, duration, width, h=h, h_switch=h_switch, t_max=t_max,
+                          check_every=check_every, r0=r0)
     e = Td0_uncertainty
     region = region or terminal_region(case, scenario, controller, K=K, structure=structure,
                                        Td0_uncertainty=e)
@@ -272,39 +252,73 @@ def certify_fault(case: Case, scenario: str, controller: str, duration: float | 
                         f"±{e:g} asked for")
     flows, stages, x0 = stage_flows(case, scenario, controller, K, Td0_uncertainty=e)
     theta = [arb(1, e) for _ in range(case.n)] if e > 0 else []
-    steps, widths, now = [0], {}, [0.0]
-    S = LohnerSet(np.concatenate([x0, np.ones(len(theta))]), np.eye(len(x0) + len(theta)),
-                  [arb(0, r0)] * len(x0) + [t - 1 for t in theta])
-
-    def proof(ok: bool, why: str, t_in=None, v=math.inf) -> FaultProof:
-        lo, hi = bounds(S.hull())
-        return FaultProof(scenario, controller, (d, d + width), ok, why, t_in, widths, v,
-                          steps[0], time.perf_counter() - t_start, r0, region,
-                          (tuple(lo), tuple(hi)), now[0], e)
+    tube = _Tube(LohnerSet(np.concatenate([x0, np.ones(len(theta))]), np.eye(len(x0) + len(theta)),
+                           [arb(0, r0)] * len(x0) + [t - 1 for t in theta]), len(x0))
     if region.c <= 0:
-        return proof(False, f"no terminal region: {region.reason}")
-    if not operating_ball(flows[0], x0, r0, theta):
-        return proof(False, f"the operating point is not proved inside a ball of radius {r0:g}")
+        ok, why, t_in, v = False, f"no terminal region: {region.reason}", None, math.inf
+    elif not operating_ball(flows[0], x0, r0, theta):
+        ok, why, t_in, v = (False, f"the operating point is not proved inside a ball of radius "
+                                   f"{r0:g}", None, math.inf)
+    else:
+        ok, why, t_in, v = _carry(tube, flows, stages, d, width, region, h, h_switch, t_max,
+                                  check_every)
+    lo, hi = bounds(tube.S.hull())
+    return FaultProof(scenario, controller, (d, d + width), ok, why, t_in, tube.widths, v,
+                      tube.steps, time.perf_counter() - t_start, r0, region,
+                      (tuple(lo), tuple(hi)), tube.t, e)
+
+
+def _checked_duration(case: Case, scenario: str, duration, width, **positive) -> float:
+    sc = next((s for s in case.scenarios if s.name == scenario), None)
+    if sc is None:
+        raise DataError(f"scenario: no scenario named {scenario!r}")
+    f = sc.fault
+    d = (f.t_open - f.t_fault) if duration is None else float(duration)
+    if not (math.isfinite(d) and d > 0) or not (math.isfinite(width) and width >= 0):
+        raise DataError(f"duration, width: a positive fault duration and a width >= 0 (s), got "
+                        f"{duration!r} and {width!r}")
+    for name, v in positive.items():
+        if not (math.isfinite(v) and v > 0):
+            raise DataError(f"{name}: a positive number, got {v!r}")
+    return d
+
+
+class _Tube:
+    """The set being carried, its step count, the widths recorded and the time after the last
+    switching (mutable: the bookkeeping of one :func:`certify_fault`)."""
+
+    def __init__(self, S: LohnerSet, N: int):
+        self.S, self.N, self.steps, self.widths, self.t = S, N, 0, {}, 0.0
+
+    def advance(self, flow: StageFlow, duration: float, h: float, h_switch: float) -> None:
+        self.S, steps = integrate(flow, self.S, duration, h, h_switch=h_switch)
+        self.steps += len(steps)
+
+    def note(self, key: str) -> None:
+        self.widths[key] = max(2 * float(b.rad()) for b in self.S.hull()[:self.N])
+
+
+def _carry(tube: _Tube, flows, stages, d, width, region, h, h_switch, t_max, check_every):
+    """(certified, reason, t_inside, V/c): the tube through every stage (module docstring)."""
+    v = math.inf
     try:
-        S = _advance(flows[1], S, d, h, h_switch, steps)
+        tube.advance(flows[1], d, h, h_switch)
         if width > 0:
-            S = duration_arc(flows[1], S, width)
-        widths["clearing"] = _xwidth(S, len(x0))
+            tube.S = duration_arc(flows[1], tube.S, width)
+        tube.note("clearing")
         for k in range(2, len(stages) - 1):                      # the open line, if it recloses
-            S = _advance(flows[k], S, stages[k + 1].t_start - stages[k].t_start, h, h_switch, steps)
-        widths["reclosing" if len(stages) > 3 else "open"] = _xwidth(S, len(x0))
-        t = 0.0
-        while t < t_max:
-            S = _advance(flows[-1], S, check_every, h, h_switch, steps)
-            t += check_every
-            now[0] = t
-            v = _inside(S, region)
+            tube.advance(flows[k], stages[k + 1].t_start - stages[k].t_start, h, h_switch)
+        tube.note("reclosing" if len(stages) > 3 else "open")
+        while tube.t < t_max:
+            tube.advance(flows[-1], check_every, h, h_switch)
+            tube.t += check_every
+            v = _inside(tube.S, region)
             if v < 1:
-                widths["inside"] = _xwidth(S, len(x0))
-                return proof(True, "", t, v)
+                tube.note("inside")
+                return True, "", tube.t, v
     except SolverError as err:
-        widths["failed"] = _xwidth(S, len(x0))
-        return proof(False, str(err))
-    widths["end"] = _xwidth(S, len(x0))
-    return proof(False, f"the set did not enter the terminal region within {t_max:g} s "
-                        f"(V/c <= {v:.3g} at the end)", None, v)
+        tube.note("failed")
+        return False, str(err), None, v
+    tube.note("end")
+    return (False, f"the set did not enter the terminal region within {t_max:g} s (V/c <= "
+                   f"{v:.3g} at the end)", None, v)

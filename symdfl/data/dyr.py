@@ -119,7 +119,7 @@ def read_dyr(path: str | Path) -> tuple[dict, dict]:
         bus, model = f[0], f[1].upper()
         try:
             bus = str(int(float(bus)))
-        except ValueError:                       # not a PSS/E record (a tool's extension)
+        except (ValueError, OverflowError):      # not a PSS/E record (a tool's extension)
             key = f"{f[0]} {model} (not a bus record)"
             others[key] = others.get(key, 0) + 1
             continue

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
+from .dyr import ASSUMED_EXCITATION, flux_decay_machine
 
 #: Typical data of a steam-turbine unit on its own rating: the midpoints of the ranges in
 #: P. Kundur, Power System Stability and Control (1994), Table 3.2 (H: 2.5-6 s) and Table 4.3
@@ -128,7 +129,6 @@ def _machine_block(name: str, bus: str, d: dict, note: str) -> str:
 
 def _dynamic_data(mp: MatpowerCase, rows: list, bus: str, dynamics, name: str):
     """(machine fields, note, X'q/X'd) of the one generator on ``bus`` from its dyr record."""
-    from .dyr import ASSUMED_EXCITATION, flux_decay_machine
     if len(rows) > 1:
         ids = ", ".join(repr(mp.gen_ids[k][1]) for k, _ in rows)
         raise DataError(f"{mp.source}: bus {bus} has {len(rows)} generators in service ({ids}) "
@@ -185,6 +185,8 @@ def _machines(mp: MatpowerCase, buses: set[str], inf_bus: str, dynamics=None):
             "generators_aggregated": sum(len(v) - 1 for v in by_bus.values())}
     if dynamics is not None:
         info["Xq_p_over_Xd_p"] = ratios
+        used = {mp.gen_ids[k] for rows in by_bus.values() for k, _ in rows if k < len(mp.gen_ids)}
+        info["dyr_generators_unused"] = sorted(f"{b}/{i}" for b, i in dynamics[0] if (b, i) not in used)
     return blocks, Pm, Vt, names, info
 
 

@@ -51,6 +51,20 @@ _REFUSED = {"two_terminal_dc": "two-terminal DC lines", "vsc_dc": "VSC DC lines"
             "induction_machine": "induction machines", "gne": "GNE devices"}
 
 
+def _has_comma(line: str) -> bool:
+    quote = None
+    for ch in line:
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "/":
+            return False
+        elif ch == ",":
+            return True
+    return False
+
+
 def tokens(line: str) -> list:
     """The fields of one record: split at commas (or blanks when there is no comma) outside
     quotes; quoted strings unquoted; everything after an unquoted ``/`` dropped; an empty field
@@ -61,7 +75,12 @@ def tokens(line: str) -> list:
     line : str
         One line of the file.
     """
-    out, cur, quote, seen_comma = [], [], None, False
+    comma = _has_comma(line)
+    fields, cur, quote, quoted = [], [], None, False
+
+    def close():
+        text = "".join(cur)
+        fields.append(text.strip() if quoted else (text.strip() or None))
     for ch in line:
         if quote:
             if ch == quote:
@@ -69,24 +88,17 @@ def tokens(line: str) -> list:
             else:
                 cur.append(ch)
         elif ch in "'\"":
-            quote = ch
-            cur.append("\0")                      # marks a quoted field (kept if empty)
+            quote, quoted = ch, True
         elif ch == "/":
             break
-        elif ch == ",":
-            seen_comma = True
-            out.append("".join(cur))
-            cur = []
+        elif ch == "," if comma else ch.isspace():
+            if comma or cur or quoted:
+                close()
+            cur, quoted = [], False
         else:
             cur.append(ch)
-    out.append("".join(cur))
-    if not seen_comma:
-        out = [f for f in "".join(out).split()] or [""]
-    fields = []
-    for f in out:
-        quoted = "\0" in f
-        f = f.replace("\0", "")
-        fields.append(f.strip() if quoted else (f.strip() or None))
+    if cur or quoted or comma:
+        close()
     while fields and fields[-1] is None:
         fields.pop()
     return fields
@@ -240,6 +252,93 @@ def _buses(r: _Reader) -> tuple[list, dict]:
     return rows, basekv
 
 
+class _Tables:
+    """The tables being filled, and one method per kind of record."""
+
+    def __init__(self, r: _Reader, rev: int, sbase: float, bus_rows: list, basekv: dict):
+        self.r, self.rev, self.sbase, self.basekv = r, rev, sbase, basekv
+        self.bus_rows, self.row = bus_rows, {int(b[0]): b for b in bus_rows}
+        self.out = {"branch": [], "shunt": [], "bus": [], "three_winding": 0,
+                    "next_bus": max(basekv) + 1}
+        self.gens, self.gen_ids = [], []
+        self.notes = {"constant_current_loads": 0, "switched_shunts": 0}
+
+    def num(self, lineno, f, k, name, default=None):
+        return _num(self.r, lineno, f, k, name, default)
+
+    def bus(self, lineno, f, what, k=0):
+        b = abs(int(self.num(lineno, f, k, "I" if k == 0 else "J")))
+        if b not in self.row:
+            raise self.r.err(lineno, f"{what}: unknown bus {b}")
+        return b
+
+    def load(self, lineno, f):
+        if self.num(lineno, f, 2, "STATUS", 1):
+            b = self.row[self.bus(lineno, f, "load")]
+            ip, iq = self.num(lineno, f, 7, "IP", 0), self.num(lineno, f, 8, "IQ", 0)
+            b[2] += self.num(lineno, f, 5, "PL", 0) + ip * b[7]
+            b[3] += self.num(lineno, f, 6, "QL", 0) + iq * b[7]
+            b[4] += self.num(lineno, f, 9, "YP", 0)
+            b[5] += self.num(lineno, f, 10, "YQ", 0)
+            self.notes["constant_current_loads"] += int(bool(ip or iq))
+
+    def fixed_shunt(self, lineno, f):
+        if self.num(lineno, f, 2, "STATUS", 1):
+            self.out["shunt"].append((self.bus(lineno, f, "fixed shunt"),
+                                      self.num(lineno, f, 3, "GL", 0), self.num(lineno, f, 4, "BL", 0)))
+
+    def switched_shunt(self, lineno, f):
+        ks, kb = (3, 9) if self.rev <= 33 else (3, 10) if self.rev == 34 else (4, 11)
+        if self.num(lineno, f, ks, "STAT", 1):
+            self.out["shunt"].append((self.bus(lineno, f, "switched shunt"), 0.0,
+                                      self.num(lineno, f, kb, "BINIT", 0)))
+            self.notes["switched_shunts"] += 1
+
+    def generator(self, lineno, f):
+        k = 1 if self.rev >= 35 else 0                   # v35 inserts NREG after IREG
+        g, n = self.bus(lineno, f, "generator"), self.num
+        self.gens.append([g, n(lineno, f, 2, "PG", 0), n(lineno, f, 3, "QG", 0),
+                          n(lineno, f, 4, "QT", 9999), n(lineno, f, 5, "QB", -9999),
+                          n(lineno, f, 6, "VS", 1.0), n(lineno, f, 8 + k, "MBASE", self.sbase),
+                          n(lineno, f, 14 + k, "STAT", 1), n(lineno, f, 16 + k, "PT", 9999),
+                          n(lineno, f, 17 + k, "PB", -9999)])
+        self.gen_ids.append((str(g), (f[1] if len(f) > 1 and f[1] is not None else "1").strip()))
+
+    def branch(self, lineno, f):
+        i = self.bus(lineno, f, "branch")
+        j = abs(int(self.num(lineno, f, 1, "J")))
+        if j not in self.row:
+            raise self.r.err(lineno, f"branch {i}-{j}: unknown bus {j}")
+        k0, kst = (9, 13) if self.rev <= 33 else (19, 23)
+        st = self.num(lineno, f, kst, "ST", 1)
+        self.out["branch"].append([i, j, self.num(lineno, f, 3, "R", 0), self.num(lineno, f, 4, "X"),
+                                   self.num(lineno, f, 5, "B", 0), 0, 0, 0, 0.0, 0.0, float(st != 0)])
+        if st:
+            gi, bi, gj, bj = (self.num(lineno, f, k0 + k, n, 0)
+                              for k, n in enumerate(("GI", "BI", "GJ", "BJ")))
+            self.out["shunt"] += [(i, gi * self.sbase, bi * self.sbase), (j, gj * self.sbase, bj * self.sbase)]
+
+    def transformers(self):
+        while True:
+            lineno, ln = self.r.next("transformer")
+            f = tokens(ln)
+            if not f or f[0] in ("0", "Q", "q"):
+                return
+            _transformer(self.r, (lineno, f), self.rev, self.sbase, self.basekv, self.out)
+
+    def finish(self):
+        for b, g, bb in self.out["shunt"]:
+            if b in self.row:
+                self.row[b][4] += g
+                self.row[b][5] += bb
+        self.notes["three_winding"] = self.out["three_winding"]
+        self.notes["generators_at_q_limit"] = 0
+        for g in self.gens:       # held at a Q limit: its bus voltage is the stored one, not VS
+            if g[7] and g[3] > g[4] and (g[2] >= g[3] - 1e-6 or g[2] <= g[4] + 1e-6):
+                g[5] = self.row[int(g[0])][7]
+                self.notes["generators_at_q_limit"] += 1
+
+
 def read_raw(path: str | Path) -> MatpowerCase:
     """Read a PSS/E ``.raw`` file (module docstring) into MATPOWER-ordered tables.
 
@@ -252,7 +351,8 @@ def read_raw(path: str | Path) -> MatpowerCase:
     -------
     MatpowerCase
         ``gen_ids`` holds each generator's (bus, ID); ``notes`` counts what was converted
-        (``constant_current_loads``, ``switched_shunts``, ``three_winding``).
+        (``constant_current_loads``, ``switched_shunts``, ``three_winding``,
+        ``generators_at_q_limit``).
 
     Raises
     ------
@@ -266,83 +366,24 @@ def read_raw(path: str | Path) -> MatpowerCase:
     r = _Reader(p)
     sbase, rev, freq, title = _header(r)
     bus_rows, basekv = _buses(r)
-    row = {int(b[0]): b for b in bus_rows}
-    out = {"branch": [], "shunt": [], "bus": [], "three_winding": 0,
-           "next_bus": max(basekv) + 1}
-    gens, gen_ids, notes = [], [], {"constant_current_loads": 0, "switched_shunts": 0}
-
-    def bus_of(lineno, f, what):
-        b = abs(int(_num(r, lineno, f, 0, "I")))
-        if b not in row:
-            raise r.err(lineno, f"{what}: unknown bus {b}")
-        return b
+    t = _Tables(r, rev, sbase, bus_rows, basekv)
     for name in (_SECTIONS_32 if rev <= 33 else _SECTIONS_34):
-        recs = r.section(name) if name != "transformer" else None
         if name == "transformer":
-            while True:
-                lineno, ln = r.next("transformer")
-                f = tokens(ln)
-                if not f or f[0] in ("0", "Q", "q"):
-                    break
-                _transformer(r, (lineno, f), rev, sbase, basekv, out)
+            t.transformers()
             continue
+        recs = r.section(name)
         if recs and name in _REFUSED:
             raise r.err(recs[0][0], f"{len(recs)} {_REFUSED[name]}: the model cannot represent "
                                     f"them (remove them or replace them by equivalent loads)")
-        for lineno, f in recs:
-            if name == "load" and _num(r, lineno, f, 2, "STATUS", 1):
-                b = row[bus_of(lineno, f, "load")]
-                ip, iq = _num(r, lineno, f, 7, "IP", 0), _num(r, lineno, f, 8, "IQ", 0)
-                b[2] += _num(r, lineno, f, 5, "PL", 0) + ip * b[7]
-                b[3] += _num(r, lineno, f, 6, "QL", 0) + iq * b[7]
-                b[4] += _num(r, lineno, f, 9, "YP", 0)
-                b[5] += _num(r, lineno, f, 10, "YQ", 0)
-                notes["constant_current_loads"] += int(bool(ip or iq))
-            elif name == "fixed_shunt" and _num(r, lineno, f, 2, "STATUS", 1):
-                out["shunt"].append((bus_of(lineno, f, "fixed shunt"),
-                                     _num(r, lineno, f, 3, "GL", 0), _num(r, lineno, f, 4, "BL", 0)))
-            elif name == "switched_shunt":
-                ks, kb = (3, 9) if rev <= 33 else (3, 10) if rev == 34 else (4, 11)
-                if _num(r, lineno, f, ks, "STAT", 1):
-                    out["shunt"].append((bus_of(lineno, f, "switched shunt"), 0.0,
-                                         _num(r, lineno, f, kb, "BINIT", 0)))
-                    notes["switched_shunts"] += 1
-            elif name == "generator":
-                k = 1 if rev >= 35 else 0            # v35 inserts NREG after IREG
-                g = bus_of(lineno, f, "generator")
-                gens.append([g, _num(r, lineno, f, 2, "PG", 0), _num(r, lineno, f, 3, "QG", 0),
-                             _num(r, lineno, f, 4, "QT", 9999), _num(r, lineno, f, 5, "QB", -9999),
-                             _num(r, lineno, f, 6, "VS", 1.0), _num(r, lineno, f, 8 + k, "MBASE", sbase),
-                             _num(r, lineno, f, 14 + k, "STAT", 1), _num(r, lineno, f, 16 + k, "PT", 9999),
-                             _num(r, lineno, f, 17 + k, "PB", -9999)])
-                gen_ids.append((str(g), (f[1] if len(f) > 1 and f[1] is not None else "1").strip()))
-            elif name == "branch":
-                i, j = bus_of(lineno, f, "branch"), abs(int(_num(r, lineno, f, 1, "J")))
-                if j not in row:
-                    raise r.err(lineno, f"branch {i}-{j}: unknown bus {j}")
-                sh = (9, 23) if rev <= 33 else (19, 23)
-                st = _num(r, lineno, f, 13 if rev <= 33 else 23, "ST", 1)
-                out["branch"].append([i, j, _num(r, lineno, f, 3, "R", 0), _num(r, lineno, f, 4, "X"),
-                                      _num(r, lineno, f, 5, "B", 0), 0, 0, 0, 0.0, 0.0, float(st != 0)])
-                if st:
-                    gi, bi, gj, bj = (_num(r, lineno, f, sh[0] + k, n, 0)
-                                      for k, n in enumerate(("GI", "BI", "GJ", "BJ")))
-                    out["shunt"] += [(i, gi * sbase, bi * sbase), (j, gj * sbase, bj * sbase)]
+        handle = getattr(t, name, None)
+        for lineno, f in recs if handle else ():
+            handle(lineno, f)
         if r.pos >= len(r.lines):
             break
-    for b, g, bb in out["shunt"]:
-        if b in row:
-            row[b][4] += g
-            row[b][5] += bb
-    notes["three_winding"] = out["three_winding"]
-    notes["generators_at_q_limit"] = 0
-    for g in gens:                # held at a Q limit: its bus voltage is the stored one, not VS
-        if g[7] and g[3] > g[4] and (g[2] >= g[3] - 1e-6 or g[2] <= g[4] + 1e-6):
-            g[5] = row[int(g[0])][7]
-            notes["generators_at_q_limit"] += 1
-    for rows_, what in ((gens, "generator"), (out["branch"], "branch")):
+    t.finish()
+    for rows_, what in ((t.gens, "generator"), (t.out["branch"], "branch")):
         if not rows_:
             raise DataError(f"{p}: no {what} data")
-    return MatpowerCase(title or p.stem, sbase, np.array(bus_rows + out["bus"], dtype=float),
-                        np.array(gens, dtype=float), np.array(out["branch"], dtype=float), str(p),
-                        tuple(gen_ids), notes, freq)
+    return MatpowerCase(title or p.stem, sbase, np.array(bus_rows + t.out["bus"], dtype=float),
+                        np.array(t.gens, dtype=float), np.array(t.out["branch"], dtype=float),
+                        str(p), tuple(t.gen_ids), t.notes, freq)
