@@ -253,3 +253,30 @@ def test_fuzzed_psse_files_never_give_a_traceback(wscc9, tmp_path_factory, which
     assert rc in (0, 2, 5), err.getvalue()
     lines = [ln for ln in err.getvalue().strip().splitlines() if ln]
     assert all(ln.startswith("symdfl: ") for ln in lines) and "Traceback" not in err.getvalue()
+
+
+def test_a_generated_design_solves_and_follows_its_rule(wscc9, tmp_path):
+    """--design: every machine's v is 0.7 x the largest solvable v (two digits), the loss factor
+    covers the intact network, and the robust design of the imported case then solves; at
+    1.05 x the largest v found a machine has no solution (so it is the largest, to 5 %)."""
+    from symdfl.control.design_rule import generated_design
+    from symdfl.control.robust import design_case, with_design_v
+    case, op = wscc9
+    raw, dyr = write_raw(tmp_path / "w.raw", case, op), write_dyr(tmp_path / "w.dyr", case)
+    out = tmp_path / "w.toml"
+    p = subprocess.run([sys.executable, "-m", "symdfl.cli", "import", str(raw), "--dyr", str(dyr),
+                        "--design", "--out", str(out), "--json"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)["design"]
+    c = symdfl.load_case(out)
+    res = design_case(c)
+    assert res.solved
+    needed = res.channels["loss_factor_needed"]
+    for i, m in enumerate(c.design.machines):
+        assert m.v == float(f"{0.7 * d['largest_v'][m.name]:.2g}")
+        assert m.loss_factor == d["loss_factor"][m.name] >= needed[i] >= 1.0
+        assert m.loss_factor - needed[i] < 0.01
+    worst = max(d["largest_v"].values())
+    assert not design_case(with_design_v(c, 1.05 * worst), search=False).solved
+    section, again = generated_design(out.read_text().split("# [design] generated")[0], "w")
+    assert again == d

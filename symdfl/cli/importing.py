@@ -6,6 +6,7 @@ import warnings
 from pathlib import Path
 
 from ..data.load import loads_case
+from ..control.design_rule import generated_design
 from ..data.dyr import read_dyr
 from ..data.matpower import bus_id, matpower_to_toml, read_matpower
 from ..data.psse import read_raw
@@ -42,6 +43,10 @@ def cmd_import(args) -> int:
     text, info = matpower_to_toml(mp, infinite_bus=args.infinite_bus,
                                   typical_machines=args.typical_machines,
                                   scenarios=args.scenarios, dynamics=dyn)
+    design = None
+    if args.design:
+        section, design = generated_design(text, f"{args.source} (as imported)")
+        text += "\n" + section
     case = loads_case(text, f"{args.source} (as imported)")
     out.write_text(text)
     op = solve_power_flow(case, case.operating_points[0])
@@ -59,6 +64,8 @@ def cmd_import(args) -> int:
               f"{args.dyr} (GENROU/GENSAL; excitation assumed)"}
     if psse:
         report["converted"] = mp.notes
+    if design is not None:
+        report["design"] = design
     if dyn is not None:
         report["dyr_records_left_out"] = others
     if args.json:

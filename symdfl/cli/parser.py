@@ -166,6 +166,9 @@ def _add_import(sub, case_help: str) -> None:
                    help="typical machine data by unit rating (Kundur 1994; marked as assumed)")
     s.add_argument("--scenarios", choices=("lines", "none"), default="lines",
                    help="a fault at each end of every line that does not island the grid")
+    s.add_argument("--design", action="store_true",
+                   help="append a [design] section by symdfl's rule (as the 39-bus case's), so "
+                        "the DFL controllers can run")
     s.add_argument("--out", metavar="CASE.toml", required=True, help="the case file to write")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_import)
