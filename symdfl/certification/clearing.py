@@ -269,10 +269,7 @@ def certify_fault(case: Case, scenario: str, controller: str, duration: float | 
 
 
 def _checked_duration(case: Case, scenario: str, duration, width, **positive) -> float:
-    sc = next((s for s in case.scenarios if s.name == scenario), None)
-    if sc is None:
-        raise DataError(f"scenario: no scenario named {scenario!r}")
-    f = sc.fault
+    f = case.scenario(scenario).fault
     d = (f.t_open - f.t_fault) if duration is None else float(duration)
     if not (math.isfinite(d) and d > 0) or not (math.isfinite(width) and width >= 0):
         raise DataError(f"duration, width: a positive fault duration and a width >= 0 (s), got "

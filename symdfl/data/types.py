@@ -249,8 +249,12 @@ class Case:
         for sc in self.scenarios:
             if sc.name == name:
                 return sc
-        known = ", ".join(sc.name for sc in self.scenarios)
-        raise DataError(f"{self.source}: no scenario named {name!r} (known: {known})")
+        names = [sc.name for sc in self.scenarios]
+        close = [n for n in names if n.split("@")[0] == name.split("@")[0]]
+        shown = (close or names)[:12]
+        more = f", ... ({len(names)} in all)" if len(names) > len(shown) else ""
+        raise DataError(f"{self.source}: no scenario named {name!r} (known: "
+                        f"{', '.join(shown)}{more})")
 
     def line(self, name: str) -> Line:
         """The line called ``name`` (DataError otherwise).
