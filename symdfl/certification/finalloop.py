@@ -29,12 +29,13 @@ IQ_GUARD = DEFAULT_OPTIONS.iq_guard
 class FinalLoop:
     """The closed loop on a scenario's final network: ``f`` and ``Jf`` (CasADi, floats), and
     ball enclosures of the Jacobian ``J``, of ``aux`` = (E_f before the limiter, guard) and of
-    ``fI`` = f; of the smooth law (no limiter, no guard): ``H`` the Hessian of f (column-major
+    ``fI`` = f; ``f_smooth`` the nominal loop with the smooth law (floats); of the smooth law (no limiter, no guard): ``H`` the Hessian of f (column-major
     N² x N) and ``gE`` = (∂E_f/∂x, E_f); the limits of E_f; ``theta``, the balls of the plant
     T'd0 scale factors (the interval functions take (x, theta); ``f`` and ``Jf`` are nominal)."""
 
     f: ca.Function
     Jf: ca.Function
+    f_smooth: ca.Function
     J: IntervalFunction
     aux: IntervalFunction
     fI: IntervalFunction
@@ -109,7 +110,9 @@ def final_loop(case: Case, scenario: str, controller: str, K=None,
     H = ca.Function("H_final", [x, th], [ca.densify(ca.jacobian(ca.vec(ca.jacobian(s_dot, x)), x))])
     gE = ca.Function("gE_final", [x, th], [ca.densify(ca.jacobian(s_Ef, x)), s_Ef])
     theta = [arb(1, Td0_uncertainty) for _ in range(n)]
+    s_nominal = smooth(x, p, ca.DM.zeros(n))[0]
     loop = FinalLoop(f, ca.Function("Jf_final", [x], [ca.densify(ca.jacobian(xdot, x))]),
+                     ca.Function("f_smooth_final", [x], [s_nominal]),
                      IntervalFunction(J), IntervalFunction(aux),
                      IntervalFunction(ca.Function("fI_final", [x, th], [xdot_t])),
                      IntervalFunction(H), IntervalFunction(gE),

@@ -70,11 +70,20 @@ class TerminalRegion:
 
 
 def _equilibrium(loop: FinalLoop, x0: np.ndarray) -> np.ndarray:
-    rf = ca.rootfinder("eq", "newton", loop.f, {"abstol": 1e-13, "max_iter": 50,
-                                                 "error_on_fail": False})
+    """Newton on the closed loop from x0; where the limiter's kink stops it (a final network
+    whose equilibrium lies far from x0), Newton on the smooth law first, then on the loop."""
+    opts = {"abstol": 1e-13, "max_iter": 50, "error_on_fail": False}
+    rf = ca.rootfinder("eq", "newton", loop.f, opts)
+
+    def residual(x):
+        return np.abs(np.asarray(loop.f(x), dtype=float).ravel()).max()
     with casadi_warnings("terminal region: equilibrium"):
         xs = np.asarray(rf(x0), dtype=float).ravel()
-    res = np.abs(np.asarray(loop.f(xs), dtype=float).ravel()).max()
+        if not (np.all(np.isfinite(xs)) and residual(xs) <= 1e-9):
+            start = np.asarray(ca.rootfinder("eq_s", "newton", loop.f_smooth, opts)(x0)).ravel()
+            if np.all(np.isfinite(start)):
+                xs = np.asarray(rf(start), dtype=float).ravel()
+    res = residual(xs)
     if not np.all(np.isfinite(xs)) or res > 1e-9:
         raise SolverError(f"terminal region: no closed-loop equilibrium found near the operating "
                           f"point on the final network (residual {res:.3g})")
