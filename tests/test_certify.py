@@ -252,7 +252,7 @@ def test_alpha_star_counts_unsettled_trials_as_not_certified(monkeypatch):
     import symdfl.certification.lmi as lmi
     from symdfl.errors import SolverError
 
-    def fake(Acl, G, Ns, *, alpha, n, full_P=False):
+    def fake(Acl, G, Ns, *, alpha, n, full_P=False, lumped=False):
         if alpha > 3.0:
             raise SolverError("LMI: CLARABEL returned status 'optimal_inaccurate'")
         return SimpleNamespace(feasible=True)
@@ -260,7 +260,7 @@ def test_alpha_star_counts_unsettled_trials_as_not_certified(monkeypatch):
     a = lmi.alpha_star(None, None, None, n=2)
     assert 3.0 * (1 - 2e-3) <= a <= 3.0
 
-    def fails_at_one(Acl, G, Ns, *, alpha, n, full_P=False):
+    def fails_at_one(Acl, G, Ns, *, alpha, n, full_P=False, lumped=False):
         raise SolverError("LMI: CLARABEL returned status 'optimal_inaccurate'")
     monkeypatch.setattr(lmi, "solve_lmi", fails_at_one)
     with pytest.raises(SolverError):
@@ -281,3 +281,64 @@ def test_full_P_is_solved_only_when_asked(case, monkeypatch):
     assert not any(calls) and r.full_P == {"feasible": None, "margin": None, "alpha_star": None}
     r = C.certify(case, "paper", full_P=True)
     assert any(calls) and isinstance(r.full_P["feasible"], bool) and r.full_P["alpha_star"] > 0
+
+
+@pytest.fixture(scope="module")
+def ring5():
+    """A synthetic 5-machine case at 0.9 x its machines' smallest nearest solvable v."""
+    from symdfl.control.robust import design_case, with_design_v
+    from symdfl.data.synthetic import synthetic_case
+    case = synthetic_case(5)
+    vs = [m.v if m.solvable else m.nearest["v"] for m in design_case(case).machines]
+    case = with_design_v(case, 0.9 * min(vs))
+    K = np.array([m.K for m in design_case(case, search=False).machines])
+    return case, K
+
+
+def test_separated_lmi_is_the_monolithic_one(ring5):
+    """With P block diagonal the LMI is solved as n separated cones; its solution satisfies
+    the monolithic M (assembled densely here) with the same margin, and the optimum t is the
+    one of the monolithic problem solved by cvxpy directly."""
+    import cvxpy as cp
+    case, K = ring5
+    Acl, G, Ns, *_ = lmi.certification_data(case, K)
+    r = solve_lmi(Acl, G, Ns, alpha=1.0, n=case.n)
+    assert r.feasible
+    M = lmi.lmi_matrix(Acl, G, Ns, r.P, r.tau, 1.0)
+    assert np.linalg.eigvalsh((M + M.T) / 2).max() < 0
+    n, m = case.n, len(Ns)
+    d, s = lmi.scaling(Acl, Ns, n)                    # the monolithic problem, written out
+    Az, Gz = Acl * d[None, :] / d[:, None], (G / d[:, None]) * np.sqrt(s)[None, :]
+    Nz = [N.scaled(d, sc).dense() for N, sc in zip(Ns, s)]
+    Ps = [cp.Variable((3, 3), symmetric=True) for _ in range(n)]
+    Pm = cp.bmat([[Ps[i] if i == j else np.zeros((3, 3)) for j in range(n)] for i in range(n)])
+    tau, t = cp.Variable(m, nonneg=True), cp.Variable()
+    M11 = Az.T @ Pm + Pm @ Az + sum(tau[c] * Nz[c] for c in range(m))
+    Mm = cp.bmat([[M11, Pm @ Gz], [(Pm @ Gz).T, -cp.diag(tau)]])
+    cp.Problem(cp.Maximize(t), [(Mm + Mm.T) / 2 << -t * np.eye(3 * n + m), Pm >> t * np.eye(3 * n),
+                                cp.trace(Pm) + cp.sum(tau) == 1]).solve(solver="CLARABEL")
+    assert r.t == pytest.approx(float(t.value), rel=1e-4)
+
+
+def test_lumped_form_is_sound_and_loses_little(ring5, tmp_path):
+    """The lumped form (one flux and one speed input per machine): its per-channel certificate
+    passes the monolithic check and the exact rational checker; α* is at most the per-channel
+    one and within 2 % of it (measured 0.2 % at n = 5, 0.6 % at n = 10)."""
+    from symdfl.certification.certify import write_certificate
+    from symdfl.certification.proofcheck import verify
+    case, K = ring5
+    Acl, G, Ns, chans, *_ = lmi.certification_data(case, K)
+    r = solve_lmi(Acl, G, Ns, alpha=1.0, n=case.n, lumped=True)
+    assert r.feasible
+    M = lmi.lmi_matrix(Acl, G, Ns, r.P, r.tau, 1.0)
+    assert np.linalg.eigvalsh((M + M.T) / 2).max() < 0
+    a_mono = alpha_star(Acl, G, Ns, n=case.n)
+    a_lump = alpha_star(Acl, G, Ns, n=case.n, lumped=True)
+    assert 0.98 * a_mono <= a_lump <= a_mono * (1 + 2e-3)
+    case_file = tmp_path / "ring5.toml"
+    from symdfl.data.synthetic import synthetic_case_text
+    case_file.write_text(synthetic_case_text(5))
+    cert = write_certificate(case, "designed", K, r.P, r.tau, chans, 1.0, tmp_path / "c.json",
+                             case_file)
+    proved = verify(cert, case_path=case_file)        # raises Rejected if any check fails
+    assert proved["alpha"] == 1 and proved["structure"].startswith("block")

@@ -20,7 +20,7 @@ from ..control.robust import design_case
 from ..errors import DataError, SymdflError
 from ..outputs import check_output_file
 from ..numerics import bisect_boundary, bracket_down, bracket_up
-from .lmi import LMI_VERSION, alpha_star, certification_data, solve_lmi
+from .lmi import LMI_VERSION, LUMP_ABOVE, alpha_star, certification_data, solve_lmi
 from .machine import machine_inequality
 from .proofcheck import payload_digest
 from .synthesis import synthesize_lmi
@@ -42,13 +42,15 @@ class CertifyResult:
     machines: list[dict]
     assumptions: list[dict] = field(default_factory=list)
     certificate: str | None = None
+    lmi_form: str = "per-channel"
 
     def to_json(self) -> dict:
         """JSON-safe (an infinite worst ratio becomes null; its 'where' says why)."""
         hyp = [dict(a, worst=a["worst"] if np.isfinite(a["worst"]) else None) for a in self.assumptions]
         return {"gains": self.gains, "K": self.K.tolist(), "feasible": self.feasible,
                 "alpha_star": self.alpha_star, "margin": self.margin, "full_P": self.full_P,
-                "machines": self.machines, "assumptions": hyp, "certificate": self.certificate}
+                "machines": self.machines, "assumptions": hyp, "certificate": self.certificate,
+                "lmi_form": self.lmi_form}
 
 
 def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: Path | None = None,
@@ -61,7 +63,10 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
         \begin{bmatrix} A_{cl}^T P + P A_{cl} + \sum_c \tau_c N_c & \alpha P G \\
         \alpha G^T P & -\mathrm{diag}(\tau) \end{bmatrix} \prec 0, \quad P \succ 0
 
-    with P block diagonal (V = sum_i x_i^T P_i x_i), at alpha = 1 and bisected for alpha*.
+    with P block diagonal (V = sum_i x_i^T P_i x_i), at alpha = 1 and bisected for alpha*;
+    from :data:`~symdfl.certification.lmi.LUMP_ABOVE` machines on in the lumped form (one
+    flux and one speed input per machine; its certificate is a per-channel one, checked as
+    any other), ``lmi_form`` says which.
 
     Parameters
     ----------
@@ -84,8 +89,9 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
     source, K = resolve_gains(case, gains)
     Acl, G, Ns, chans, A, B = certification_data(case, K)
     n = case.n
-    res = solve_lmi(Acl, G, Ns, alpha=1.0, n=n)
-    a_star = alpha_star(Acl, G, Ns, n=n)
+    lumped = n >= LUMP_ABOVE              # the lumped form from 11 machines on (lmi.py)
+    res = solve_lmi(Acl, G, Ns, alpha=1.0, n=n, lumped=lumped)
+    a_star = alpha_star(Acl, G, Ns, n=n, lumped=lumped)
     full_info = {"feasible": None, "margin": None, "alpha_star": None}
     if full_P:                        # the dense 3n x 3n problem only when it is asked for
         full = solve_lmi(Acl, G, Ns, alpha=1.0, n=n, full_P=True)
@@ -103,12 +109,13 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
             entry["riccati_P_satisfies"] = bool(h2)
             entry["riccati_P_max_eig_normalized"] = lam2
         machines.append(entry)
-    result = CertifyResult(source, K, res.feasible, res.margin, a_star, full_info, machines)
+    result = CertifyResult(source, K, res.feasible, res.margin, a_star, full_info, machines,
+                           lmi_form="lumped" if lumped else "per-channel")
     if out is not None:
         cert_alpha = 1.0 if res.feasible else None
         if cert_alpha is None and a_star > 0:
             cert_alpha = float(np.floor(a_star * 1000) / 1000)
-            res = solve_lmi(Acl, G, Ns, alpha=cert_alpha, n=n)
+            res = solve_lmi(Acl, G, Ns, alpha=cert_alpha, n=n, lumped=lumped)
         if cert_alpha is not None and res.feasible:
             result.certificate = str(write_certificate(case, source, K, res.P, res.tau, chans,
                                                        cert_alpha, Path(out), case_file))

@@ -23,6 +23,31 @@ V = x^T P x decreases along every admissible trajectory if, for multipliers tau_
         \alpha G^T P & -\mathrm{diag}(\tau) \end{bmatrix} \prec 0, \qquad P \succ 0.
 
 P is block diagonal (decentralized, V = Σ x_i^T P_i x_i) or, for comparison, full.
+
+With P block diagonal the LMI separates by machine.  A_cl is block diagonal, each G_c is
+nonzero only in the rows of the machine whose equation the channel enters, and every N_c is
+a sum of 3 x 3 blocks on single machines (no cross terms: the uncertainty acts on x_i, the flux
+channel on δ_i and δ_j separately, the speed channel on ω_j).  Grouping each machine's states
+with the inputs of its own channels, M is, up to a permutation, the direct sum of n blocks
+
+.. math::
+    M_i = \begin{bmatrix} A_{cl,i}^T P_i + P_i A_{cl,i} + \sum_c \tau_c N_{c,ii}
+          & \alpha P_i G_{C_i} \\ \alpha G_{C_i}^T P_i & -\mathrm{diag}(\tau_{C_i})
+          \end{bmatrix},
+
+coupled only through the scalars τ_c (a channel's τ appears in the block of the machine it
+enters and in the blocks of the machines whose states it measures).  So M ≺ 0 ⇔ every
+M_i ≺ 0: the same LMI, solved as n cones of size 3 + 2n instead of one of size 3n + 2n², with
+the same optimum (issue 17: "exploit the channel structure").
+
+**Lumped form** (``lumped=True``; :data:`LUMP_ABOVE` machines and up): a machine's flux
+channels, and its speed channels, enter one input each, w = Σ_c g_c u_c (g_c the channel's
+bound), with one multiplier τ_g and N_g = (Σ_c g_c) Σ_c g_c N_c.  A solution is a solution of
+the per-channel LMI with τ_c = τ_g (Σ_k g_k) g_c: by Cauchy–Schwarz
+w² ≤ (Σ_c g_c²/τ_c) Σ_c τ_c u_c² = Σ_c τ_c u_c² / τ_g, so the per-channel quadratic form is
+at most the lumped one.  The cones are 3 + 3 wide whatever n is; the certificate returned is
+the per-channel one (P and those τ_c), checked as any other (and by ``proofcheck.py``).  It
+is more conservative: tests and BENCHMARKS.md give α* of both for n ≤ 10.
 This is definition version :data:`LMI_VERSION`; ``symdfl/certification/proofcheck.py`` rebuilds the same
 blocks from the case file alone and checks them in exact rational arithmetic.
 """
@@ -32,7 +57,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cvxpy as cp
 import numpy as np
 import scipy.linalg as sla
 
@@ -42,18 +66,13 @@ from ..errors import DataError, SolverError
 from ..numerics import bisect_boundary, bracket_down, bracket_up
 from ..symbolic.dfl import derive, linear_matrices
 from ..symbolic.model import machine_params
+from .lmiforms import (EIG_MARGIN, SOLVER, ChannelN, dense_N, machine_blocks,
+                       machine_channels, solve_full, solve_lumped, solve_separated)
 
 LMI_VERSION = "wgh97-sproc-v1"
-SOLVER = "CLARABEL"
-#: A solution is a certificate candidate when the recomputed M has
-#: lambda_max(M) < -EIG_MARGIN * max|M| (well above float rounding of M; the exact
-#: rational check in proofcheck.py is the final judge).
-EIG_MARGIN = 1e-12
-#: Clarabel settings: more iterations than the default 200.  (On the unscaled problem it
-#: returned 'optimal_inaccurate' near the feasibility boundary; with the exact scaling of
-#: :func:`scaling` the defaults are accurate, and a smaller static regularization made the
-#: full-P problem fail.)
-SOLVER_OPTS = {"max_iter": 1000}
+
+#: From this many machines on :func:`alpha_star` and the certification use the lumped form.
+LUMP_ABOVE = 11
 
 
 @dataclass(frozen=True)
@@ -98,7 +117,8 @@ def channels(case, bounds_list) -> list[Channel]:
 
 
 def blocks(A: np.ndarray, B: np.ndarray, K: np.ndarray, chans: list[Channel]):
-    """(A_cl, G, [N_c]) for n machines: A (n,3,3), B (n,3), K (n,3).
+    """(A_cl, G, [N_c]) for n machines: A (n,3,3), B (n,3), K (n,3); each N_c a
+    :class:`ChannelN` (its blocks on single machines).
 
     Parameters
     ----------
@@ -119,21 +139,20 @@ def blocks(A: np.ndarray, B: np.ndarray, K: np.ndarray, chans: list[Channel]):
     Ns = []
     for c, ch in enumerate(chans):
         G[3 * ch.i + 2, c] = ch.bound
-        N = np.zeros((3 * n, 3 * n))
         if ch.kind == "unc":
-            C = np.zeros((3, 3 * n))
-            C[:, 3 * ch.i:3 * ch.i + 3] = np.eye(3) + np.outer([0, 0, 1.0], K[ch.i])  # E1 - E2 K
-            N = C.T @ C
+            C = np.eye(3) + np.outer([0, 0, 1.0], K[ch.i])          # E1 - E2 K
+            Ns.append(ChannelN(n, {ch.i: C.T @ C}, "unc"))
         elif ch.kind == "flux":
-            N[3 * ch.i, 3 * ch.i] = N[3 * ch.j, 3 * ch.j] = 2.0
+            e = np.diag([2.0, 0.0, 0.0])
+            Ns.append(ChannelN(n, {ch.i: e, ch.j: e.copy()}, "flux"))
         else:
-            N[3 * ch.j + 1, 3 * ch.j + 1] = 1.0
-        Ns.append(N)
+            Ns.append(ChannelN(n, {ch.j: np.diag([0.0, 1.0, 0.0])}, "speed"))
     return Acl, G, Ns
 
 
-def lmi_matrix(Acl, G, Ns, P, tau, alpha):
-    """The numeric M of the module docstring (numpy).
+def lmi_matrix(Acl, G, Ns, P, tau, alpha, cols=None):
+    """The numeric M of the module docstring (numpy); with ``cols``, one machine's block M_i
+    (``Acl``, ``G``, ``Ns`` restricted to its rows, ``cols`` its own channels).
 
     Parameters
     ----------
@@ -149,8 +168,12 @@ def lmi_matrix(Acl, G, Ns, P, tau, alpha):
         The S-procedure multipliers.
     alpha : float
         The bound factor.
+    cols : ndarray, optional
+        The channels of one machine's block.
     """
-    M11 = Acl.T @ P + P @ Acl + sum(t * N for t, N in zip(tau, Ns, strict=True))
+    M11 = Acl.T @ P + P @ Acl + sum(t * dense_N(N) for t, N in zip(tau, Ns, strict=True))
+    if cols is not None:
+        G, tau = G[:, cols], np.asarray(tau)[cols]
     PG = alpha * P @ G
     return np.block([[M11, PG], [PG.T, -np.diag(tau)]])
 
@@ -191,12 +214,18 @@ def scaling(Acl: np.ndarray, Ns: list[np.ndarray], n: int) -> tuple[np.ndarray, 
         _, (sc, _) = sla.matrix_balance(blk, permute=False, separate=True)
         d[3 * i:3 * i + 3] = sc
     d = _pow2(d)
-    s = np.array([np.exp2(2 * np.round(np.log2(max(np.abs(d[:, None] * N * d[None, :]).max(), 1e-300)) / 2))
-                  for N in Ns])
+
+    def peak(N) -> float:
+        if isinstance(N, ChannelN):
+            return max(float(np.abs(d[3 * i:3 * i + 3, None] * b * d[None, 3 * i:3 * i + 3]).max())
+                       for i, b in N.blocks.items())
+        return float(np.abs(d[:, None] * N * d[None, :]).max())
+    s = np.array([np.exp2(2 * np.round(np.log2(max(peak(N), 1e-300)) / 2)) for N in Ns])
     return d, s
 
 
-def solve_lmi(Acl, G, Ns, *, alpha: float, n: int, full_P: bool = False) -> LMIResult:
+def solve_lmi(Acl, G, Ns, *, alpha: float, n: int, full_P: bool = False,
+              lumped: bool = False) -> LMIResult:
     """Maximize t: M' <= -t I, P_z >= t I, tr P_z + sum tau' = 1 on the scaled LMI.
 
     The LMI is homogeneous in (P, tau); the equality normalization excludes the trivial
@@ -226,6 +255,8 @@ def solve_lmi(Acl, G, Ns, *, alpha: float, n: int, full_P: bool = False) -> LMIR
         Machines.
     full_P : bool
         A full P instead of block-diagonal.
+    lumped : bool
+        Solve the lumped form (module docstring; block-diagonal P only).
 
     Returns
     -------
@@ -235,48 +266,35 @@ def solve_lmi(Acl, G, Ns, *, alpha: float, n: int, full_P: bool = False) -> LMIR
     d, s = scaling(Acl, Ns, n)
     Az = Acl * d[None, :] / d[:, None]                       # D^-1 A D
     Gz = (G / d[:, None]) * np.sqrt(s)[None, :]              # D^-1 G sqrt(s)
-    Nz = [d[:, None] * N * d[None, :] / sc for N, sc in zip(Ns, s, strict=True)]
-    if full_P:
-        Pm = cp.Variable((3 * n, 3 * n), symmetric=True)
-    else:
-        Ps = [cp.Variable((3, 3), symmetric=True) for _ in range(n)]
-        Z = np.zeros((3, 3))
-        Pm = cp.bmat([[Ps[i] if i == j else Z for j in range(n)] for i in range(n)])
-    tau = cp.Variable(m, nonneg=True)
-    t = cp.Variable()
-    N3 = 3 * n
-    Nflat = np.stack([N.ravel(order="F") for N in Nz], axis=1)        # vectorized sum tau_c N_c
-    M11 = Az.T @ Pm + Pm @ Az + cp.reshape(Nflat @ tau, (N3, N3), order="F")
-    PG = alpha * (Pm @ Gz)
-    M = cp.bmat([[M11, PG], [PG.T, -cp.diag(tau)]])
-    # cvxpy's >> constrains the symmetric part; M is symmetric by construction (checked below)
-    cons = [(M + M.T) / 2 << -t * np.eye(3 * n + m), Pm >> t * np.eye(3 * n),
-            cp.trace(Pm) + cp.sum(tau) == 1]
-    prob = cp.Problem(cp.Maximize(t), cons)
-    try:
-        prob.solve(solver=SOLVER, **SOLVER_OPTS)
-    except cp.error.SolverError as exc:
-        raise SolverError(f"LMI: {SOLVER} failed (alpha = {alpha:g}): {exc}") from None
-    if prob.status in ("infeasible", "unbounded"):
-        return LMIResult(False, alpha, None, None, None, None, prob.status)
-    if prob.status != "optimal":
-        raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} (only 'optimal' is "
+    Nz = [N.scaled(d, sc) if isinstance(N, ChannelN) else d[:, None] * N * d[None, :] / sc
+          for N, sc in zip(Ns, s, strict=True)]
+    solve = solve_full if full_P else (solve_lumped if lumped else solve_separated)
+    status, Pz, tz, t_val = solve(Az, Gz, Nz, alpha, n, m)
+    if status in ("infeasible", "unbounded"):
+        return LMIResult(False, alpha, None, None, None, None, status)
+    if lumped and status == "optimal_inaccurate" and Pz is not None:
+        pass              # the lumped form's candidate is judged by the check below, as any
+    elif status != "optimal":
+        raise SolverError(f"LMI: {SOLVER} returned status {status!r} (only 'optimal' is "
                           f"accepted; alpha = {alpha:g})")
-    Pz = np.asarray(Pm.value, dtype=float)
-    Pz = (Pz + Pz.T) / 2
-    tz = np.asarray(tau.value, dtype=float).clip(min=0)
-    Mz = lmi_matrix(Az, Gz, Nz, Pz, tz, alpha)
-    if not np.allclose(Mz, Mz.T, rtol=0, atol=1e-9 * np.abs(Mz).max()):
-        raise SolverError("LMI: the assembled matrix is not symmetric (a formulation error)")
-    lam = np.linalg.eigvalsh((Mz + Mz.T) / 2).max()
-    margin = float(-lam / np.abs(Mz).max())
-    ok = lam < -EIG_MARGIN * np.abs(Mz).max() and np.linalg.eigvalsh(Pz).min() > 0
+    if full_P:
+        Ms = [lmi_matrix(Az, Gz, Nz, Pz, tz, alpha)]
+    else:
+        Ms = [lmi_matrix(*machine_blocks(Az, Gz, Nz, i), Pz[3 * i:3 * i + 3, 3 * i:3 * i + 3],
+                         tz, alpha, cols=machine_channels(Gz, i)) for i in range(n)]
+    for Mz in Ms:
+        if not np.allclose(Mz, Mz.T, rtol=0, atol=1e-9 * np.abs(Mz).max()):
+            raise SolverError("LMI: the assembled matrix is not symmetric (a formulation error)")
+    lam = max(np.linalg.eigvalsh((Mz + Mz.T) / 2).max() for Mz in Ms)
+    scale = max(np.abs(Mz).max() for Mz in Ms)
+    margin = float(-lam / scale)
+    ok = lam < -EIG_MARGIN * scale and np.linalg.eigvalsh(Pz).min() > 0
     P = Pz / d[:, None] / d[None, :]                          # exact: powers of 2
-    return LMIResult(bool(ok), alpha, margin, float(t.value), P, tz / s, prob.status)
+    return LMIResult(bool(ok), alpha, margin, t_val, P, tz / s, status)
 
 
 def alpha_star(Acl, G, Ns, *, n: int, full_P: bool = False, rel_tol: float = 1e-3,
-                 alpha_max: float = 1e3) -> float:
+               alpha_max: float = 1e3, lumped: bool = False) -> float:
     """Largest alpha with a certificate (bisection; 0 if none even for tiny alpha).  A trial
     the solver cannot settle (status other than optimal, e.g. 'optimal_inaccurate' near the
     boundary) counts as not certified, so the result is a lower bound; at alpha = 1 (the
@@ -294,6 +312,8 @@ def alpha_star(Acl, G, Ns, *, n: int, full_P: bool = False, rel_tol: float = 1e-
         Relative width of the final bracket.
     alpha_max : float
         Doubling stops past this.
+    lumped : bool
+        The lumped form (module docstring).
 
     Returns
     -------
@@ -301,7 +321,7 @@ def alpha_star(Acl, G, Ns, *, n: int, full_P: bool = False, rel_tol: float = 1e-
     """
     def ok(a):
         try:
-            return solve_lmi(Acl, G, Ns, alpha=a, n=n, full_P=full_P).feasible
+            return solve_lmi(Acl, G, Ns, alpha=a, n=n, full_P=full_P, lumped=lumped).feasible
         except SolverError:
             if a == 1.0:
                 raise

@@ -6,7 +6,8 @@ import cvxpy as cp
 import numpy as np
 
 from ..errors import SolverError
-from .lmi import SOLVER, SOLVER_OPTS, scaling
+from .lmi import scaling
+from .lmiforms import SOLVER, SOLVER_OPTS
 
 
 def machine_inequality(A: np.ndarray, B: np.ndarray, K: np.ndarray, *, v: float, Bbar33: float,

@@ -8,7 +8,8 @@ import cvxpy as cp
 import numpy as np
 
 from ..errors import SolverError
-from .lmi import SOLVER, SOLVER_OPTS, Channel
+from .lmi import Channel
+from .lmiforms import SOLVER, SOLVER_OPTS
 
 
 def _channel_rows(ch: Channel, n: int):
