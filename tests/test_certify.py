@@ -342,3 +342,29 @@ def test_lumped_form_is_sound_and_loses_little(ring5, tmp_path):
                              case_file)
     proved = verify(cert, case_path=case_file)        # raises Rejected if any check fails
     assert proved["alpha"] == 1 and proved["structure"].startswith("block")
+
+
+def test_a_12_machine_case_is_certified_in_the_lumped_form_and_checked_exactly(tmp_path):
+    """From 11 machines on ``certify`` solves the lumped form; the certificate it writes is a
+    per-channel one that the exact (rational) checker accepts from the case file alone."""
+    from symdfl.certification.certify import certify
+    from symdfl.certification.proofcheck import verify
+    from symdfl.control.robust import design_case
+    from symdfl.data.load import loads_case
+    from symdfl.data.synthetic import synthetic_case_text
+    text = synthetic_case_text(12)
+    vs = [m.v if m.solvable else m.nearest["v"] for m in design_case(loads_case(text)).machines]
+    assert "v = 0.05" in text
+    f = tmp_path / "s12.toml"
+    f.write_text(text.replace("v = 0.05", f"v = {0.9 * min(vs)!r}"))
+    case = symdfl_load(f)
+    r = certify(case, "designed", out=tmp_path / "c.json", case_file=f)
+    assert r.lmi_form == "lumped" and r.feasible and r.alpha_star > 1 and r.certificate
+    assert r.to_json()["lmi_form"] == "lumped"
+    proved = verify(tmp_path / "c.json", case_path=f)
+    assert proved["structure"] == "block-diagonal" and proved["alpha"] == 1
+
+
+def symdfl_load(path):
+    from symdfl.data.load import load_case
+    return load_case(path)
