@@ -114,7 +114,7 @@ def test_network_equals_matpowers_admittance_matrix(ieee39, tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["import", "/no/such.m", "--typical-machines", "--out", "x.toml"], "no such MATPOWER file"),
     (["import", "GEN", "--out", "x.toml"], "no dynamic data: give --dyr FILE.dyr or --typical-machines"),
-    (["import", "GEN", "--dyr", "a.dyr", "--out", "x.toml"], "PSS/E dynamic data goes with a PSS/E .raw file"),
+    (["import", "GEN", "--dyr", "/no/a.dyr", "--out", "x.toml"], "no such PSS/E dyr file"),
     (["import", "GEN", "--dyr", "a.dyr", "--typical-machines", "--out", "x.toml"], "give one source of machine data"),
     (["import", "GEN", "--typical-machines", "--infinite-bus", "777", "--out", "x.toml"],
      "infinite bus: '777' is not a bus in service"),
@@ -159,3 +159,39 @@ def test_import_flags_refuse_bad_values(ieee39, tmp_path):
     assert p.returncode == 2 and "--out: directory /no/such/dir does not exist" in p.stderr
     with pytest.raises(symdfl.DataError, match="scenarios: 'lines' or 'none', got 'all'"):
         matpower_to_toml(read_matpower(m), typical_machines=True, scenarios="all")
+
+
+def test_ieee39_comes_back_through_the_importer_with_its_machine_data(ieee39, tmp_path):
+    """The built-in 39-bus case written as a MATPOWER file plus a dyr file of its machines
+    (GENROU on a 1000 MVA base) imports as the same case: the same network (Y_bus to 1e-9),
+    the same machines (H, D, x_d, x'_d, T'd0, x_ad to 1e-12), the same operating point (the
+    solved voltages to 1e-9); only the excitation limits differ (assumed by the import)."""
+    case, op = ieee39
+    m = write_m(tmp_path / "case39.m", case, op)
+    k = 10.0                                          # 1000 MVA machine base
+    dyr = tmp_path / "case39.dyr"
+    dyr.write_text("\n".join(
+        f"{mc.bus} 'GENROU' 1 {mc.Td0_p!r} 0.03 0.4 0.05 {mc.H / k!r} {mc.D / k!r} {mc.xd * k!r} "
+        f"{mc.xd * k!r} {mc.xd_p * k!r} {mc.xd_p * k!r} {mc.xd_p * k * 0.8!r} "
+        f"{(mc.xd - mc.xad) * k!r} 0 0 /" for mc in case.machines) + "\n")
+    head, gen = m.read_text().split("mpc.gen = [", 1)
+    gen, tail = gen.split("];", 1)
+    gen = gen.replace("\t100.0\t1.0\t", "\t1000.0\t1.0\t")          # MBASE of every generator
+    assert gen.count("\t1000.0\t") == case.n + 1
+    m.write_text(head + "mpc.gen = [" + gen + "];" + tail)
+    out = tmp_path / "c.toml"
+    p = subprocess.run([sys.executable, "-m", "symdfl.cli", "import", str(m), "--dyr", str(dyr),
+                        "--out", str(out), "--json"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    c = symdfl.load_case(out)
+    assert [mc.bus for mc in c.machines] == [mc.bus for mc in case.machines]
+    for a, b in zip(case.machines, c.machines, strict=True):
+        for f in ("H", "D", "xd", "xd_p", "Td0_p", "xad"):
+            assert getattr(b, f) == pytest.approx(getattr(a, f), rel=1e-12, abs=1e-15), (a.name, f)
+    order = [b.id for b in case.buses]
+    idx = {b.id: k for k, b in enumerate(c.buses)}
+    perm = [idx[b] for b in order]
+    np.testing.assert_allclose(ybus(c, c.lines)[np.ix_(perm, perm)], ybus(case, case.lines),
+                               rtol=0, atol=1e-9)
+    op2 = symdfl.solve_power_flow(c, c.operating_points[0])
+    np.testing.assert_allclose(op2.V[perm], op.V, atol=1e-9)

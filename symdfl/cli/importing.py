@@ -32,9 +32,6 @@ def cmd_import(args) -> int:
         raise DataError(f"{args.source}: no dynamic data: give --dyr FILE.dyr or "
                         f"--typical-machines")
     psse = Path(args.source).suffix.lower() == ".raw"
-    if args.dyr and not psse:
-        raise DataError(f"--dyr: PSS/E dynamic data goes with a PSS/E .raw file, not "
-                        f"{Path(args.source).name}")
     mp = read_raw(args.source) if psse else read_matpower(args.source)
     dyn, others = None, {}
     if args.dyr:

@@ -160,7 +160,8 @@ def _add_import(sub, case_help: str) -> None:
                                       "(checked against the file's stored voltages)")
     s.add_argument("source", help="a MATPOWER case file (.m) or a PSS/E raw file (.raw, v32-v35)")
     s.add_argument("--dyr", metavar="FILE.dyr", help="PSS/E dynamic data: GENROU and GENSAL "
-                                                     "records become flux-decay machines")
+                                                     "records become flux-decay machines (with a "
+                                                     "MATPOWER file: matched by bus, ID '1')")
     s.add_argument("--infinite-bus", dest="infinite_bus", help="default: the slack bus")
     s.add_argument("--typical-machines", dest="typical_machines", action="store_true",
                    help="typical machine data by unit rating (Kundur 1994; marked as assumed)")
