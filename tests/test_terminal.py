@@ -198,3 +198,13 @@ def test_terminal_region_refuses_bad_arguments(case):
         terminal_region(case, "nope", "paper")
     with pytest.raises(DataError, match=r"Td0_uncertainty: a fraction in \[0, 1\), got 1.5"):
         terminal_region(case, "case1", "paper", Td0_uncertainty=1.5)
+
+
+def test_terminal_regions_from_several_threads_agree(case, region):
+    """Four threads certify the same region at once (CasADi builds under the build lock, the
+    ball arithmetic has no shared state): every result equals the single-threaded one."""
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(4) as ex:
+        got = list(ex.map(lambda _: terminal_region(case, "case1", "paper"), range(4)))
+    for r in got:
+        assert r.c == region.c and np.array_equal(r.P, region.P) and r.mu == region.mu

@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 from flint import arb, arb_mat
 
+from ..concurrency import BUILD_LOCK
 from ..control.controllers import KIND, closed_loop_parameters
 from ..data.types import Case
 from ..errors import DataError, SolverError
@@ -105,18 +106,19 @@ def stage_flows(case: Case, scenario: str, controller: str, K=None,
         raise DataError(f"Td0_uncertainty: a fraction in [0, 1), got {Td0_uncertainty!r}")
     prep = prepare(case, scenario)
     _, common, x0, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], controller, K=K)
-    rhs = closed_loop(case.n, "dfl", iq_guard=IQ_GUARD).expand()
-    x, th = ca.SX.sym("x", 3 * case.n), ca.SX.sym("theta", case.n)
-    flows = []
-    for st in prep.stages:
-        p = Layout(case.n).pack(G=st.G, B=st.B, v0=v0, **common)
-        if Td0_uncertainty > 0:
-            xdot = rhs(x, with_Td0_scale(p, case.n, th), ca.DM.ones(case.n) * 2)[0]
-            f = ca.Function(f"f_{st.name}", [ca.vertcat(x, th)], [ca.vertcat(xdot, ca.SX.zeros(case.n))])
-        else:
-            xdot = rhs(x, p, ca.DM.ones(case.n) * 2)[0]           # m = 2: the physical limiter
-            f = ca.Function(f"f_{st.name}", [x], [xdot])
-        flows.append(StageFlow(f))
+    with BUILD_LOCK:                 # CasADi builds are not thread-safe
+        rhs = closed_loop(case.n, "dfl", iq_guard=IQ_GUARD).expand()
+        x, th = ca.SX.sym("x", 3 * case.n), ca.SX.sym("theta", case.n)
+        flows = []
+        for st in prep.stages:
+            p = Layout(case.n).pack(G=st.G, B=st.B, v0=v0, **common)
+            if Td0_uncertainty > 0:
+                xdot = rhs(x, with_Td0_scale(p, case.n, th), ca.DM.ones(case.n) * 2)[0]
+                f = ca.Function(f"f_{st.name}", [ca.vertcat(x, th)], [ca.vertcat(xdot, ca.SX.zeros(case.n))])
+            else:
+                xdot = rhs(x, p, ca.DM.ones(case.n) * 2)[0]           # m = 2: the physical limiter
+                f = ca.Function(f"f_{st.name}", [x], [xdot])
+            flows.append(StageFlow(f))
     return flows, list(prep.stages), np.asarray(x0, dtype=float)
 
 

@@ -37,6 +37,7 @@ import casadi as ca
 import numpy as np
 from flint import arb
 
+from ..concurrency import BUILD_LOCK
 from ..errors import DataError, SolverError
 from .reach import LohnerSet, StageFlow, integrate
 
@@ -88,9 +89,10 @@ def smib_certified_cct(H: float, Pm: float, Pmax_pre: float, Pmax_post: float, *
                         f"no post-fault equilibrium), got Pm = {Pm}, Pmax_pre = {Pmax_pre}, "
                         f"Pmax_post = {Pmax_post}")
     M = 2 * H / omega0
-    x = ca.SX.sym("x", 2)
-    flow = StageFlow(ca.Function("smib_fault", [x], [ca.vertcat(
-        x[1], (Pm - Pmax_fault * ca.sin(x[0])) / M)]))
+    with BUILD_LOCK:                             # CasADi builds are not thread-safe
+        x = ca.SX.sym("x", 2)
+        flow = StageFlow(ca.Function("smib_fault", [x], [ca.vertcat(
+            x[1], (Pm - Pmax_fault * ca.sin(x[0])) / M)]))
     Pm_a, Pmax_a, M_a = arb(Pm), arb(Pmax_post), 2 * arb(H) / arb(omega0)
     delta_s = (Pm_a / Pmax_a).asin()
     delta_u = arb.pi() - delta_s

@@ -13,6 +13,7 @@ import casadi as ca
 import numpy as np
 from flint import arb
 
+from ..concurrency import BUILD_LOCK
 from ..control.controllers import KIND, closed_loop_parameters
 from ..data.types import Case
 from ..errors import DataError
@@ -98,26 +99,27 @@ def final_loop(case: Case, scenario: str, controller: str, K=None,
     final = prep.stages[-1]
     n = case.n
     p = Layout(n).pack(G=final.G, B=final.B, v0=v0, **common)
-    rhs = closed_loop(n, "dfl", iq_guard=IQ_GUARD).expand()
-    x, th = ca.SX.sym("x", 3 * n), ca.SX.sym("theta", n)
-    xdot, _, _, _, guard, Ef_raw = rhs(x, p, ca.DM.ones(n) * 2)
-    xdot_t = rhs(x, with_Td0_scale(p, n, th), ca.DM.ones(n) * 2)[0]
-    f = ca.Function("f_final", [x], [xdot])
-    J = ca.Function("J_final", [x, th], [ca.densify(ca.jacobian(xdot_t, x))])
-    aux = ca.Function("aux_final", [x], [Ef_raw, guard])       # the law: no plant T'd0 in it
-    smooth = closed_loop(n, "dfl", iq_guard=0.0).expand()     # guard 0: it never acts
-    s_dot, _, _, _, _, s_Ef = smooth(x, with_Td0_scale(p, n, th), ca.DM.zeros(n))  # m = 0
-    H = ca.Function("H_final", [x, th], [ca.densify(ca.jacobian(ca.vec(ca.jacobian(s_dot, x)), x))])
-    gE = ca.Function("gE_final", [x, th], [ca.densify(ca.jacobian(s_Ef, x)), s_Ef])
-    theta = [arb(1, Td0_uncertainty) for _ in range(n)]
-    s_nominal = smooth(x, p, ca.DM.zeros(n))[0]
-    loop = FinalLoop(f, ca.Function("Jf_final", [x], [ca.densify(ca.jacobian(xdot, x))]),
-                     ca.Function("f_smooth_final", [x], [s_nominal]),
-                     IntervalFunction(J), IntervalFunction(aux),
-                     IntervalFunction(ca.Function("fI_final", [x, th], [xdot_t])),
-                     IntervalFunction(H), IntervalFunction(gE),
-                     np.array(common["Ef_min"], dtype=float), np.array(common["Ef_max"], dtype=float),
-                     theta)
+    with BUILD_LOCK:                 # CasADi builds are not thread-safe
+        rhs = closed_loop(n, "dfl", iq_guard=IQ_GUARD).expand()
+        x, th = ca.SX.sym("x", 3 * n), ca.SX.sym("theta", n)
+        xdot, _, _, _, guard, Ef_raw = rhs(x, p, ca.DM.ones(n) * 2)
+        xdot_t = rhs(x, with_Td0_scale(p, n, th), ca.DM.ones(n) * 2)[0]
+        f = ca.Function("f_final", [x], [xdot])
+        J = ca.Function("J_final", [x, th], [ca.densify(ca.jacobian(xdot_t, x))])
+        aux = ca.Function("aux_final", [x], [Ef_raw, guard])       # the law: no plant T'd0 in it
+        smooth = closed_loop(n, "dfl", iq_guard=0.0).expand()     # guard 0: it never acts
+        s_dot, _, _, _, _, s_Ef = smooth(x, with_Td0_scale(p, n, th), ca.DM.zeros(n))  # m = 0
+        H = ca.Function("H_final", [x, th], [ca.densify(ca.jacobian(ca.vec(ca.jacobian(s_dot, x)), x))])
+        gE = ca.Function("gE_final", [x, th], [ca.densify(ca.jacobian(s_Ef, x)), s_Ef])
+        theta = [arb(1, Td0_uncertainty) for _ in range(n)]
+        s_nominal = smooth(x, p, ca.DM.zeros(n))[0]
+        loop = FinalLoop(f, ca.Function("Jf_final", [x], [ca.densify(ca.jacobian(xdot, x))]),
+                         ca.Function("f_smooth_final", [x], [s_nominal]),
+                         IntervalFunction(J), IntervalFunction(aux),
+                         IntervalFunction(ca.Function("fI_final", [x, th], [xdot_t])),
+                         IntervalFunction(H), IntervalFunction(gE),
+                         np.array(common["Ef_min"], dtype=float), np.array(common["Ef_max"], dtype=float),
+                         theta)
     return loop, x0
 
 

@@ -23,8 +23,13 @@ from flint import arb, ctx
 
 from ..errors import SymdflError
 
-#: Working precision (bits) of the ball arithmetic.
+#: Working precision (bits) of the ball arithmetic.  python-flint's precision is one global
+#: setting (not per thread), so it is raised to this once, when the module is imported, and
+#: never switched per evaluation: threads that switched it would change one another's
+#: precision mid-computation (sound either way, since balls are rigorous at any precision, but
+#: not reproducible).  Every symdfl enclosure then runs at the same precision.
 PREC_BITS = 80
+ctx.prec = max(ctx.prec, PREC_BITS)
 
 _UNDECIDED = arb(0.5, 0.5)              # the ball [0, 1]: a comparison that is not decided
 
@@ -239,30 +244,25 @@ class IntervalFunction:
         out = [[arb(0)] * n for n in self.n_out]
         w = [arb(0)] * max(self.work, 1)
         smooth = True
-        old = ctx.prec
-        ctx.prec = PREC_BITS
-        try:
-            for op, i, o, const in self.program:
-                if op == ca.OP_INPUT:
-                    w[o[0]] = args[i[0]][i[1]]
-                elif op == ca.OP_OUTPUT:
-                    out[o[0]][o[1]] = w[i[0]]
-                elif op == ca.OP_CONST:
-                    w[o[0]] = arb(const)
-                elif op in _UNARY:
-                    if smooth and op in _KINKED_UNARY and _at_kink(op, w[i[0]]):
-                        smooth = False
-                    w[o[0]] = _UNARY[op](w[i[0]])
-                else:
-                    a, b = w[i[0]], w[i[1]]
-                    if smooth and (op in (ca.OP_FMIN, ca.OP_FMAX) and a.overlaps(b)
-                                   or op == ca.OP_IF_ELSE_ZERO and not (a == 0 or not a.contains(0))):
-                        smooth = False
-                    w[o[0]] = _BINARY[op](a, b)
-                    if smooth and op in _COMPARISONS and not w[o[0]].is_exact():
-                        smooth = False
-        finally:
-            ctx.prec = old
+        for op, i, o, const in self.program:
+            if op == ca.OP_INPUT:
+                w[o[0]] = args[i[0]][i[1]]
+            elif op == ca.OP_OUTPUT:
+                out[o[0]][o[1]] = w[i[0]]
+            elif op == ca.OP_CONST:
+                w[o[0]] = arb(const)
+            elif op in _UNARY:
+                if smooth and op in _KINKED_UNARY and _at_kink(op, w[i[0]]):
+                    smooth = False
+                w[o[0]] = _UNARY[op](w[i[0]])
+            else:
+                a, b = w[i[0]], w[i[1]]
+                if smooth and (op in (ca.OP_FMIN, ca.OP_FMAX) and a.overlaps(b)
+                               or op == ca.OP_IF_ELSE_ZERO and not (a == 0 or not a.contains(0))):
+                    smooth = False
+                w[o[0]] = _BINARY[op](a, b)
+                if smooth and op in _COMPARISONS and not w[o[0]].is_exact():
+                    smooth = False
         return out, smooth
 
 

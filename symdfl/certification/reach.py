@@ -40,6 +40,7 @@ import casadi as ca
 import numpy as np
 from flint import arb, arb_mat
 
+from ..concurrency import BUILD_LOCK
 from ..errors import DataError, SolverError
 from .interval import IntervalFunction
 
@@ -110,14 +111,15 @@ class StageFlow:
     """
 
     def __init__(self, rhs: ca.Function):
-        x = ca.SX.sym("x", rhs.size1_in(0))
-        fx = rhs.expand()(x) if not rhs.is_a("SXFunction") else rhs(x)
-        self.N = x.size1()
-        self.f = IntervalFunction(ca.Function("f_stage", [x], [fx]))
-        Jx = ca.jacobian(fx, x)
-        self.J = IntervalFunction(ca.Function("J_stage", [x], [ca.densify(Jx)]))
-        G = ca.jacobian(ca.mtimes(Jx, fx), x)                  # Φ'' = G Φ on a smooth branch
-        self.G = IntervalFunction(ca.Function("G_stage", [x], [ca.densify(G)]))
+        with BUILD_LOCK:                         # CasADi builds are not thread-safe
+            x = ca.SX.sym("x", rhs.size1_in(0))
+            fx = rhs.expand()(x) if not rhs.is_a("SXFunction") else rhs(x)
+            self.N = x.size1()
+            self.f = IntervalFunction(ca.Function("f_stage", [x], [fx]))
+            Jx = ca.jacobian(fx, x)
+            self.J = IntervalFunction(ca.Function("J_stage", [x], [ca.densify(Jx)]))
+            G = ca.jacobian(ca.mtimes(Jx, fx), x)              # Φ'' = G Φ on a smooth branch
+            self.G = IntervalFunction(ca.Function("G_stage", [x], [ca.densify(G)]))
 
     def a_priori(self, X: list, h: float, tries: int = 8):
         """An enclosure Y of every trajectory from the balls X over [0, h], or None.

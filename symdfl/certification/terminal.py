@@ -28,6 +28,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..chatter import casadi_warnings
+from ..concurrency import BUILD_LOCK
 from ..data.types import Case
 from ..errors import DataError, SolverError
 from ..numerics import bisect_boundary
@@ -73,14 +74,16 @@ def _equilibrium(loop: FinalLoop, x0: np.ndarray) -> np.ndarray:
     """Newton on the closed loop from x0; where the limiter's kink stops it (a final network
     whose equilibrium lies far from x0), Newton on the smooth law first, then on the loop."""
     opts = {"abstol": 1e-13, "max_iter": 50, "error_on_fail": False}
-    rf = ca.rootfinder("eq", "newton", loop.f, opts)
+    with BUILD_LOCK:
+        rf = ca.rootfinder("eq", "newton", loop.f, opts)
+        rf_s = ca.rootfinder("eq_s", "newton", loop.f_smooth, opts)
 
     def residual(x):
         return np.abs(np.asarray(loop.f(x), dtype=float).ravel()).max()
     with casadi_warnings("terminal region: equilibrium"):
         xs = np.asarray(rf(x0), dtype=float).ravel()
         if not (np.all(np.isfinite(xs)) and residual(xs) <= 1e-9):
-            start = np.asarray(ca.rootfinder("eq_s", "newton", loop.f_smooth, opts)(x0)).ravel()
+            start = np.asarray(rf_s(x0)).ravel()
             if np.all(np.isfinite(start)):
                 xs = np.asarray(rf(start), dtype=float).ravel()
     res = residual(xs)
