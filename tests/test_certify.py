@@ -368,3 +368,31 @@ def test_a_12_machine_case_is_certified_in_the_lumped_form_and_checked_exactly(t
 def symdfl_load(path):
     from symdfl.data.load import load_case
     return load_case(path)
+
+
+def test_exact_definiteness_check_by_components_agrees_with_eigenvalues():
+    """The checker decides M > 0 block by block (connected components of the nonzero pattern);
+    on 200 random symmetric matrices made of scattered blocks (a permutation of a block-diagonal
+    matrix, some blocks indefinite) it agrees with numpy's eigenvalues and names a row of a
+    failing block."""
+    from fractions import Fraction
+    from symdfl.certification.proofcheck import _is_positive_definite
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        sizes = rng.integers(1, 5, size=rng.integers(1, 5))
+        n = int(sizes.sum())
+        D = np.zeros((n, n))
+        k, bad_rows = 0, set()
+        for sz in sizes:
+            X = rng.integers(-3, 4, size=(sz, sz)).astype(float)
+            B = X @ X.T + np.eye(sz) * rng.choice([-2.0, 0.5, 3.0])
+            D[k:k + sz, k:k + sz] = B
+            if np.linalg.eigvalsh(B).min() <= 1e-9:
+                bad_rows |= set(range(k, k + sz))
+            k += sz
+        perm = rng.permutation(n)
+        M = D[np.ix_(perm, perm)]
+        ok, row = _is_positive_definite([[Fraction(int(v * 2), 2) for v in r] for r in M])
+        assert ok == (not bad_rows)
+        if not ok:
+            assert perm[row] in bad_rows

@@ -9,12 +9,9 @@ case file alone, in exact rational arithmetic:
 * every channel's L vector and the Assumption's weights N_c;
 
 then, with the certificate's P, multipliers tau and gains K (all rationals), it proves
-P > 0 and M < 0 by exact Gaussian elimination (every pivot of -M and of P strictly
-positive: the LDL^T form of Sylvester's criterion).  Usage:
-
-    python proofs/check.py proofs/*.json          (or: symdfl check-proof FILE)
-
-Exit status 0 when every certificate is valid, 1 otherwise; each failure says which check.
+P > 0 and M < 0 by exact Gaussian elimination on each connected component of their nonzero
+pattern (every pivot of -M and of P strictly positive).  Usage: ``python proofs/check.py
+proofs/*.json`` (or ``symdfl check-proof FILE``); exit 0 when every certificate is valid.
 """
 
 from __future__ import annotations
@@ -41,11 +38,7 @@ def frac(x) -> Fraction:
     x : str, int or float
         The value.
     """
-    if isinstance(x, str):
-        return Fraction(x)
-    if isinstance(x, bool):
-        raise Rejected(f"expected a number, got {x!r}")
-    if isinstance(x, int):
+    if isinstance(x, (str, int)) and not isinstance(x, bool):
         return Fraction(x)
     if isinstance(x, float):
         return Fraction(repr(x))        # the decimal as written in the TOML file
@@ -69,19 +62,30 @@ def _zeros(r, c):
 
 
 def _is_positive_definite(M) -> tuple[bool, int]:
-    """Exact: all pivots of Gaussian elimination without pivoting positive (M symmetric)."""
-    A = [row[:] for row in M]
-    n = len(A)
-    for k in range(n):
-        piv = A[k][k]
-        if piv <= 0:
-            return False, k
-        for i in range(k + 1, n):
-            f = A[i][k] / piv
-            if f:
-                Ai, Ak = A[i], A[k]
-                for j in range(k, n):
-                    Ai[j] -= f * Ak[j]
+    """Exact, for M symmetric: every connected component of its nonzero pattern (a symmetric
+    permutation makes M block diagonal, so M > 0 iff each block is) has all pivots of Gaussian
+    elimination without pivoting positive.  (ok, index of the first failing pivot or -1)."""
+    seen = [False] * len(M)
+    for root in range(len(M)):
+        if seen[root]:
+            continue
+        comp, stack, seen[root] = [], [root], True
+        while stack:
+            comp.append(stack.pop())
+            new = [s for s, v in enumerate(M[comp[-1]]) if v and not seen[s]]
+            for s in new:
+                seen[s] = True
+            stack += new
+        comp.sort()
+        A = [[M[r][s] for s in comp] for r in comp]
+        for k in range(len(A)):
+            piv = A[k][k]
+            if piv <= 0:
+                return False, comp[k]
+            for i in range(k + 1, len(A)):
+                f = A[i][k] / piv
+                if f:
+                    A[i][k:] = [a - f * b for a, b in zip(A[i][k:], A[k][k:])]
     return True, -1
 
 
@@ -159,14 +163,10 @@ def lmi(Acl, G, Ns, P, tau):
     M = _zeros(N3 + m, N3 + m)
     for r in range(N3):
         for s in range(N3):
-            v = sum(Acl[k][r] * P[k][s] + P[r][k] * Acl[k][s] for k in range(N3))
-            v += sum(tau[c] * Ns[c][r][s] for c in range(m))
-            M[r][s] = v
-    for r in range(N3):
+            M[r][s] = (sum(Acl[k][r] * P[k][s] + P[r][k] * Acl[k][s] for k in range(N3))
+                       + sum(tau[c] * Ns[c][r][s] for c in range(m) if Ns[c][r][s]))
         for c in range(m):
-            v = sum(P[r][k] * G[k][c] for k in range(N3))
-            M[r][N3 + c] = v
-            M[N3 + c][r] = v
+            M[r][N3 + c] = M[N3 + c][r] = sum(P[r][k] * G[k][c] for k in range(N3) if G[k][c])
     for c in range(m):
         M[N3 + c][N3 + c] = -tau[c]
     return M
@@ -224,8 +224,7 @@ def _case(cert_path: Path, cert: dict, case_path):
     try:
         data = tomllib.loads(raw.decode())
         names = [m["name"] for m in data["machine"]]
-        for key in ("omega0",):
-            frac(data["system"][key])
+        frac(data["system"]["omega0"])
         data["design"]["machine"]
     except (UnicodeDecodeError, tomllib.TOMLDecodeError, KeyError, TypeError, ValueError,
             Rejected) as exc:
