@@ -64,7 +64,9 @@ def machine_inequality(A: np.ndarray, B: np.ndarray, K: np.ndarray, *, v: float,
     prob.solve(solver=SOLVER, **SOLVER_OPTS)
     if prob.status == "infeasible" or (prob.status == "optimal" and t.value <= 0):
         return False, float("nan"), None
-    if prob.status != "optimal":
+    if prob.status == "optimal_inaccurate" and X.value is not None:
+        pass              # the candidate is judged by the check below, as an accurate one
+    elif prob.status != "optimal":
         raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} for a machine inequality")
     P = np.asarray(X.value) / d[:, None] / d[None, :]
     return machine_inequality(A, B, K, v=v, Bbar33=Bbar33, W=W, P=(P + P.T) / 2)
