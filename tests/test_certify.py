@@ -396,3 +396,26 @@ def test_exact_definiteness_check_by_components_agrees_with_eigenvalues():
         assert ok == (not bad_rows)
         if not ok:
             assert perm[row] in bad_rows
+
+
+def test_an_inaccurate_machine_inequality_candidate_is_checked_not_trusted(case, monkeypatch):
+    """Clarabel's 'optimal_inaccurate' on a per-machine inequality: the candidate P is checked
+    by eigenvalues like an accurate one (a true inequality holds, a false one does not), no
+    exception."""
+    import cvxpy as cp
+    from symdfl.certification.machine import machine_inequality
+    from symdfl.control.robust import design_case
+    orig = cp.Problem.solve
+
+    def inaccurate(self, *a, **k):
+        orig(self, *a, **k)
+        self._status = "optimal_inaccurate"
+    des = design_case(case, search=False)
+    m = des.machines[0]
+    A, B = lmi.certification_data(case, des.K)[4:6]
+    honest = machine_inequality(A[0], B[0], des.K[0], v=m.v, Bbar33=m.Bbar33, W=m.W)
+    monkeypatch.setattr(cp.Problem, "solve", inaccurate)
+    got = machine_inequality(A[0], B[0], des.K[0], v=m.v, Bbar33=m.Bbar33, W=m.W)
+    assert bool(got[0]) and bool(honest[0])
+    bad = machine_inequality(A[0], B[0], 0 * des.K[0], v=m.v, Bbar33=m.Bbar33, W=m.W)
+    assert not bad[0]
