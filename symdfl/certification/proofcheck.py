@@ -90,7 +90,7 @@ def _is_positive_definite(M) -> tuple[bool, int]:
 
 
 def rebuild(case_data: dict, K: list[list[Fraction]], alpha: Fraction):
-    """(A_cl, G, [N_c], channel labels) in exact arithmetic from the case file's data.
+    """(A_cl, G, [N_c as {(r, s): value}], channel labels), exact, from the case file's data.
 
     Parameters
     ----------
@@ -128,21 +128,19 @@ def rebuild(case_data: dict, K: list[list[Fraction]], alpha: Fraction):
                 chans.append(("flux", i, j, rho[i] * (c - 1) * Pe_max[i] / ((1 - e) * Td0[j])))  # 3.4
             chans.append(("speed", i, j, rho[i] * Pe_max[i]))        # Remark 3.4
     G = _zeros(N3, len(chans))
-    Ns = []
+    Ns = []                                   # each N_c as its nonzero entries {(r, s): value}
     for col, (kind, i, j, bound) in enumerate(chans):
         G[3 * i + 2][col] = alpha * bound
-        N = _zeros(N3, N3)
         if kind == "unc":
             Cm = [[Fraction(int(r == s)) + (K[i][s] if r == 2 else 0) for s in range(3)] for r in range(3)]
-            for a in range(3):
-                for b in range(3):
-                    N[3 * i + a][3 * i + b] = sum(Cm[r][a] * Cm[r][b] for r in range(3))
+            N = {(3 * i + a, 3 * i + b): sum(Cm[r][a] * Cm[r][b] for r in range(3))
+                 for a in range(3) for b in range(3)}
         elif kind == "flux":
-            N[3 * i][3 * i] += 2
-            N[3 * j][3 * j] += 2
+            N = {(3 * i, 3 * i): Fraction(2)}
+            N[(3 * j, 3 * j)] = N.get((3 * j, 3 * j), 0) + 2
         else:
-            N[3 * j + 1][3 * j + 1] = Fraction(1)
-        Ns.append(N)
+            N = {(3 * j + 1, 3 * j + 1): Fraction(1)}
+        Ns.append({rs: v for rs, v in N.items() if v})
     labels = [f"{k} {names[i]}" if j is None else f"{k} {names[i]}<-{names[j]}" for k, i, j, _ in chans]
     return Acl, G, Ns, labels
 
@@ -161,13 +159,17 @@ def lmi(Acl, G, Ns, P, tau):
     """
     N3, m = len(Acl), len(Ns)
     M = _zeros(N3 + m, N3 + m)
+    Aset = [[k for k in range(N3) if Acl[k][r]] for r in range(N3)]    # nonzero rows per column
     for r in range(N3):
         for s in range(N3):
-            M[r][s] = (sum(Acl[k][r] * P[k][s] + P[r][k] * Acl[k][s] for k in range(N3))
-                       + sum(tau[c] * Ns[c][r][s] for c in range(m) if Ns[c][r][s]))
-        for c in range(m):
-            M[r][N3 + c] = M[N3 + c][r] = sum(P[r][k] * G[k][c] for k in range(N3) if G[k][c])
+            M[r][s] = (sum(Acl[k][r] * P[k][s] for k in Aset[r])
+                       + sum(P[r][k] * Acl[k][s] for k in Aset[s]))
     for c in range(m):
+        for (r, s), v in Ns[c].items():
+            M[r][s] += tau[c] * v
+        ks = [k for k in range(N3) if G[k][c]]
+        for r in range(N3):
+            M[r][N3 + c] = M[N3 + c][r] = sum(P[r][k] * G[k][c] for k in ks)
         M[N3 + c][N3 + c] = -tau[c]
     return M
 
