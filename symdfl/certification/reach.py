@@ -146,7 +146,8 @@ class StageFlow:
                  for z in Z]
         return None
 
-    def variational(self, X: list, Y: list, h: float) -> tuple[arb_mat, bool] | None:
+    def variational(self, X: list, Y: list, h: float, JY: arb_mat | None = None,
+                    smooth: bool | None = None) -> tuple[arb_mat, bool] | None:
         """An enclosure S of the flow's derivative over the step, for every start in X, and
         whether the step was smooth; None when the a-priori bound of the derivative fails.
 
@@ -166,9 +167,14 @@ class StageFlow:
             The a-priori enclosure over the step.
         h : float
             The step.
+        JY : arb_mat, optional
+            J(Y), when the caller has it already.
+        smooth : bool, optional
+            Whether f is one smooth branch on Y (:meth:`IntervalFunction.evaluate`), when the
+            caller has it already.
         """
         N = self.N
-        JY = _mat(self.J(Y)[0], N)
+        JY = _mat(self.J(Y)[0], N) if JY is None else JY
         eye = _eye(N)
         H = arb(h / 2, h / 2)
         W = _inflate(eye + H * JY)
@@ -179,7 +185,8 @@ class StageFlow:
             W = _inflate(W2)
         else:
             return None
-        _, smooth = self.f.evaluate(Y)
+        if smooth is None:
+            _, smooth = self.f.evaluate(Y)
         if smooth:
             return eye + h * _mat(self.J(X)[0], N) + (h * h / 2) * (_mat(self.G(Y)[0], N) * W2), True
         return eye + h * (JY * W2), False
@@ -206,13 +213,14 @@ class StageFlow:
         if Y is None:
             return None
         JY = _mat(self.J(Y)[0], N)
-        FY = arb_mat([[v] for v in self.f(Y)[0]])
+        fy, smooth_Y = self.f.evaluate(Y)
+        FY = arb_mat([[v] for v in fy[0]])
         c = np.array([float(v.mid()) for v in S0.r])
         xhat = S0.m + S0.A @ c
         fx = self.f([arb(float(v)) for v in xhat])[0]
         rem = JY * FY
         z = [arb(float(xhat[i])) + h * fx[i] + (h * h / 2) * rem[i, 0] for i in range(N)]
-        var = self.variational(X, Y, h)
+        var = self.variational(X, Y, h, JY, smooth_Y)
         if var is None:
             return None
         S, smooth = var
