@@ -35,14 +35,12 @@ import numpy as np
 from flint import arb, arb_mat
 
 from ..concurrency import BUILD_LOCK
-from ..control.controllers import KIND, closed_loop_parameters
 from ..data.types import Case
 from ..errors import DataError, SolverError
-from ..grid.stages import prepare
 from ..symbolic.closedloop import Layout, closed_loop
 from .interval import bounds
 from .reach import LohnerSet, StageFlow, integrate
-from .finalloop import IQ_GUARD, with_Td0_scale
+from .finalloop import IQ_GUARD, dfl_setup, with_Td0_scale
 from .terminal import TerminalRegion, terminal_region
 
 
@@ -99,13 +97,7 @@ def stage_flows(case: Case, scenario: str, controller: str, K=None,
         One flow per stage (prefault, fault, open and, if the line recloses, reclosed), the
         stages, and the float operating point (3n states).
     """
-    if KIND.get(controller) != "dfl":
-        raise DataError(f"controller: a fault is certified for the DFL controllers (robust, "
-                        f"paper, or gains), not {controller!r}")
-    if not (math.isfinite(Td0_uncertainty) and 0 <= Td0_uncertainty < 1):
-        raise DataError(f"Td0_uncertainty: a fraction in [0, 1), got {Td0_uncertainty!r}")
-    prep = prepare(case, scenario)
-    _, common, x0, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], controller, K=K)
+    prep, common, x0, v0 = dfl_setup(case, scenario, controller, K, Td0_uncertainty, "a fault")
     with BUILD_LOCK:                 # CasADi builds are not thread-safe
         rhs = closed_loop(case.n, "dfl", iq_guard=IQ_GUARD).expand()
         x, th = ca.SX.sym("x", 3 * case.n), ca.SX.sym("theta", case.n)

@@ -67,6 +67,35 @@ def with_Td0_scale(p: np.ndarray, n: int, theta: ca.SX) -> ca.SX:
     return ps
 
 
+def dfl_setup(case: Case, scenario: str, controller: str, K, Td0_uncertainty: float, what: str):
+    """(prepared scenario, the Layout fields but the network, x0, v0) of a DFL controller's loop,
+    after checking the controller and the T'd0 uncertainty.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    scenario : str
+        The scenario.
+    controller : str
+        A DFL controller.
+    K : ndarray or None
+        Gains replacing the controller's own.
+    Td0_uncertainty : float
+        e, a fraction in [0, 1).
+    what : str
+        What is certified, for the message (``"a fault"``).
+    """
+    if KIND.get(controller) != "dfl":
+        raise DataError(f"controller: {what} is certified for the DFL controllers "
+                        f"(robust, paper, or gains), not {controller!r}")
+    if not (math.isfinite(Td0_uncertainty) and 0 <= Td0_uncertainty < 1):
+        raise DataError(f"Td0_uncertainty: a fraction in [0, 1), got {Td0_uncertainty!r}")
+    prep = prepare(case, scenario)
+    _, common, x0, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], controller, K=K)
+    return prep, common, x0, v0
+
+
 def final_loop(case: Case, scenario: str, controller: str, K=None,
                Td0_uncertainty: float = 0.0) -> tuple[FinalLoop, np.ndarray]:
     """The closed loop on the final network of ``scenario`` and the pre-fault operating state.
@@ -89,13 +118,8 @@ def final_loop(case: Case, scenario: str, controller: str, K=None,
     -------
     (FinalLoop, x0)
     """
-    if KIND.get(controller) != "dfl":
-        raise DataError(f"controller: a terminal region is certified for the DFL controllers "
-                        f"(robust, paper, or gains), not {controller!r}")
-    if not (math.isfinite(Td0_uncertainty) and 0 <= Td0_uncertainty < 1):
-        raise DataError(f"Td0_uncertainty: a fraction in [0, 1), got {Td0_uncertainty!r}")
-    prep = prepare(case, scenario)
-    _, common, x0, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], controller, K=K)
+    prep, common, x0, v0 = dfl_setup(case, scenario, controller, K, Td0_uncertainty,
+                                     "a terminal region")
     final = prep.stages[-1]
     n = case.n
     p = Layout(n).pack(G=final.G, B=final.B, v0=v0, **common)

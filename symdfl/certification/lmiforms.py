@@ -169,6 +169,15 @@ def channel_groups(Gz: np.ndarray, Nz: list, n: int) -> list[list[list[int]]]:
     return out
 
 
+def _block_diagonal(Ps: list) -> np.ndarray:
+    """The solved 3 x 3 blocks as one symmetric block-diagonal array."""
+    Pz = np.zeros((3 * len(Ps), 3 * len(Ps)))
+    for i, Pi in enumerate(Ps):
+        v = np.asarray(Pi.value, dtype=float)
+        Pz[3 * i:3 * i + 3, 3 * i:3 * i + 3] = (v + v.T) / 2
+    return Pz
+
+
 def solve_lumped(Az, Gz, Nz, alpha, n, m):
     """The lumped form (:mod:`.lmi`): one flux and one speed input per machine, the
     per-channel multipliers rebuilt from the lumped ones.
@@ -222,10 +231,7 @@ def solve_lumped(Az, Gz, Nz, alpha, n, m):
     status = solve_problem(cp.Problem(cp.Maximize(t), cons))
     if status not in ("optimal", "optimal_inaccurate") or tg.value is None:
         return status, None, None, None
-    Pz = np.zeros((3 * n, 3 * n))
-    for i, Pi in enumerate(Ps):
-        v = np.asarray(Pi.value, dtype=float)
-        Pz[3 * i:3 * i + 3, 3 * i:3 * i + 3] = (v + v.T) / 2
+    Pz = _block_diagonal(Ps)
     tau = np.zeros(m)
     tv = np.asarray(tg.value, dtype=float).clip(min=0)
     for k, (total, g, sigma) in enumerate(weight):
@@ -276,8 +282,5 @@ def solve_separated(Az, Gz, Nz, alpha, n, m):
     status = solve_problem(cp.Problem(cp.Maximize(t), cons))
     if status != "optimal":
         return status, None, None, None
-    Pz = np.zeros((3 * n, 3 * n))
-    for i, Pi in enumerate(Ps):
-        v = np.asarray(Pi.value, dtype=float)
-        Pz[3 * i:3 * i + 3, 3 * i:3 * i + 3] = (v + v.T) / 2
+    Pz = _block_diagonal(Ps)
     return status, Pz, np.asarray(tau.value, dtype=float).clip(min=0), float(t.value)
