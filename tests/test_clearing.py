@@ -113,3 +113,20 @@ def test_case1_survives_its_fault_proved(case, proof):
     assert np.all(x >= lo) and np.all(x <= hi)
     d = x - p.terminal.x_star
     assert d @ p.terminal.P @ d < p.terminal.c
+
+
+def test_more_bad_arguments_are_named(case):
+    """nan, inf and out-of-range values of the fault proof's other arguments, and a terminal
+    region certified for a smaller T'd0 set than asked, are one named error each."""
+    from symdfl.certification.terminal import terminal_region
+    for kw, msg in (({"Td0_uncertainty": float("nan")}, "Td0_uncertainty: a fraction"),
+                    ({"Td0_uncertainty": 1.0}, "Td0_uncertainty: a fraction"),
+                    ({"r0": 0.0}, "r0: the radius"), ({"r0": float("nan")}, "r0: the radius"),
+                    ({"t_max": 1e300}, "t_max: a positive number of seconds up to 600"), ({"check_every": float("inf")}, "check_every"),
+                    ({"h_switch": -1.0}, "h_switch: a positive number"),
+                    ({"duration": 1e300}, "duration, width"), ({"width": float("inf")}, "duration, width")):
+        with pytest.raises(DataError, match=msg):
+            certify_fault(case, "case1", "paper", **kw)
+    nominal = terminal_region(case, "case1", "paper")
+    with pytest.raises(DataError, match=r"region: certified for T'd0 within ±0, not the ±0.1"):
+        certify_fault(case, "case1", "paper", region=nominal, Td0_uncertainty=0.1)

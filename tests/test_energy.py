@@ -80,3 +80,6 @@ def test_bad_data_is_named():
     with pytest.raises(DataError, match="Pmax_fault"):
         smib_certified_cct(3.5, 0.8, 1.8, 1.8, Pmax_fault=float("nan"))
     assert np.isfinite(smib_certified_cct(3.5, 0.8, 1.8, 1.8, t_max=0.05)["certified_cct_s"])
+    for kw in ({"t_max": 1e300}, {"h": 1e-300}, {"h": float("nan")}, {"t_max": float("inf")}):
+        with pytest.raises(DataError, match=r"h|t_max"):
+            smib_certified_cct(3.5, 0.8, 1.8, 1.8, **kw)

@@ -280,3 +280,31 @@ def test_a_generated_design_solves_and_follows_its_rule(wscc9, tmp_path):
     assert not design_case(with_design_v(c, 1.05 * worst), search=False).solved
     section, again = generated_design(out.read_text().split("# [design] generated")[0], "w")
     assert again == d
+
+
+def test_design_without_solution_is_one_line(wscc9, tmp_path, monkeypatch):
+    """--design on a grid where a machine has no stabilizing solution for any v: the import
+    says which machine, exit 5, no case written; the library raises SolverError naming it."""
+    from symdfl.control import design_rule
+    from symdfl.errors import SolverError
+    case, op = wscc9
+    raw, dyr = write_raw(tmp_path / "w.raw", case, op), write_dyr(tmp_path / "w.dyr", case)
+    real = design_rule.design_case
+
+    def none_solvable(c, **kw):
+        res = real(c, search=False)
+        for m in res.machines:
+            m.solvable, m.nearest, m.reason = False, None, "no stabilizing solution"
+        return res
+    monkeypatch.setattr(design_rule, "design_case", none_solvable)
+    text, _ = matpower_to_toml(read_raw(raw), dynamics=(read_dyr(dyr)[0], str(dyr)), scenarios="none")
+    with pytest.raises(SolverError, match=r"design: machine G2 has no stabilizing Riccati solution"):
+        design_rule.generated_design(text, "w")
+    from symdfl.cli import main
+    import contextlib
+    import io
+    err, out = io.StringIO(), tmp_path / "w.toml"
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = main(["import", str(raw), "--dyr", str(dyr), "--design", "--out", str(out)])
+    assert rc == 5 and "machine G2 has no stabilizing Riccati solution" in err.getvalue()
+    assert len(err.getvalue().strip().splitlines()) == 1 and not out.exists()

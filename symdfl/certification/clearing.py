@@ -37,11 +37,16 @@ from flint import arb, arb_mat
 from ..concurrency import BUILD_LOCK
 from ..data.types import Case
 from ..errors import DataError, SolverError
+from ..options import DEFAULT_OPTIONS
 from ..symbolic.closedloop import Layout, closed_loop
 from .interval import bounds
 from .reach import LohnerSet, StageFlow, integrate
 from .finalloop import IQ_GUARD, dfl_setup, with_Td0_scale
 from .terminal import TerminalRegion, terminal_region
+
+
+#: The longest duration, width, step or waiting time accepted (s): the simulator's limit.
+MAX_SECONDS = DEFAULT_OPTIONS.max_t_end
 
 
 @dataclass(frozen=True)
@@ -237,7 +242,9 @@ def certify_fault(case: Case, scenario: str, controller: str, duration: float | 
     """
     t_start = time.perf_counter()
     d = _checked_duration(case, scenario, duration, width, h=h, h_switch=h_switch, t_max=t_max,
-                          check_every=check_every, r0=r0)
+                          check_every=check_every)
+    if not 0 < r0 <= 1e-3:
+        raise DataError(f"r0: the radius of the operating point's ball, in (0, 1e-3], got {r0!r}")
     e = Td0_uncertainty
     region = region or terminal_region(case, scenario, controller, K=K, structure=structure,
                                        Td0_uncertainty=e)
@@ -265,12 +272,12 @@ def certify_fault(case: Case, scenario: str, controller: str, duration: float | 
 def _checked_duration(case: Case, scenario: str, duration, width, **positive) -> float:
     f = case.scenario(scenario).fault
     d = (f.t_open - f.t_fault) if duration is None else float(duration)
-    if not (math.isfinite(d) and d > 0) or not (math.isfinite(width) and width >= 0):
-        raise DataError(f"duration, width: a positive fault duration and a width >= 0 (s), got "
-                        f"{duration!r} and {width!r}")
+    if not (0 < d <= MAX_SECONDS) or not (0 <= width <= MAX_SECONDS):
+        raise DataError(f"duration, width: a fault duration in (0, {MAX_SECONDS:g}] s and a width "
+                        f"in [0, {MAX_SECONDS:g}] s, got {duration!r} and {width!r}")
     for name, v in positive.items():
-        if not (math.isfinite(v) and v > 0):
-            raise DataError(f"{name}: a positive number, got {v!r}")
+        if not (0 < v <= MAX_SECONDS):
+            raise DataError(f"{name}: a positive number of seconds up to {MAX_SECONDS:g}, got {v!r}")
     return d
 
 

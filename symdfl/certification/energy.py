@@ -82,6 +82,9 @@ def smib_certified_cct(H: float, Pm: float, Pmax_pre: float, Pmax_post: float, *
                     ("omega0", omega0), ("h", h), ("t_max", t_max)):
         if not (math.isfinite(v) and v > 0):
             raise DataError(f"{name}: a positive number, got {v!r}")
+    if not (1e-7 <= h <= 0.1 and t_max <= 600.0):
+        raise DataError(f"h, t_max: a step in [1e-7, 0.1] s and a longest duration up to 600 s, "
+                        f"got {h!r} and {t_max!r}")
     if not (math.isfinite(Pmax_fault) and Pmax_fault >= 0):
         raise DataError(f"Pmax_fault: a number >= 0, got {Pmax_fault!r}")
     if not (Pm < Pmax_pre and Pm < Pmax_post):
