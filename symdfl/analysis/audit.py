@@ -71,6 +71,7 @@ class AuditResult:
     saturation: list[dict] = field(default_factory=list)
     stages: list[str] = field(default_factory=list)
     lossy: list[dict] = field(default_factory=list)
+    classical: list[str] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -109,8 +110,9 @@ def sample_points(case: Case, op: OperatingPoint, net: ReducedNetwork, N: int,
     (points, redrawn) : tuple
     """
     n, e_inf = case.n, infinite_bus_phasor(case)
-    Ef_min = np.array([m.Ef_min / m.kc for m in case.machines])
-    Ef_max = np.array([m.Ef_max / m.kc for m in case.machines])
+    # a classical machine's u is not used (E'_q constant): any finite range will do
+    Ef_min = np.array([0.0 if m.classical else m.Ef_min / m.kc for m in case.machines])
+    Ef_max = np.array([1.0 if m.classical else m.Ef_max / m.kc for m in case.machines])
     good: list[np.ndarray] = []
     spare_d, spare_E, spare_q = [], [], []
     kept, drawn = 0, 0
@@ -190,6 +192,7 @@ def run_audit(case: Case, *, points: int = 10_000, seed: int = 1997,
     if K is None:
         K = np.array(case.paper_gains) if case.paper_gains else np.tile([-40.0, -13.0, 80.0], (case.n, 1))
     result = AuditResult(case.name, points)
+    result.classical = list(case.classical_names)
     result.decentralized = deriv.decentralized
     result.dependency = deriv.dependency_report()
     result.affine_structural = deriv.affine_structural
@@ -207,11 +210,12 @@ def run_audit(case: Case, *, points: int = 10_000, seed: int = 1997,
         else:
             identities, info = evaluate_lossy_stage(case, deriv, op, net, S)
             result.lossy.append(dict(info, stage=label))
+        fd = [i for i, m in enumerate(case.machines) if not m.classical]   # classical: no law
         for name, (dv, hv) in identities.items():
-            mabs, mrel = residual(dv, hv)
-            for i, m in enumerate(case.machines):
-                result.identities.append(Identity(name, m.name, label, float(mabs[i]),
-                                                  float(mrel[i]), bool(mrel[i] < AUDIT_RTOL), points))
+            mabs, mrel = residual(dv[:, fd], hv[:, fd])
+            for k, i in enumerate(fd):
+                result.identities.append(Identity(name, case.machines[i].name, label, float(mabs[k]),
+                                                  float(mrel[k]), bool(mrel[k] < AUDIT_RTOL), points))
         affine_max = max(affine_max, _affinity_sampled(case, deriv, op, net, S))
         result.saturation.append(_saturation_residual(case, deriv, op, net, S, label))
     result.affine_sampled_max = affine_max

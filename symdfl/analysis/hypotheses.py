@@ -113,8 +113,11 @@ def audit_assumptions(case: Case, K: np.ndarray, *, scenarios: list[str] | None 
     Returns
     -------
     list of dict
-        ``{"name", "holds", "worst", "where"}`` per hypothesis.
+        ``{"name", "holds", "worst", "where"}`` per hypothesis; empty for a case with classical
+        machines (the certificate does not cover them: :func:`symdfl.certification.certify.certify`).
     """
+    if case.classical_names:
+        return []
     n, ds = case.n, case.design
     names = list(case.machine_names)
     bl = case_bounds(case)

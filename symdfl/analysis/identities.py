@@ -11,7 +11,7 @@ from ..grid.network import ReducedNetwork
 from ..grid.powerflow import OperatingPoint
 from ..symbolic import handforms as hf
 from ..symbolic.dfl import DFLDerivation
-from ..symbolic.model import infinite_bus_phasor, machine_params
+from ..symbolic.model import MACHINE_FIELDS, infinite_bus_phasor, machine_params
 
 
 def residual(d: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -105,8 +105,9 @@ def evaluate_stage(case: Case, deriv: DFLDerivation, op: OperatingPoint, net: Re
     e_inf = infinite_bus_phasor(case)
     Bh = np.asarray(net.B) if hand_B is None else hand_B
     mach = machine_params(case, op.Pm0, saturation=False)
-    p = hf.Params(op.Pm0, *(np.array([getattr(m, f) for m in case.machines])
-                            for f in ("xd", "xd_p", "Td0_p", "kc")))
+    # the hand forms' constants from the same columns (a classical machine's placeholders,
+    # T'd0 = k_c = 1, keep its rows finite; the audit does not compare them)
+    p = hf.Params(op.Pm0, *(mach[:, MACHINE_FIELDS.index(f)] for f in ("xd", "xd_p", "Td0_p", "kc")))
     X = np.hstack([S["delta"], S["omega"], S["Eq_p"]]).T        # (3n, N)
     net_kw = {"G": np.asarray(net.G), "B": np.asarray(net.B), "e_inf": e_inf}
     res: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -187,12 +188,12 @@ def evaluate_lossy_stage(case: Case, deriv: DFLDerivation, op: OperatingPoint, n
     # limits): the unclipped law asks for huge E_f near I_q = 0, which no machine sees
     u = evaluate(deriv.law, N, x=X, v=S["v"].T, mach=mach, **kw)["u"]
     kc = np.array([m.kc for m in case.machines])[:, None]
-    lo = np.array([m.Ef_min for m in case.machines])[:, None]
-    hi = np.array([m.Ef_max for m in case.machines])[:, None]
+    lo = np.array([max(m.Ef_min, -1e6) for m in case.machines])[:, None]
+    hi = np.array([min(m.Ef_max, 1e6) for m in case.machines])[:, None]
     u_c = np.clip(kc * u, lo, hi) / kc
     dE = evaluate(deriv.model.plant, N, x=X, u=u_c, mach=mach, **kw)["xdot"][2 * n:]
     self_term = np.abs(np.einsum("kii->ki", G1) * dE.T)
-    Td0 = np.array([m.Td0_p for m in case.machines])
+    Td0 = mach[:, MACHINE_FIELDS.index("Td0_p")]
     scale = np.abs(S["v"]).mean(axis=0) / Td0          # typical size of v/T'd0 in (14)
     info = {"paper_law_error_max": {m.name: float(self_term[:, i].max()) for i, m in enumerate(case.machines)},
             "paper_law_error_rms_over_v_scale": {

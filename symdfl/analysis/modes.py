@@ -2,7 +2,8 @@
 
 The closed-loop right-hand side that the simulator integrates (plant with saturation,
 controller, limiter inactive at the operating point) is linearized by CasADi's Jacobian at
-the pre-fault operating point (:func:`symdfl.control.controllers.linearize`).
+the pre-fault operating point (:func:`symdfl.control.controllers.linearize`); a classical
+machine's constant E'_q is left out of the state.
 """
 
 from __future__ import annotations
@@ -35,7 +36,10 @@ def modes(case: Case, controller: str, *, operating_point: str | None = None, K=
         ``{"re", "im", "damping", "freq_hz"}`` per eigenvalue.
     """
     A, _, _ = linearize(case, controller, operating_point=operating_point, K=K)
-    ev = np.linalg.eigvals(A)
+    # a classical machine's E'_q is a constant, not a state: its (zero) row and column go
+    n = case.n
+    keep = [k for k in range(A.shape[0]) if not (2 * n <= k < 3 * n and case.classical[k - 2 * n])]
+    ev = np.linalg.eigvals(A[np.ix_(keep, keep)])
     out = []
     for z in sorted(ev, key=lambda z: (-z.real / max(abs(z), 1e-300), abs(z))):
         mag = abs(z)

@@ -43,6 +43,7 @@ class CertifyResult:
     assumptions: list[dict] = field(default_factory=list)
     certificate: str | None = None
     lmi_form: str = "per-channel"
+    not_covered: str = ""
 
     def to_json(self) -> dict:
         """JSON-safe (an infinite worst ratio becomes null; its 'where' says why)."""
@@ -50,7 +51,7 @@ class CertifyResult:
         return {"gains": self.gains, "K": self.K.tolist(), "feasible": self.feasible,
                 "alpha_star": self.alpha_star, "margin": self.margin, "full_P": self.full_P,
                 "machines": self.machines, "assumptions": hyp, "certificate": self.certificate,
-                "lmi_form": self.lmi_form}
+                "lmi_form": self.lmi_form, "not_covered": self.not_covered or None}
 
 
 def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: Path | None = None,
@@ -87,6 +88,8 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
     CertifyResult
     """
     source, K = resolve_gains(case, gains)
+    if case.classical_names:
+        return _not_covered(case, source, K)
     Acl, G, Ns, chans, A, B = certification_data(case, K)
     n = case.n
     lumped = n >= LUMP_ABOVE              # the lumped form from 11 machines on (lmi.py)
@@ -120,6 +123,24 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
             result.certificate = str(write_certificate(case, source, K, res.P, res.tau, chans,
                                                        cert_alpha, Path(out), case_file))
     return result
+
+
+#: Why a case with classical machines gets no certificate.
+CLASSICAL_NOT_COVERED = (
+    "not covered: {names} {verb} classical (constant E', not excited); Theorem 3.1's "
+    "V = sum x_i' P_i x_i needs every machine to be a subsystem (16) with its own DFL input, "
+    "and a classical machine's swing (delta_j, omega_j) is not one, so no certificate is "
+    "attempted (the flux-decay machines' designs treat its speed as a bounded speed channel)")
+
+
+def _not_covered(case: Case, source: str, K: np.ndarray) -> CertifyResult:
+    names = case.classical_names
+    why = CLASSICAL_NOT_COVERED.format(names=", ".join(names), verb="is" if len(names) == 1 else "are")
+    machines = [{"name": m.name, "inequality_feasible": None, "max_eig_normalized": None}
+                for m in case.machines]
+    return CertifyResult(source, K, False, None, 0.0,
+                         {"feasible": None, "margin": None, "alpha_star": None}, machines,
+                         lmi_form="none", not_covered=why)
 
 
 def _version() -> str:
@@ -250,6 +271,10 @@ def synthesize(case: Case, *, kappa: float | None = None, alpha: float = 1.0) ->
         raise DataError(f"kappa: must be > 0, got {kappa}")
     if not alpha > 0:
         raise DataError(f"alpha: must be > 0, got {alpha}")
+    if case.classical_names:
+        names = case.classical_names
+        raise DataError(f"{case.source}: synthesis " + CLASSICAL_NOT_COVERED.format(
+            names=", ".join(names), verb="is" if len(names) == 1 else "are"))
     _, _, _, chans, A, B = certification_data(case, np.zeros((case.n, 3)))
     if kappa is None:
         r = synthesize_lmi(A, B, chans, alpha=alpha, kappa=None)

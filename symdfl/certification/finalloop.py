@@ -91,6 +91,12 @@ def dfl_setup(case: Case, scenario: str, controller: str, K, Td0_uncertainty: fl
                         f"(robust, paper, or gains), not {controller!r}")
     if not (math.isfinite(Td0_uncertainty) and 0 <= Td0_uncertainty < 1):
         raise DataError(f"Td0_uncertainty: a fraction in [0, 1), got {Td0_uncertainty!r}")
+    if case.classical_names:
+        raise DataError(f"{case.source}: {what} is certified for cases whose machines are all "
+                        f"flux-decay, and {', '.join(case.classical_names)} "
+                        f"{'is' if len(case.classical_names) == 1 else 'are'} classical (a constant "
+                        f"E'_q leaves a zero eigenvalue in the quadratic Lyapunov function's "
+                        f"state)")
     prep = prepare(case, scenario)
     _, common, x0, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], controller, K=K)
     return prep, common, x0, v0

@@ -13,6 +13,8 @@ def _pair(a: str, b: str) -> str:
 
 
 def _machine_design(case, res, i: int, m, printed) -> list[str]:
+    if m.model == "classical":
+        return [f"\n{m.name}: {m.reason}"]
     b = m.bounds
     out = [f"\n{m.name}: v = {m.v:g}, lambda = {m.lam:g}, Q = diag({', '.join(f'{q:g}' for q in m.Q.diagonal())})",
            f"  bounds: |mu| <= {b.mu:.4f} [{b.formulas['mu']}]",
@@ -71,6 +73,8 @@ def certify_lines(case, res) -> list[str]:
     """
     out = [f"LMI certification of {case.name}, gains {res.gains} (solver Clarabel via cvxpy)",
            "  K = " + "; ".join("[" + ", ".join(f"{k:.2f}" for k in row) + "]" for row in res.K)]
+    if res.not_covered:
+        return out + [f"  NOT certified: {res.not_covered}"]
     for m in res.machines:
         line = f"  {m['name']}: per-machine strict Riccati inequality (25) feasible: {m['inequality_feasible']}"
         if "riccati_P_satisfies" in m:

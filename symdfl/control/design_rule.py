@@ -36,6 +36,8 @@ def _section(case, rho, v) -> str:
             "[design]", f"v = {V_SEARCH!r}", "lambda = 0.99", "Td0_uncertainty = 0.1",
             "Ef_ceiling_factor = 5.0"]
     for i, name in enumerate(case.machine_names):
+        if case.machines[i].classical:               # not excited: no design table
+            continue
         rows += [f"[design.machine.{name}]", "Q = [500, 10, 2000]",
                  f"Pe_max = {max(round(1.5 * abs(float(op.Pm0[i])), 4), 0.1)!r}",
                  f"loss_factor = {rho[i]!r}", f"v = {v[i]!r}"]
@@ -71,12 +73,16 @@ def generated_design(text: str, source: str) -> tuple[str, dict]:
     res = design_case(trial, search=True)
     largest, chosen = {}, []
     for m in res.machines:
+        if m.model == "classical":
+            chosen.append(None)
+            continue
         vmax = m.v if m.solvable else (m.nearest or {}).get("v")
         if vmax is None:
             raise SolverError(f"{source}: design: machine {m.name} has no stabilizing Riccati "
                               f"solution for any v below {V_SEARCH:g} ({m.reason})")
         largest[m.name] = vmax
         chosen.append(float(f"{V_FRACTION * vmax:.2g}"))
-    return _section(case, rho, chosen), {"largest_v": largest,
-                                         "v": dict(zip(case.machine_names, chosen)),
-                                         "loss_factor": dict(zip(case.machine_names, rho))}
+    fd = [i for i, m in enumerate(case.machines) if not m.classical]
+    return _section(case, rho, chosen), {
+        "largest_v": largest, "v": {case.machine_names[i]: chosen[i] for i in fd},
+        "loss_factor": {case.machine_names[i]: rho[i] for i in fd}}

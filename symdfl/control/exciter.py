@@ -167,6 +167,10 @@ def _tuning(case: Case) -> tuple:
     given_K, given_T1 = dict(ex.K_S), dict(ex.T1)
     rows = []
     for m in case.machines:
+        if m.classical:                              # not excited: no PSS
+            rows.append((m.name, {"model": "classical", "T1": ex.T2, "T2": ex.T2, "T_W": ex.T_W,
+                                  "K_S": 0.0}))
+            continue
         lam = lm[m.name]
         w = abs(lam.imag)
         g = geps[m.name](1j * w)

@@ -19,6 +19,11 @@ from ..symbolic.closedloop import EXTRA_STATES, Layout, bumpless_v0, closed_loop
 from ..symbolic.model import infinite_bus_phasor, machine_params
 
 
+#: The E_f limits packed for a classical machine (its own are -inf/inf; its E_f stays E_f0, so
+#: finite stand-ins keep the limiter's switching functions finite without ever being reached).
+CLASSICAL_EF_LIMIT = 1e6
+
+
 def controller_states0(case: Case, op, kind: str) -> np.ndarray:
     """Steady-state controller states of a compiled kind: v_m = V_t0 (and zero PSS states).
 
@@ -79,7 +84,8 @@ def loop_parameters(case: Case, op, prefault, kind: str, K: np.ndarray, exc: np.
     kc = np.array([m.kc for m in case.machines])
     common = dict(mach=mach, mach_law=mach_law, e_inf=infinite_bus_phasor(case), K=K,
                   delta_ref=op.delta0, u0=op.Ef0 / kc,
-                  Ef_min=[m.Ef_min for m in case.machines], Ef_max=[m.Ef_max for m in case.machines],
+                  Ef_min=[max(m.Ef_min, -CLASSICAL_EF_LIMIT) for m in case.machines],
+                  Ef_max=[min(m.Ef_max, CLASSICAL_EF_LIMIT) for m in case.machines],
                   exc=exc)
     x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0, controller_states0(case, op, kind)]
     v0 = (bumpless_v0(case, op, prefault, mach_law, x0[:3 * n], sx_max_n=sx_max_n)

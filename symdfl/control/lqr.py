@@ -75,6 +75,9 @@ def lqr_gains(case: Case) -> np.ndarray:
         raise DataError(f"{case.source}: design: the lqr baseline takes Q_i from [design]")
     K = []
     for i, (m, md) in enumerate(zip(case.machines, case.design.machines, strict=True)):
+        if m.classical:                              # not excited: no gain
+            K.append(np.zeros(3))
+            continue
         Az, Bz, op = local_linearization(case, i)
         R = np.array([[1.0 / (m.Ef_max - op.Ef0[i]) ** 2]])
         try:

@@ -84,18 +84,20 @@ class MachineResult:
     closed_loop_eig: np.ndarray | None = None
     reason: str = ""
     nearest: dict | None = None
+    model: str = "flux_decay"
 
     def to_json(self) -> dict:
         """The machine's design as JSON-ready data."""
         b = self.bounds
-        return {"name": self.name, "solvable": self.solvable,
+        return {"name": self.name, "model": self.model, "solvable": self.solvable,
                 "K": None if self.K is None else self.K.tolist(),
                 "P_eig": None if self.P is None else np.linalg.eigvalsh(self.P).tolist(),
                 "closed_loop_eig": None if self.closed_loop_eig is None else
                 [[float(z.real), float(z.imag)] for z in self.closed_loop_eig],
                 "riccati_residual": self.residual,
                 "bounds": {"mu": b.mu, "gamma1": b.gamma1, "gamma2": b.gamma2, "formulas": b.formulas},
-                "v": self.v, "lambda": self.lam, "Q": self.Q.tolist(),
+                **({"v": self.v, "lambda": self.lam, "Q": self.Q.tolist()} if self.model != "classical"
+                   else {"v": None, "lambda": None, "Q": None}),
                 "quadratic_term": {"v^-2 B_3^2": self.BB33, "Bbar_33": self.Bbar33},
                 "reason": self.reason, "nearest": self.nearest}
 
@@ -124,16 +126,27 @@ class DesignResult:
                 "channels": self.channels}
 
 
-def _W(p1: np.ndarray, p2: np.ndarray, i: int, reading: Reading) -> np.ndarray:
+def _classical_result(name: str, bd: Bounds) -> MachineResult:
+    """A classical machine's row: not excited, nothing to design, K = 0."""
+    return MachineResult(name, True, float("nan"), float("nan"), np.zeros((3, 3)), bd, 0.0, 0.0,
+                         K=np.zeros(3), model="classical",
+                         reason="classical machine: not excited, no design (K = 0); its speed "
+                                "enters the flux-decay machines' designs as a speed channel")
+
+
+def _W(p1: np.ndarray, p2: np.ndarray, i: int, reading: Reading, skip=None) -> np.ndarray:
     """Weights W^T W collected on x_i (Remark 3.3): W1 = [1 0 0] on both ends of every
     flux channel, W2 = [0 1 0] on the remote end of every speed channel and on the self
-    channel g_2ii = omega_i."""
+    channel g_2ii = omega_i; ``skip`` (bool per machine): machines without a design of their
+    own (classical), whose channels need no weight on x_i."""
     e1, e2 = np.diag([1.0, 0, 0]), np.diag([0, 1.0, 0])
     n = p1.shape[0]
     W = np.zeros((3, 3))
     for j in range(n):
         if j == i:
             W += p2[i, i] * e2
+            continue
+        if skip is not None and skip[j]:
             continue
         W += p1[i, j] * e1 + p1[j, i] * e1        # own Assumption and machine j's
         W += p2[j, i] * e2                         # machine j's speed channel sees omega_i
@@ -308,13 +321,18 @@ def design_case(case: Case, *, reading: str | Reading = "spec", search: bool = T
                                  B=net.B, e_inf=infinite_bus_phasor(case))
     G_d = np.asarray(comp["Gamma_delta"]).reshape(n, n)
     G_E = np.asarray(comp["Gamma_E"]).reshape(n, n)
+    cl = np.array(case.classical, dtype=bool)
     p2 = (np.abs(G_d) > 1e-12).astype(float)            # speed channels, self included
     p1 = (np.abs(G_E) > 1e-12).astype(float)            # flux channels (lossless: j != i only)
+    p1[:, cl] = 0.0                                     # a classical E'_q is constant
     names = list(case.machine_names)
     bds = case_bounds(case)
     results = []
     for i, md in enumerate(ds.machines):
-        W = _W(p1, p2, i, rd)
+        if cl[i]:
+            results.append(_classical_result(md.name, bds[i]))
+            continue
+        W = _W(p1, p2, i, rd, skip=cl)
         results.append(design_machine(
             md.name, A[i], B[i], bds[i], v=md.v, lam=md.lam, Q=np.diag(md.Q), W=W,
             p1_row={nj: p1[i, j] for j, nj in enumerate(names)},

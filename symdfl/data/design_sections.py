@@ -76,8 +76,12 @@ def parse_gain_rows(top: Table, key: str, mnames: list[str], *, partial: bool):
     return rows if partial else tuple(rows[mn] for mn in mnames)
 
 
-def parse_design(top: Table, mnames: list[str]) -> DesignSpec:
-    """``[design]``: the uncertainty data and every machine's choices (Section 4).
+def parse_design(top: Table, mnames: list[str], classical: frozenset[str] = frozenset()) -> DesignSpec:
+    """``[design]``: the uncertainty data and every flux-decay machine's choices (Section 4).
+
+    A classical machine has no excitation to design: it must not have a
+    ``[design.machine.NAME]`` table, and its row of :attr:`DesignSpec.machines` is a placeholder
+    (Q = I, |Pe|max = 1, the section's v and lambda) that every consumer skips.
 
     Parameters
     ----------
@@ -85,6 +89,8 @@ def parse_design(top: Table, mnames: list[str]) -> DesignSpec:
         The whole file.
     mnames : list of str
         The machine names.
+    classical : frozenset of str
+        The classical machines' names.
     """
     d = top.sub("design")
     d.unknown({"v", "lambda", "Td0_uncertainty", "Ef_ceiling_factor", "machine", "paper_v",
@@ -103,8 +109,15 @@ def parse_design(top: Table, mnames: list[str]) -> DesignSpec:
     mt.unknown(set(mnames))
     rows = []
     for mn in mnames:
+        if mn in classical:
+            if mn in mt.data:
+                raise mt.err(mn, "a classical machine is not excited: it has no design choices "
+                                 "(remove this table)")
+            rows.append(MachineDesign(mn, (1.0, 1.0, 1.0), 1.0, v, lam))
+            continue
         if mn not in mt.data:
-            raise mt.err(mn, "required table is missing ([design.machine.NAME] for every machine)")
+            raise mt.err(mn, "required table is missing ([design.machine.NAME] for every "
+                             "flux-decay machine)")
         t = mt.sub(mn)
         t.unknown({"Q", "Pe_max", "v", "lambda", "loss_factor"})
         Q = t.data.get("Q")

@@ -56,7 +56,8 @@ def parse_case(data: dict[str, Any], src: str, sha: str) -> Case:
     ops = parse_operating_points(top, mnames, lines)
     scenarios = parse_scenarios(top, {o.name for o in ops}, lines)
     paper_gains, paper_gains_alt = parse_paper_gains(top, mnames)
-    design = parse_design(top, mnames) if top.has("design") else None
+    classical = frozenset(m.name for m in machines if m.classical)
+    design = parse_design(top, mnames, classical) if top.has("design") else None
     paper = parse_paper(top, mnames, {o.name for o in ops}, {s.name for s in scenarios})
     case = Case(name, omega0, buses, tuple(lines.values()), machines, infinite, ops, scenarios,
                 src, sha, paper_gains, paper_gains_alt, design, parse_exciter(top, mnames),

@@ -11,8 +11,8 @@ import math
 from ..errors import DataError
 from .fields import LIMITS as L
 from .fields import Table, line_x, named, per_machine, unique
-from .types import (Bus, Fault, InfiniteBus, Line, Machine, OperatingPointSpec, Saturation,
-                    Scenario)
+from .types import (MACHINE_MODELS, Bus, Fault, InfiniteBus, Line, Machine, OperatingPointSpec,
+                    Saturation, Scenario)
 
 
 def parse_system(top: Table) -> tuple[str, float]:
@@ -86,13 +86,26 @@ def parse_lines(top: Table, bus_ids: set[str]) -> dict[str, Line]:
 
 def _machine(t: Table, bus_ids: set[str]) -> Machine:
     mname = named(t, "name")
-    t.unknown({"name", "bus", "H", "D", "xd", "xd_p", "Td0_p", "kc", "xad", "Ef_min",
+    model = t.str("model", "flux_decay")
+    if model not in MACHINE_MODELS:
+        raise t.err("model", f"unknown machine model {model!r} (choose from "
+                             f"{', '.join(MACHINE_MODELS)})")
+    if model == "classical":
+        extra = sorted(set(t.data) - {"name", "bus", "model", "H", "D", "xd_p"})
+        if extra:
+            raise t.err(extra[0], f"a classical machine has only H, D and xd_p (constant E' "
+                                  f"behind x'_d, not excited); remove {', '.join(extra)}")
+    t.unknown({"name", "bus", "model", "H", "D", "xd", "xd_p", "Td0_p", "kc", "xad", "Ef_min",
                "Ef_max", "saturation"})
     if "bus" not in t.data:
         raise t.err("bus", "machine has no terminal bus (field 'bus' is missing)")
     bus = t.str("bus")
     if bus not in bus_ids:
         raise t.err("bus", f"unknown bus {bus!r}")
+    if model == "classical":
+        return Machine.classical_machine(mname, bus, t.num("H", positive=True, lim=L["H"], unit="s"),
+                                         t.num("D", nonneg=True, lim=L["D"], unit="p.u."),
+                                         t.num("xd_p", positive=True, lim=L["xd"], unit="p.u."))
     sat = None
     if t.has("saturation"):
         s = t.sub("saturation")
@@ -116,7 +129,7 @@ def _machine(t: Table, bus_ids: set[str]) -> Machine:
 
 
 def parse_machines(top: Table, bus_ids: set[str]) -> tuple[Machine, ...]:
-    """``[[machine]]``: flux-decay data, one machine per terminal bus.
+    """``[[machine]]``: flux-decay (or ``model = "classical"``) data, one machine per terminal bus.
 
     Parameters
     ----------

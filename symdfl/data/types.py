@@ -49,9 +49,20 @@ class Saturation:
     n: float
 
 
+#: Machine models: ``flux_decay`` (1)-(10) with excitation; ``classical``: constant E' behind
+#: x'_d, swing equation only, not excited (PSS/E GENCLS).
+MACHINE_MODELS = ("flux_decay", "classical")
+
+
 @dataclass(frozen=True, slots=True)
 class Machine:
-    """Flux-decay machine data (p.u. on the system base, seconds)."""
+    """Machine data (p.u. on the system base, seconds).
+
+    A ``classical`` machine has only H, D and x'_d; its other fields hold the values that make
+    (1)-(10) reduce to it without special cases in the network and power flow: x_d = x_ad = x'_d
+    (E_q = E'_q), T'_d0 = inf (E'_q constant), k_c = 1, E_f limits -inf/inf, no saturation.
+    Code that divides by T'_d0 or uses the excitation checks :attr:`classical` first.
+    """
 
     name: str
     bus: str
@@ -65,6 +76,28 @@ class Machine:
     Ef_min: float
     Ef_max: float
     saturation: Saturation | None = None
+    model: str = "flux_decay"
+
+    @property
+    def classical(self) -> bool:
+        """True for a classical machine (constant E', not excited)."""
+        return self.model == "classical"
+
+    @classmethod
+    def classical_machine(cls, name: str, bus: str, H: float, D: float, xd_p: float) -> "Machine":
+        """A classical machine (class docstring for the values of the unused fields).
+
+        Parameters
+        ----------
+        name, bus : str
+            The machine and its terminal bus.
+        H, D : float
+            Inertia constant (s) and damping (p.u.).
+        xd_p : float
+            x'_d, the reactance behind which E' is constant (p.u.).
+        """
+        inf = float("inf")
+        return cls(name, bus, H, D, xd_p, xd_p, inf, 1.0, xd_p, -inf, inf, None, "classical")
 
 
 @dataclass(frozen=True, slots=True)
@@ -223,6 +256,16 @@ class Case:
     def machine_names(self) -> tuple[str, ...]:
         """Machine names in case order."""
         return tuple(m.name for m in self.machines)
+
+    @property
+    def classical(self) -> tuple[bool, ...]:
+        """Per machine (case order): True for a classical machine."""
+        return tuple(m.classical for m in self.machines)
+
+    @property
+    def classical_names(self) -> tuple[str, ...]:
+        """The classical machines' names (empty when every machine is flux-decay)."""
+        return tuple(m.name for m in self.machines if m.classical)
 
     def operating_point(self, name: str) -> OperatingPointSpec:
         """The operating point called ``name`` (DataError naming the known ones otherwise).

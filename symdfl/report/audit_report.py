@@ -106,5 +106,8 @@ def summary_lines(result: AuditResult) -> list[str]:
         out.append(f"  info lossy stages: {len(result.lossy)}; the paper's (lossless) law leaves "
                    f"E'_q G_ii dE'_q (E_f within limits): rms up to {rel:.3g} x mean |v|/T'd0; "
                    f"the exact law leaves none")
+    if result.classical:
+        out.append(f"  info classical machines (no law, E'_q constant; their rows are not compared): "
+                   f"{', '.join(result.classical)}")
     out.append(f"Verdict: {'PASSED' if result.passed else 'FAILED'}")
     return out

@@ -133,7 +133,11 @@ def exciter_lines(case: Case, controllers: list[str]) -> list[str]:
         out += md_table(["machine", "local mode (Hz)", "arg GEP (deg)", "T_1 (s)", "K_S",
                          "arg GEP x PSS (deg)"],
                         [[m, f"{r['freq_hz']:.3f}", f"{r['gep_phase_deg']:.1f}", f"{r['T1']:.4f}",
-                          f"{r['K_S']:.2f}", f"{r['compensated_phase_deg']:.1e}"] for m, r in tun.items()])
+                          f"{r['K_S']:.2f}", f"{r['compensated_phase_deg']:.1e}"] for m, r in tun.items()
+                         if "freq_hz" in r])
+        if case.classical_names:
+            out += ["", f"Classical machines (not excited, no AVR or PSS): "
+                        f"{', '.join(case.classical_names)}."]
     return out + [""]
 
 

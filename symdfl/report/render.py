@@ -99,6 +99,9 @@ def design(case: Case, stage) -> list[str]:
     for label, res in stage.variants:
         for i, m in enumerate(res.machines):
             pk = case.paper_gains[i] if case.paper_gains else None
+            if m.model == "classical":
+                rows.append([label, m.name, "-", "classical (not excited)", _gains(m.K), _gains(pk), "-"])
+                continue
             rows.append([label, m.name, f"{m.v:g}", "yes" if m.solvable else "**no**",
                          _gains(m.K), _gains(pk),
                          "-" if m.solvable else m.reason.split(";")[-1].strip()])
@@ -107,7 +110,8 @@ def design(case: Case, stage) -> list[str]:
     out += ["", "Bounds (Remarks 3.3-3.4): " + "; ".join(
         f"{m.name}: |mu| <= {m.bounds.mu:.4f}, |gamma1| <= "
         f"{max(m.bounds.gamma1.values(), default=0):.4f}, |gamma2| <= {max(m.bounds.gamma2.values()):.4g}"
-        for m in stage.result.machines) + ". Readings and the printed gains: docs/paper-notes.md."]
+        for m in stage.result.machines if m.model != "classical")
+        + ". Readings and the printed gains: docs/paper-notes.md."]
     if not stage.result.solved:
         out += ["", "**The design has no solution for some machine: the `robust` controller "
                 "is not simulated.**"]
@@ -131,6 +135,9 @@ def certification(stage, full_p_max_n: int) -> list[str]:
     lines = ["", "## LMI certification (cvxpy + Clarabel; exact rational re-check)", ""]
     rows, alphas = [], []
     for gains, r, verdict_ in stage.results:
+        if r.not_covered:
+            lines += [f"Gains {gains}: **not certified**, {r.not_covered}.", ""]
+            continue
         name = Path(r.certificate).name if r.certificate else None
         rows.append([gains, "**yes**" if r.feasible else "**no**", f"{r.margin:.3g}",
                      f"{r.alpha_star:.4g}",
@@ -139,6 +146,8 @@ def certification(stage, full_p_max_n: int) -> list[str]:
                      f"[{name}]({name}): {verdict_}" if name else "-"])
         if r.full_P["alpha_star"] is not None:
             alphas.append((gains, r.alpha_star, r.full_P["alpha_star"]))
+    if not rows:
+        return lines
     lines += md_table(["gains", "certified at the stated bounds", "margin", "alpha*",
                        "alpha* (full P)", "per-machine (25) feasible", "certificate"], rows)
     lines += ["", "alpha*: largest factor on every uncertainty and interconnection bound with a "

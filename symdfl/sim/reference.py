@@ -31,7 +31,8 @@ def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np
     m = case.machines
     H = np.array([x.H for x in m]); D = np.array([x.D for x in m])
     xd = np.array([x.xd for x in m]); xdp = np.array([x.xd_p for x in m])
-    Td0 = np.array([x.Td0_p for x in m]); kc = np.array([x.kc for x in m])
+    cl = np.array([x.classical for x in m], dtype=bool)     # constant E', E_f unused
+    Td0 = np.array([1.0 if x.classical else x.Td0_p for x in m]); kc = np.array([x.kc for x in m])
     Efmin = np.array([x.Ef_min for x in m]); Efmax = np.array([x.Ef_max for x in m])
     sk = np.array([(x.saturation.b / x.saturation.a) if (x.saturation and saturation) else 0.0 for x in m])
     sn = np.array([x.saturation.n if x.saturation else 1.0 for x in m])
@@ -68,10 +69,11 @@ def _rhs_factory(case: Case, prep: PreparedScenario, net, controller: str, K: np
             Iqg = np.where(np.abs(Iq) < IQ_GUARD, np.where(Iq >= 0, IQ_GUARD, -IQ_GUARD), Iq)
             u = (v + Pm - (xd - xdp) * Id * Iq + Td0 * Qe * w) / (kc * Iqg)    # (15)
             Ef = kc * u
-        Ef = np.clip(Ef, Efmin, Efmax)
+        Ef = np.where(cl, op.Ef0, np.clip(Ef, Efmin, Efmax))
         Eq = E - (xd - xdp) * Id
         ks1 = sk * np.maximum(E, 0) ** (sn - 1)
-        out = [w, -D / (2 * H) * w + w0 / (2 * H) * (Pm - Pe), (Ef - Eq - ks1 * E) / Td0]
+        dE = np.where(cl, 0.0, (Ef - Eq - ks1 * E) / Td0)
+        out = [w, -D / (2 * H) * w + w0 / (2 * H) * (Pm - Pe), dE]
         if controller in ("avr", "avr_pss"):
             Vt = np.abs(E * np.exp(1j * d) - 1j * xdp * I * np.exp(1j * d))   # V = E' - j x'_d I
             out += [(Vt - vm) / TR, *extra]

@@ -146,7 +146,8 @@ def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Functi
         kc_l = P["mach_law"][:, MACHINE_FIELDS.index("kc")]
         Td0_l = P["mach_law"][:, MACHINE_FIELDS.index("Td0_p")]
         b_min = kc_l * iq_guard / Td0_l                           # b = k_c I_q / T'd0
-        guard = ca.fabs(b_loc) < b_min
+        flux = P["mach_law"][:, MACHINE_FIELDS.index("flux")]
+        guard = ca.logic_and(ca.fabs(b_loc) < b_min, flux > 0.5)  # classical: no law (b = 0)
         b_g = ca.if_else(guard, ca.if_else(b_loc >= 0, b_min, -b_min), b_loc)
         u_raw = numer / b_g                                       # (15), guarded
         guard_any = ca.mmax(guard)
@@ -166,6 +167,8 @@ def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Functi
         u_raw = E["K_A"] * (E["V_ref"] - v_m + v_s) / kc          # static exciter (ST1A)
     else:
         u_raw = P["u0"]
+    # a classical machine is not excited: its E_f stays E_f0 (and (3) is multiplied by 0)
+    u_raw = ca.if_else(P["mach"][:, MACHINE_FIELDS.index("flux")] > 0.5, u_raw, P["u0"])
     Ef_raw = kc * u_raw
     Ef_clip = ca.fmin(ca.fmax(Ef_raw, P["Ef_min"]), P["Ef_max"])  # excitation limits
     Ef = ca.if_else(m > 1.5, Ef_clip, ca.if_else(m > 0.5, P["Ef_max"],
@@ -214,4 +217,7 @@ def bumpless_v0(case: Case, op, net, mach_law, x0, *, sx_max_n: int = 12) -> np.
     u_0 = np.asarray(law(args[0], np.zeros(case.n), *args[2:])[0]).ravel()
     u_1 = np.asarray(law(args[0], np.ones(case.n), *args[2:])[0]).ravel()
     kc = np.array([m.kc for m in case.machines])
-    return (op.Ef0 / kc - u_0) / (u_1 - u_0)
+    fd = ~np.array(case.classical, dtype=bool)         # a classical machine has no law: v0 = 0
+    v0 = np.zeros(case.n)
+    v0[fd] = (op.Ef0[fd] / kc[fd] - u_0[fd]) / (u_1[fd] - u_0[fd])
+    return v0

@@ -149,7 +149,8 @@ def _local_law(model: SymbolicModel, n: int):
     Pm, Td0 = ml[:, _K["Pm"]], ml[:, _K["Td0_p"]]
     target = (-(Pe_m - Pm) + v_m) / Td0           # right side of (14) without remote terms
     numer = target - a_loc
-    u_law = numer / b_loc                          # (11) solved for u: (15)
+    # (11) solved for u: (15); a classical machine (flux = 0, b = 0) has no law: u = 0
+    u_law = ca.if_else(ml[:, _K["flux"]] > 0.5, numer / b_loc, 0)
     # the flux equation's split dE'_q = dE0 + dEu u (for the lossy 'exact' law below)
     dE0 = ca.substitute(dEq_p_m, u_m, ca.SX.zeros(n))
     dEu = ca.diag(ca.jacobian(dEq_p_m, u_m))
@@ -196,7 +197,8 @@ def _exact_law(model: SymbolicModel, n: int, x, v, mach, mach_law, net, law_loca
     G_ii = ca.diag(Gamma_E)
     _, b_loc_x, numer_x = law_local(delta, omega, Eq_p, I_re, I_im, v, mach_law)
     dE0_x, dEu_x = flux_split(delta, Eq_p, I_re, I_im, mach_law)
-    u_exact = (numer_x - G_ii * dE0_x) / (b_loc_x + G_ii * dEu_x)
+    u_exact = ca.if_else(mach_law[:, _K["flux"]] > 0.5,             # classical: no law
+                         (numer_x - G_ii * dE0_x) / (b_loc_x + G_ii * dEu_x), 0)
     law_exact = ca.Function("law_exact", [x, v, mach_law, *net], [u_exact],
                             ["x", "v", "mach", "G", "B", "e_inf"], ["u"])
     xdot_e, Pe_e = model.plant(x, u_exact, mach, *net)[:2]

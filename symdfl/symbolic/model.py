@@ -40,8 +40,10 @@ from ..errors import DataError
 from ..grid.network import ReducedNetwork
 
 #: Columns of the machine-parameter matrix ``mach`` (n x len), in order.
-#: ``sat_k`` = b/a of the saturation (0 = no saturation), ``sat_n`` its exponent.
-MACHINE_FIELDS = ("Pm", "H", "D", "xd", "xd_p", "Td0_p", "kc", "sat_k", "sat_n", "omega0")
+#: ``sat_k`` = b/a of the saturation (0 = no saturation), ``sat_n`` its exponent; ``flux`` = 1
+#: for a flux-decay machine, 0 for a classical one (E'_q constant: (3) multiplied by 0; its
+#: ``Td0_p`` and ``kc`` columns then hold 1, and ``xd`` = ``xd_p``).
+MACHINE_FIELDS = ("Pm", "H", "D", "xd", "xd_p", "Td0_p", "kc", "sat_k", "sat_n", "omega0", "flux")
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,7 @@ def _machine_layer(n: int) -> ca.Function:
     delta, omega, Eq_p = (ca.SX.sym(s, n) for s in ("delta", "omega", "Eq_p"))
     I_re, I_im, u = (ca.SX.sym(s, n) for s in ("I_re", "I_im", "u"))
     mach = ca.SX.sym("mach", n, len(MACHINE_FIELDS))
-    _, _, _, xd, xd_p, Td0_p, kc, sat_k, sat_n, _ = (mach[:, k] for k in range(len(MACHINE_FIELDS)))
+    _, _, _, xd, xd_p, Td0_p, kc, sat_k, sat_n, _, flux = (mach[:, k] for k in range(len(MACHINE_FIELDS)))
     c, s = ca.cos(delta), ca.sin(delta)
     Iq = I_re * c + I_im * s                       # (8), machine frame
     Id = I_im * c - I_re * s                       # (9), paper's sign convention
@@ -93,7 +95,7 @@ def _machine_layer(n: int) -> ca.Function:
     ks_m1 = sat_k * ca.fmax(Eq_p, 0) ** (sat_n - 1)
     ddelta = omega                                 # (1)
     domega = _swing(n)(omega, Pe, mach)            # (2)
-    dEq_p = (Ef - Eq - ks_m1 * Eq_p) / Td0_p       # (3), with saturation
+    dEq_p = flux * (Ef - Eq - ks_m1 * Eq_p) / Td0_p    # (3), with saturation; 0: classical
     Vt = ca.sqrt((Eq_p + xd_p * Id) ** 2 + (xd_p * Iq) ** 2)
     return ca.Function(
         "machine", [delta, omega, Eq_p, I_re, I_im, u, mach],
@@ -167,9 +169,10 @@ def machine_params(case: Case, Pm: np.ndarray, *, saturation: bool = True,
     scale = np.broadcast_to(np.asarray(Td0_scale, dtype=float), (case.n,))
     for i, m in enumerate(case.machines):
         sat = m.saturation if saturation else None
-        rows.append([Pm[i], m.H, m.D, m.xd, m.xd_p, m.Td0_p * scale[i], m.kc,
+        Td0 = 1.0 if m.classical else m.Td0_p * scale[i]     # unused when flux = 0
+        rows.append([Pm[i], m.H, m.D, m.xd, m.xd_p, Td0, m.kc,
                      0.0 if sat is None else sat.b / sat.a, 1.0 if sat is None else sat.n,
-                     case.omega0])
+                     case.omega0, 0.0 if m.classical else 1.0])
     return np.array(rows, dtype=float)
 
 
