@@ -103,7 +103,7 @@ def wscc9():
 
 def _import(raw, dyr):
     mp = read_raw(raw)
-    recs, others = read_dyr(dyr)
+    recs, others, _ = read_dyr(dyr)
     text, info = matpower_to_toml(mp, dynamics=(recs, str(dyr)), scenarios="none")
     return symdfl.loads_case(text), info, others, mp
 
@@ -210,14 +210,94 @@ def test_bad_dynamic_data_is_named(wscc9, tmp_path):
     bad.write_text(bad.read_text() + "\n3 'GENSAL' 1 " + " ".join(["1.0"] * 12) + " /")
     with pytest.raises(DataError, match=r"generator '1' at bus 3 has two generator records"):
         read_dyr(bad)
-    bad.write_text(write_dyr(tmp_path / "ok.dyr", case).read_text().replace("3 'GENROU'", "3 'GENCLS' 1 3.0 0.0 /\n9 'GENROU'"))
-    with pytest.raises(DataError, match=r"GENCLS of generator '1' at bus 3: a classical machine"):
-        _import(raw, bad)
+    bad.write_text(write_dyr(tmp_path / "ok.dyr", case).read_text().replace("3 'GENROU' 1", "3 'GENCLS' 1"))
+    with pytest.raises(DataError, match=r"line 5: GENCLS at bus 3 needs 2 finite parameters "
+                                        r"\(H, D\), got 14"):
+        read_dyr(bad)
     bad.write_text(write_dyr(tmp_path / "ok.dyr", case).read_text().split("/")[0] + "/\n")
     with pytest.raises(DataError, match=r"no generator record .* for generator '1' at bus 3"):
         _import(raw, bad)
 
 
+def test_gencls_becomes_a_classical_machine(wscc9, tmp_path):
+    """GENCLS (H, D on MBASE) with the raw file's ZX as x'_d, converted to the system base."""
+    case, op = wscc9
+    raw = write_raw(tmp_path / "w.raw", case, op)
+    dyr = write_dyr(tmp_path / "w.dyr", case)
+    text = re.sub(r"(?s)3 'GENROU' 1 .*? /", "3 'GENCLS' 1 3.0 1.5 /", dyr.read_text(), count=1)
+    dyr.write_text(text)
+    c, info, _, _ = _import(raw, dyr)
+    m = {x.bus: x for x in c.machines}["3"]
+    assert m.classical and info["classical"] == ["G3"]
+    assert m.H == pytest.approx(3.0 * 2.5) and m.D == pytest.approx(1.5 * 2.5)
+    assert m.xd_p == pytest.approx(0.25 / 2.5)                 # ZX = 0.25 on 250 MVA
+    raw.write_text(raw.read_text().replace("250.0, 0.0, 0.25", "250.0, 0.0, 0.0"))
+    with pytest.raises(DataError, match=r"GENCLS of generator '1' at bus 3: .*ZX, which is 0.0"):
+        _import(raw, dyr)
+
+
+def _split_bus2(raw_text, dyr_text):
+    """The raw file with bus 2's generator as two units of half the power on 125 MVA each, and
+    their two GENROU records (the same per-unit data on their own base as the 250 MVA unit)."""
+    line = next(ln for ln in raw_text.splitlines() if ln.startswith("2, '1', "))
+    f = line.split(", ")
+    f[2] = repr(float(f[2]) / 2)
+    f[8] = "125.0"
+    units = [", ".join(f), ", ".join([f[0], "'2'"] + f[2:])]
+    rec = re.search(r"(?s)2 'GENROU' 1 .*? /", dyr_text).group(0)
+    return raw_text.replace(line, "\n".join(units)), rec + "\n" + rec.replace("'GENROU' 1", "'GENROU' 2", 1)
+
+
+def test_units_on_one_bus_are_aggregated(wscc9, tmp_path):
+    """Two identical units of 125 MVA on bus 2 give the machine of one 250 MVA unit: H and D
+    summed, reactances in parallel (exact for identical units), the same power flow."""
+    case, op = wscc9
+    raw, dyr = write_raw(tmp_path / "w.raw", case, op), write_dyr(tmp_path / "w.dyr", case)
+    one, _, _, _ = _import(raw, dyr)
+    raw2, recs2 = _split_bus2(raw.read_text(), dyr.read_text())
+    (tmp_path / "s.raw").write_text(raw2)
+    dyr_two = re.sub(r"(?s)2 'GENROU' 1 .*? /", lambda _: recs2, dyr.read_text(), count=1)
+    (tmp_path / "s.dyr").write_text(dyr_two)
+    two, info, _, _ = _import(tmp_path / "s.raw", tmp_path / "s.dyr")
+    assert info["generators_aggregated"] == 1
+    a, b = ({m.bus: m for m in c.machines}["2"] for c in (one, two))
+    for f in ("H", "D", "xd", "xd_p", "Td0_p", "xad"):
+        assert getattr(b, f) == pytest.approx(getattr(a, f), rel=1e-12), f
+    pa = symdfl.solve_power_flow(one, one.operating_points[0])
+    pb = symdfl.solve_power_flow(two, two.operating_points[0])
+    assert np.allclose(pa.delta0, pb.delta0, atol=1e-10)
+    assert "exact: identical units" in matpower_to_toml(
+        read_raw(tmp_path / "s.raw"), dynamics=(read_dyr(tmp_path / "s.dyr")[0], "s.dyr"), scenarios="none")[0]
+
+
+def test_unknown_generator_models(wscc9, tmp_path):
+    """A unit whose records are all of models symdfl does not read: an error listing them, or
+    with unknown_models='classical' a classical machine (x'_d = ZX, typical H, D = 0)."""
+    case, op = wscc9
+    raw, dyr = write_raw(tmp_path / "w.raw", case, op), write_dyr(tmp_path / "w.dyr", case)
+    dyr.write_text(dyr.read_text().replace("3 'GENROU' 1", "3 'GENTPJ' 1", 1))
+    recs, _, models = read_dyr(dyr)
+    with pytest.raises(DataError, match=r"generator '1' at bus 3; its records: GENTPJ, IEEET1 "
+                                        r"\(.*--unknown-models classical"):
+        matpower_to_toml(read_raw(raw), dynamics=(recs, str(dyr), models), scenarios="none")
+    text, info = matpower_to_toml(read_raw(raw), dynamics=(recs, str(dyr), models),
+                                  scenarios="none", unknown_models="classical")
+    m = {x.bus: x for x in symdfl.loads_case(text).machines}["3"]
+    assert m.classical and m.D == 0 and m.H == pytest.approx(4.25 * 2.5)
+    assert m.xd_p == pytest.approx(0.1) and "assumed: classical" in text
+    with pytest.raises(DataError, match="unknown_models: one of error, classical"):
+        matpower_to_toml(read_raw(raw), dynamics=(recs, str(dyr)), unknown_models="skip")
+
+
+def test_classical_and_flux_decay_units_on_one_bus_are_refused(wscc9, tmp_path):
+    case, op = wscc9
+    raw, dyr = write_raw(tmp_path / "w.raw", case, op), write_dyr(tmp_path / "w.dyr", case)
+    raw2, recs2 = _split_bus2(raw.read_text(), dyr.read_text())
+    (tmp_path / "s.raw").write_text(raw2)
+    mixed = recs2.rsplit("2 'GENROU' 2", 1)[0] + "2 'GENCLS' 2 3.0 0.0 /"
+    (tmp_path / "s.dyr").write_text(re.sub(r"(?s)2 'GENROU' 1 .*? /", lambda _: mixed, dyr.read_text(), count=1))
+    with pytest.raises(DataError, match="bus 2 has classical and flux-decay units"):
+        _import(tmp_path / "s.raw", tmp_path / "s.dyr")
 def test_cli_imports_raw_and_dyr(wscc9, tmp_path):
     case, op = wscc9
     raw, dyr = write_raw(tmp_path / "w.raw", case, op), write_dyr(tmp_path / "w.dyr", case)
@@ -308,3 +388,14 @@ def test_design_without_solution_is_one_line(wscc9, tmp_path, monkeypatch):
         rc = main(["import", str(raw), "--dyr", str(dyr), "--design", "--out", str(out)])
     assert rc == 5 and "machine G2 has no stabilizing Riccati solution" in err.getvalue()
     assert len(err.getvalue().strip().splitlines()) == 1 and not out.exists()
+
+
+def test_unknown_models_needs_a_dyr_file(wscc9, tmp_path, capsys):
+    from symdfl.cli import main
+    case, op = wscc9
+    raw = write_raw(tmp_path / "w.raw", case, op)
+    rc = main(["import", str(raw), "--typical-machines", "--unknown-models", "classical",
+               "--out", str(tmp_path / "w.toml")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.endswith("--unknown-models: applies to a dyr file's records (give --dyr)")
+    assert len(err.splitlines()) == 1

@@ -35,11 +35,14 @@ def cmd_import(args) -> int:
     mp = read_raw(args.source) if psse else read_matpower(args.source)
     dyn, others = None, {}
     if args.dyr:
-        recs, others = read_dyr(args.dyr)
-        dyn = (recs, args.dyr)
+        recs, others, unit_models = read_dyr(args.dyr)
+        dyn = (recs, args.dyr, unit_models)
+    elif args.unknown_models != "error":
+        raise DataError("--unknown-models: applies to a dyr file's records (give --dyr)")
     text, info = matpower_to_toml(mp, infinite_bus=args.infinite_bus,
                                   typical_machines=args.typical_machines,
-                                  scenarios=args.scenarios, dynamics=dyn)
+                                  scenarios=args.scenarios, dynamics=dyn,
+                                  unknown_models=args.unknown_models)
     design = None
     if args.design:
         section, design = generated_design(text, f"{args.source} (as imported)")
@@ -58,7 +61,7 @@ def cmd_import(args) -> int:
     report = {"source": args.source, "case": str(out), **info, "stored_state": cmp,
               "scenarios": len(case.scenarios),
               "machine_data": "assumed (typical values)" if dyn is None else
-              f"{args.dyr} (GENROU/GENSAL; excitation assumed)"}
+              f"{args.dyr} (GENROU/GENSAL, GENCLS classical; excitation assumed)"}
     if psse:
         report["converted"] = mp.notes
     if design is not None:
@@ -72,6 +75,9 @@ def cmd_import(args) -> int:
         print(f"{Path(args.source).name} -> {out}: {info['buses']} buses, {info['lines']} lines, "
               f"{info['machines']} machines ({data}), infinite bus "
               f"{info['infinite_bus']}, {len(case.scenarios)} scenarios")
+        if dyn is not None and info["classical"]:
+            print(f"classical machines (constant E', not excited): {len(info['classical'])}: "
+                  f"{', '.join(info['classical'][:12])}{' ...' if len(info['classical']) > 12 else ''}")
         if dyn is not None:
             worst = max(info["Xq_p_over_Xd_p"].items(), key=lambda kv: abs(kv[1] - 1), default=None)
             if worst:

@@ -160,8 +160,13 @@ def _add_import(sub, case_help: str) -> None:
                                       "(checked against the file's stored voltages)")
     s.add_argument("source", help="a MATPOWER case file (.m) or a PSS/E raw file (.raw, v32-v35)")
     s.add_argument("--dyr", metavar="FILE.dyr", help="PSS/E dynamic data: GENROU and GENSAL "
-                                                     "records become flux-decay machines (with a "
-                                                     "MATPOWER file: matched by bus, ID '1')")
+                                                     "records become flux-decay machines, GENCLS "
+                                                     "classical ones (with a MATPOWER file: "
+                                                     "matched by bus, ID '1')")
+    s.add_argument("--unknown-models", dest="unknown_models", choices=("error", "classical"),
+                   default="error", help="a generator whose dyr records are all of other models: "
+                                         "an error listing them (default), or a classical machine "
+                                         "(x'_d = ZX, typical H, D = 0; marked as assumed)")
     s.add_argument("--infinite-bus", dest="infinite_bus", help="default: the slack bus")
     s.add_argument("--typical-machines", dest="typical_machines", action="store_true",
                    help="typical machine data by unit rating (Kundur 1994; marked as assumed)")

@@ -12,8 +12,11 @@ are mapped, every other record (exciters, governors, stabilizers) is counted and
   GENSAL) is reported per machine as its model error (1: none).
 * Saturation: symdfl's (k_s − 1) = (b/a) E'_q^(n−1) through PSS/E's two points,
   b/a = S(1.0) and n = 1 + ln(S(1.2)/S(1.0)) / ln 1.2; none when S(1.0) = 0.
-* **GENCLS** (H, D), a classical machine (constant E′, no flux dynamics), is refused with a
-  message that names it: the flux-decay pipeline does not hold classical machines yet.
+* **GENCLS** (H, D) becomes a classical machine (constant E′ behind x'_d, not excited):
+  H and D times MBASE/SBASE, x'_d = ZX (the raw file's source reactance) times SBASE/MBASE.
+* A generator whose only records are of other models (GENTPJ, REGCA1, ...) is an error that
+  lists them; with ``--unknown-models classical`` it becomes a classical machine with x'_d = ZX,
+  D = 0 and the typical H of a unit of its rating (assumed, and said so).
 * k_c = 1 and E_f in [−4, 8] p.u. are symdfl's assumptions (the exciter records are not
   mapped); the case file says so.
 """
@@ -85,10 +88,10 @@ def _split(text: str) -> list[tuple[int, list[str]]]:
     return out
 
 
-def read_dyr(path: str | Path) -> tuple[dict, dict]:
-    """The generator records of a ``.dyr`` file, by (bus, ID), and how many records of each
+def read_dyr(path: str | Path) -> tuple[dict, dict, dict]:
+    """The generator records of a ``.dyr`` file, by (bus, ID), how many records of each
     other model it holds (records whose first field is not a bus number, extensions of other
-    tools, are counted there too).
+    tools, are counted there too), and the other models' names by (bus, ID).
 
     Parameters
     ----------
@@ -97,7 +100,7 @@ def read_dyr(path: str | Path) -> tuple[dict, dict]:
 
     Returns
     -------
-    (dict of (str, str) -> DyrRecord, dict of str -> int)
+    (dict of (str, str) -> DyrRecord, dict of str -> int, dict of (str, str) -> tuple of str)
 
     Raises
     ------
@@ -112,7 +115,7 @@ def read_dyr(path: str | Path) -> tuple[dict, dict]:
         recs = _split(p.read_text(errors="replace"))
     except DataError as exc:
         raise DataError(f"{p}: {exc}") from None
-    gens, others = {}, {}
+    gens, others, units = {}, {}, {}
     for lineno, f in recs:
         if len(f) < 2:
             raise DataError(f"{p}, line {lineno}: a record needs at least a bus and a model")
@@ -123,23 +126,54 @@ def read_dyr(path: str | Path) -> tuple[dict, dict]:
             key = f"{f[0]} {model} (not a bus record)"
             others[key] = others.get(key, 0) + 1
             continue
+        gid = f[2].strip() if len(f) > 2 else "1"
         if model not in GENERATOR_MODELS:
             others[model] = others.get(model, 0) + 1
+            units[(bus, gid)] = units.get((bus, gid), ()) + (model,)
             continue
-        gid = f[2].strip() if len(f) > 2 else "1"
         names = GENERATOR_MODELS[model]
         try:
             vals = tuple(float(v) for v in f[3:3 + len(names)])
         except ValueError as exc:
             raise DataError(f"{p}, line {lineno}: {model} at bus {bus}: {exc}") from None
-        if len(vals) < len(names) or not all(math.isfinite(v) for v in vals):
+        if len(f) - 3 != len(names) or not all(math.isfinite(v) for v in vals):
             raise DataError(f"{p}, line {lineno}: {model} at bus {bus} needs {len(names)} finite "
                             f"parameters ({', '.join(names)}), got {len(f) - 3}")
         if (bus, gid) in gens:
             raise DataError(f"{p}, line {lineno}: generator {gid!r} at bus {bus} has two "
                             f"generator records")
         gens[(bus, gid)] = DyrRecord(bus, model, gid, vals, lineno)
-    return gens, others
+    return gens, others, units
+
+
+def classical_machine(rec: DyrRecord, mbase: float, sbase: float, zx: float, source: str) -> dict:
+    """A GENCLS record's classical machine on the system base (module docstring).
+
+    Parameters
+    ----------
+    rec : DyrRecord
+        The GENCLS record.
+    mbase, sbase : float
+        The machine's and the system's MVA base.
+    zx : float
+        The raw file's source reactance ZX of this generator (p.u. on MBASE).
+    source : str
+        The file, for messages.
+
+    Returns
+    -------
+    dict
+        Fields H, D, xd_p.
+    """
+    v = dict(zip(GENERATOR_MODELS["GENCLS"], rec.params))
+    where = f"{source}, line {rec.line}: GENCLS of generator {rec.id!r} at bus {rec.bus}"
+    if not v["H"] > 0 or not v["D"] >= 0:
+        raise DataError(f"{where}: needs H > 0 and D >= 0, got H = {v['H']}, D = {v['D']}")
+    if not zx > 0:
+        raise DataError(f"{where}: a classical machine's x'_d is the raw file's source "
+                        f"reactance ZX, which is {zx} for this generator (needs > 0)")
+    k = sbase / mbase
+    return {"H": v["H"] / k, "D": v["D"] / k, "xd_p": zx * k}
 
 
 def flux_decay_machine(rec: DyrRecord, mbase: float, sbase: float, source: str) -> tuple[dict, float]:
@@ -163,9 +197,8 @@ def flux_decay_machine(rec: DyrRecord, mbase: float, sbase: float, source: str) 
     v = dict(zip(GENERATOR_MODELS[rec.model], rec.params))
     where = f"{source}, line {rec.line}: {rec.model} of generator {rec.id!r} at bus {rec.bus}"
     if rec.model == "GENCLS":
-        raise DataError(f"{where}: a classical machine (GENCLS) is not supported by the "
-                        f"flux-decay pipeline yet; give it GENROU data or make its bus the "
-                        f"infinite bus")
+        raise DataError(f"{where}: a classical machine (GENCLS) has no flux-decay data "
+                        f"(classical_machine maps it)")
     for key in ("Td0_p", "H", "Xd", "Xd_p"):
         if not v[key] > 0:
             raise DataError(f"{where}: {key} must be > 0, got {v[key]}")

@@ -32,22 +32,15 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
-from .dyr import ASSUMED_EXCITATION, flux_decay_machine
-
-#: Typical data of a steam-turbine unit on its own rating: the midpoints of the ranges in
-#: P. Kundur, Power System Stability and Control (1994), Table 3.2 (H: 2.5-6 s) and Table 4.3
-#: (x_d 1.0-2.3, x'_d 0.15-0.4, T'd0 3.0-10.0 s, x_l 0.1-0.2).  D, k_c and the E_f limits are
-#: symdfl's assumptions, not from the table.
-TYPICAL_MACHINE = {"H": 4.25, "D": 0.0, "xd": 1.65, "xd_p": 0.275, "Td0_p": 6.5, "xl": 0.15,
-                   "kc": 1.0, "Ef_min": -4.0, "Ef_max": 8.0}
-
+from .units import TYPICAL_MACHINE, UNKNOWN_MODELS, aggregate, machine_block, unit_data
 
 @dataclass(frozen=True)
 class MatpowerCase:
     """The tables of a MATPOWER case, as float arrays in MATPOWER's column order (a PSS/E file
     is read into the same tables, :mod:`.psse`): ``gen_ids`` the (bus, ID) of each generator
     row when the source names them, ``notes`` what its reader converted, ``frequency`` the
-    system frequency (Hz) when the source gives it."""
+    system frequency (Hz) when the source gives it, ``gen_zx`` each generator's source
+    reactance (p.u. on its MBASE; PSS/E only: a classical machine's x'_d)."""
 
     name: str
     base_mva: float
@@ -58,6 +51,7 @@ class MatpowerCase:
     gen_ids: tuple = ()
     notes: dict = field(default_factory=dict)
     frequency: float | None = None
+    gen_zx: tuple = ()
 
 
 def read_matpower(path: str | Path) -> MatpowerCase:
@@ -117,40 +111,27 @@ def bus_id(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else repr(float(x))
 
 
-def _machine_block(name: str, bus: str, d: dict, note: str) -> str:
-    rows = ["[[machine]]", f'name = "{name}"', f'bus = "{bus}"']
-    rows += [f"{k} = {float(d[k])!r}" for k in ("H", "D", "xd", "xd_p", "Td0_p", "kc", "xad",
-                                                 "Ef_min", "Ef_max")]
-    if d.get("saturation"):
-        s = d["saturation"]
-        rows.append(f"saturation = {{ a = {s['a']!r}, b = {s['b']!r}, n = {s['n']!r} }}")
-    return "\n".join(rows + [f"# {note}"])
+def _dynamic_data(mp: MatpowerCase, rows: list, bus: str, dynamics, unknown_models: str):
+    """(machine fields, note, X'q/X'd) of the generators on ``bus`` from their dyr records,
+    aggregated into one machine (:mod:`.units`)."""
+    recs, source = dynamics[0], dynamics[1]
+    models = dynamics[2] if len(dynamics) > 2 else {}
+    units = []
+    for k, g in rows:
+        key = mp.gen_ids[k] if k < len(mp.gen_ids) else (bus, "1")
+        mbase = float(g[6]) if g[6] > 0 else mp.base_mva
+        zx = float(mp.gen_zx[k]) if k < len(mp.gen_zx) else 0.0
+        d, note, ratio = unit_data(recs.get(key), key, mbase, mp.base_mva, zx, source,
+                                   models.get(key, ()), unknown_models)
+        units.append((d, note, ratio, mbase))
+    return aggregate(units, bus, source)
 
 
-def _dynamic_data(mp: MatpowerCase, rows: list, bus: str, dynamics, name: str):
-    """(machine fields, note, X'q/X'd) of the one generator on ``bus`` from its dyr record."""
-    if len(rows) > 1:
-        ids = ", ".join(repr(mp.gen_ids[k][1]) for k, _ in rows)
-        raise DataError(f"{mp.source}: bus {bus} has {len(rows)} generators in service ({ids}) "
-                        f"with their own dynamic data: aggregate them in the source, symdfl "
-                        f"has one machine per bus")
-    k, g = rows[0]
-    key = mp.gen_ids[k] if k < len(mp.gen_ids) else (bus, "1")
-    rec = dynamics[0].get(key)
-    if rec is None:
-        raise DataError(f"{dynamics[1]}: no generator record (GENROU, GENSAL, GENCLS) for "
-                        f"generator {key[1]!r} at bus {bus}")
-    mbase = float(g[6]) if g[6] > 0 else mp.base_mva
-    d, ratio = flux_decay_machine(rec, mbase, mp.base_mva, dynamics[1])
-    d.update(ASSUMED_EXCITATION)
-    note = (f"{rec.model} of {Path(dynamics[1]).name} line {rec.line} on {mbase:g} MVA; "
-            f"X'q/X'd = {ratio:.3g}; kc and the E_f limits assumed")
-    return d, note, ratio
-
-
-def _machines(mp: MatpowerCase, buses: set[str], inf_bus: str, dynamics=None):
+def _machines(mp: MatpowerCase, buses: set[str], inf_bus: str, dynamics=None,
+              unknown_models: str = "error"):
     """(machine TOML blocks, Pm, Vt, names, counts) of the in-service generators, aggregated
-    per bus; ``dynamics`` = (records by (bus, ID), file) maps each from its dyr record."""
+    per bus; ``dynamics`` = (records by (bus, ID), file[, other models by (bus, ID)]) maps
+    each from its dyr record."""
     by_bus: dict[str, list] = {}
     dropped = 0
     for k, g in enumerate(mp.gen):
@@ -166,7 +147,7 @@ def _machines(mp: MatpowerCase, buses: set[str], inf_bus: str, dynamics=None):
         name = f"G{bus}"
         gs = [g for _, g in rows]
         if dynamics is not None:
-            d, note, ratios[name] = _dynamic_data(mp, rows, bus, dynamics, name)
+            d, note, ratios[name] = _dynamic_data(mp, rows, bus, dynamics, unknown_models)
         else:
             # the unit's rating: MBASE, but at least PMAX at a 0.85 power factor (files often
             # leave MBASE at the system base for units far larger)
@@ -177,7 +158,7 @@ def _machines(mp: MatpowerCase, buses: set[str], inf_bus: str, dynamics=None):
                  "Td0_p": t["Td0_p"], "kc": t["kc"], "xad": (t["xd"] - t["xl"]) * k,
                  "Ef_min": t["Ef_min"], "Ef_max": t["Ef_max"]}
             note = f"assumed: typical values (symdfl.data.matpower.TYPICAL_MACHINE) on {mbase:g} MVA"
-        blocks.append(_machine_block(name, bus, d, note))
+        blocks.append(machine_block(name, bus, d, note))
         Pm[name] = float(sum(g[1] for g in gs) / mp.base_mva)
         Vt[name] = float(gs[0][5])
         names.append(name)
@@ -185,6 +166,7 @@ def _machines(mp: MatpowerCase, buses: set[str], inf_bus: str, dynamics=None):
             "generators_aggregated": sum(len(v) - 1 for v in by_bus.values())}
     if dynamics is not None:
         info["Xq_p_over_Xd_p"] = ratios
+        info["classical"] = sorted(nm for nm, b in zip(names, blocks) if 'model = "classical"' in b)
         used = {mp.gen_ids[k] for rows in by_bus.values() for k, _ in rows if k < len(mp.gen_ids)}
         info["dyr_generators_unused"] = sorted(f"{b}/{i}" for b, i in dynamics[0] if (b, i) not in used)
     return blocks, Pm, Vt, names, info
@@ -248,7 +230,7 @@ def _scenarios(lines, bus_ids: list[str], root: str) -> tuple[list[str], int]:
 
 def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
                      typical_machines: bool = False, scenarios: str = "lines",
-                     dynamics=None) -> tuple[str, dict]:
+                     dynamics=None, unknown_models: str = "error") -> tuple[str, dict]:
     """A symdfl case file (TOML text) from a MATPOWER case (module docstring).
 
     Parameters
@@ -264,7 +246,10 @@ def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
         Generate a fault at each end of every line whose opening does not island the grid.
     dynamics : (dict, str), optional
         The generator records of a dyr file by (bus, ID) and the file's name
-        (:func:`symdfl.data.dyr.read_dyr`): each machine's data comes from its record.
+        (:func:`symdfl.data.dyr.read_dyr`), and optionally the other models recorded by
+        (bus, ID): each machine's data comes from its records (:mod:`.units`).
+    unknown_models : {"error", "classical"}
+        What a generator whose records are all of models symdfl does not read becomes.
 
     Returns
     -------
@@ -279,6 +264,8 @@ def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
                         f"typical machines")
     if scenarios not in ("lines", "none"):
         raise DataError(f"scenarios: 'lines' or 'none', got {scenarios!r}")
+    if unknown_models not in UNKNOWN_MODELS:
+        raise DataError(f"unknown_models: one of {', '.join(UNKNOWN_MODELS)}, got {unknown_models!r}")
     live = [b for b in mp.bus if b[1] != 4]
     bus_ids = [bus_id(b[0]) for b in live]
     buses = set(bus_ids)
@@ -290,7 +277,7 @@ def matpower_to_toml(mp: MatpowerCase, *, infinite_bus: str | None = None,
     row = {bus_id(b[0]): b for b in live}
     inf_gens = [g for g in mp.gen if bus_id(g[0]) == inf and g[7] > 0]
     V_inf = float(inf_gens[0][5]) if inf_gens else float(row[inf][7])
-    machines, Pm, Vt, names, info = _machines(mp, buses, inf, dynamics)
+    machines, Pm, Vt, names, info = _machines(mp, buses, inf, dynamics, unknown_models)
     line_blocks, lines, dropped_lines = _lines(mp, buses)
     fmt = "MATPOWER format" if mp.frequency is None else "PSS/E raw"
     origin = ("assumed (typical values)" if dynamics is None else

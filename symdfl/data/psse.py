@@ -10,7 +10,8 @@ Operation Manual, "Power Flow Raw Data File Contents"; fields by name):
   power at the stored voltage, counted), YP + j YQ (constant admittance, to the bus shunt);
 * fixed shunts in service and the initial susceptance BINIT of switched shunts in service:
   GL + j BL to the bus shunt (MW, Mvar at 1 p.u.);
-* generators: I, ID, PG, QG, QT, QB, VS, MBASE, STAT, PT, PB (v35's NREG is skipped); a
+* generators: I, ID, PG, QG, QT, QB, VS, MBASE, ZX (the source reactance, on MBASE: a
+  classical machine's x'_d), STAT, PT, PB (v35's NREG is skipped); a
   generator whose QG sits on QT or QB held its bus at the stored VM, not at VS (symdfl's power
   flow has no Q limits), so that is its voltage set-point (counted);
 * non-transformer branches: R, X, B, the line-end shunts GI, BI, GJ, BJ (to the buses), ST;
@@ -260,7 +261,7 @@ class _Tables:
         self.bus_rows, self.row = bus_rows, {int(b[0]): b for b in bus_rows}
         self.out = {"branch": [], "shunt": [], "bus": [], "three_winding": 0,
                     "next_bus": max(basekv) + 1}
-        self.gens, self.gen_ids = [], []
+        self.gens, self.gen_ids, self.gen_zx = [], [], []
         self.notes = {"constant_current_loads": 0, "switched_shunts": 0}
 
     def num(self, lineno, f, k, name, default=None):
@@ -303,6 +304,7 @@ class _Tables:
                           n(lineno, f, 14 + k, "STAT", 1), n(lineno, f, 16 + k, "PT", 9999),
                           n(lineno, f, 17 + k, "PB", -9999)])
         self.gen_ids.append((str(g), (f[1] if len(f) > 1 and f[1] is not None else "1").strip()))
+        self.gen_zx.append(n(lineno, f, 10 + k, "ZX", 0.0))
 
     def branch(self, lineno, f):
         i = self.bus(lineno, f, "branch")
@@ -350,7 +352,8 @@ def read_raw(path: str | Path) -> MatpowerCase:
     Returns
     -------
     MatpowerCase
-        ``gen_ids`` holds each generator's (bus, ID); ``notes`` counts what was converted
+        ``gen_ids`` holds each generator's (bus, ID), ``gen_zx`` its ZX (p.u. on MBASE);
+        ``notes`` counts what was converted
         (``constant_current_loads``, ``switched_shunts``, ``three_winding``,
         ``generators_at_q_limit``).
 
@@ -386,4 +389,4 @@ def read_raw(path: str | Path) -> MatpowerCase:
             raise DataError(f"{p}: no {what} data")
     return MatpowerCase(title or p.stem, sbase, np.array(bus_rows + t.out["bus"], dtype=float),
                         np.array(t.gens, dtype=float), np.array(t.out["branch"], dtype=float),
-                        str(p), tuple(t.gen_ids), t.notes, freq)
+                        str(p), tuple(t.gen_ids), t.notes, freq, tuple(t.gen_zx))
