@@ -362,32 +362,35 @@ def test_a_generated_design_solves_and_follows_its_rule(wscc9, tmp_path):
     assert again == d
 
 
-def test_design_without_solution_is_one_line(wscc9, tmp_path, monkeypatch):
-    """--design on a grid where a machine has no stabilizing solution for any v: the import
-    says which machine, exit 5, no case written; the library raises SolverError naming it."""
+def test_design_without_solution_is_listed(wscc9, tmp_path, monkeypatch):
+    """--design on a grid where a machine has no stabilizing solution for any v: the case is
+    written (v = 0.7 and a comment), the import warns with the machine named and its JSON lists
+    it with the reason; the design of that case then fails for it."""
     from symdfl.control import design_rule
-    from symdfl.errors import SolverError
     case, op = wscc9
     raw, dyr = write_raw(tmp_path / "w.raw", case, op), write_dyr(tmp_path / "w.dyr", case)
     real = design_rule.design_case
 
-    def none_solvable(c, **kw):
-        res = real(c, search=False)
-        for m in res.machines:
-            m.solvable, m.nearest, m.reason = False, None, "no stabilizing solution"
+    def g2_unsolvable(c, **kw):
+        res = real(c, **kw)
+        m = res.machines[0]
+        m.solvable, m.nearest, m.reason = False, None, "no stabilizing solution"
         return res
-    monkeypatch.setattr(design_rule, "design_case", none_solvable)
+    monkeypatch.setattr(design_rule, "design_case", g2_unsolvable)
     text, _ = matpower_to_toml(read_raw(raw), dynamics=(read_dyr(dyr)[0], str(dyr)), scenarios="none")
-    with pytest.raises(SolverError, match=r"design: machine G2 has no stabilizing Riccati solution"):
-        design_rule.generated_design(text, "w")
+    section, info = design_rule.generated_design(text, "w")
+    assert info["unsolvable"] == {"G2": "no stabilizing solution"} and "G2" not in info["largest_v"]
+    assert "[design.machine.G2]" in section and "no v in (0, 1]" in section
     from symdfl.cli import main
     import contextlib
     import io
-    err, out = io.StringIO(), tmp_path / "w.toml"
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        rc = main(["import", str(raw), "--dyr", str(dyr), "--design", "--out", str(out)])
-    assert rc == 5 and "machine G2 has no stabilizing Riccati solution" in err.getvalue()
-    assert len(err.getvalue().strip().splitlines()) == 1 and not out.exists()
+    out = tmp_path / "w.toml"
+    buf, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(err):
+        rc = main(["import", str(raw), "--dyr", str(dyr), "--design", "--out", str(out), "--json"])
+    assert rc == 0 and json.loads(buf.getvalue())["design"]["unsolvable"] == {"G2": "no stabilizing solution"}
+    assert re.search(r"warning: .*--design: 1 machine\(s\) .*: G2; the robust", err.getvalue())
+    assert out.exists()
 
 
 def test_unknown_models_needs_a_dyr_file(wscc9, tmp_path, capsys):

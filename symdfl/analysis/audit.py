@@ -166,7 +166,24 @@ def _stage_list(case: Case):
     return out
 
 
-def run_audit(case: Case, *, points: int = 10_000, seed: int = 1997,
+#: Sampled points per identity and stage up to 12 machines.
+AUDIT_POINTS = 10_000
+
+
+def default_points(n: int) -> int:
+    """Points per identity for an n-machine case: :data:`AUDIT_POINTS` up to 12 machines, then
+    falling like 1/n^2 (a point's cost grows like the n^2 network sums), at least 500 (45
+    machines: 700 points, about 30 s; 10,000 took 27 min).
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    """
+    return AUDIT_POINTS if n <= 12 else max(500, int(round(AUDIT_POINTS * (12 / n) ** 2, -2)))
+
+
+def run_audit(case: Case, *, points: int | None = None, seed: int = 1997,
               K: np.ndarray | None = None) -> AuditResult:
     """Audit the derivation on every distinct stage network of ``case``: the derived law and
     Pe_dot against the paper's hand forms (11), (14), (15), (27) at sampled points,
@@ -176,8 +193,8 @@ def run_audit(case: Case, *, points: int = 10_000, seed: int = 1997,
     ----------
     case : Case
         The case.
-    points : int
-        Sampled points per identity and stage.
+    points : int, optional
+        Sampled points per identity and stage (default :func:`default_points`).
     seed : int
         The sampling seed.
     K : ndarray, optional
@@ -187,6 +204,7 @@ def run_audit(case: Case, *, points: int = 10_000, seed: int = 1997,
     -------
     AuditResult
     """
+    points = default_points(case.n) if points is None else points
     deriv = derive(case.n)
     rng = np.random.default_rng(seed)
     if K is None:

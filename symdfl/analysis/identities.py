@@ -35,8 +35,9 @@ def residual(d: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 #: Up to this many machines the audit evaluates SX-expanded copies of the
-#: derived Functions (the MX virtual machine is ~10x slower per point).
-EXPAND_MAX_N = 40
+#: derived Functions (the MX virtual machine is ~10x slower per point; on the 45-machine NPCC
+#: grid the expanded copies took 400 MB and made the audit 3.6x faster).
+EXPAND_MAX_N = 60
 
 
 def mapped(fun, N: int):

@@ -70,7 +70,7 @@ def cmd_audit(args) -> int:
     args : argparse.Namespace
         The parsed command line.
     """
-    if args.points < 1:
+    if args.points is not None and args.points < 1:
         raise DataError(f"--points: must be at least 1, got {args.points}")
     if args.out:
         check_output_dir(args.out, "--out")
@@ -217,8 +217,10 @@ def cmd_simulate(args) -> int:
             check_output_file(path, flag)
     case = load_case(args.case)
     if args.scenario is None:
+        names = [s.name for s in case.scenarios]
+        more = f", ... ({len(names)} in all)" if len(names) > 12 else ""
         raise DataError(f"{case.source}: --scenario: required (known: "
-                        f"{', '.join(s.name for s in case.scenarios)})")
+                        f"{', '.join(names[:12])}{more})")
     K = None
     if args.gains:
         if args.controller in ("none", "avr", "avr_pss"):
@@ -249,7 +251,7 @@ def cmd_run(args) -> int:
     case = load_case(args.case)
     if args.scenarios:
         case = replace(case, scenarios=tuple(case.scenario(x) for x in name_list(args.scenarios)))
-    if args.points < 1:
+    if args.points is not None and args.points < 1:
         raise DataError(f"--points: must be >= 1, got {args.points}")
     path = run(case, Path(args.out), audit_points=args.points, scheduler=scheduler_address(args))
     print(f"report: {path}")

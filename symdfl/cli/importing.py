@@ -47,6 +47,12 @@ def cmd_import(args) -> int:
     if args.design:
         section, design = generated_design(text, f"{args.source} (as imported)")
         text += "\n" + section
+        if design["unsolvable"]:
+            bad = list(design["unsolvable"])
+            warnings.warn(f"{args.source}: --design: {len(bad)} machine(s) have no stabilizing "
+                          f"Riccati solution for any v in (0, 1]: {', '.join(bad[:12])}"
+                          f"{' ...' if len(bad) > 12 else ''}; the robust controller cannot run "
+                          f"(symdfl design says why)", RuntimeWarning, stacklevel=1)
     case = loads_case(text, f"{args.source} (as imported)")
     out.write_text(text)
     op = solve_power_flow(case, case.operating_points[0])

@@ -26,7 +26,8 @@ def _add_audit(sub, case_help: str) -> None:
     s.add_argument("case", nargs="?", help=case_help)
     s.add_argument("--json", action="store_true", help="print the full result as JSON")
     s.add_argument("--out", metavar="DIR", help="write audit.md and audit.json into DIR")
-    s.add_argument("--points", type=int, default=10_000, help="sampled points per identity")
+    s.add_argument("--points", type=int, help="sampled points per identity (default 10,000 up "
+                                               "to 12 machines, then falling like 1/n^2)")
     s.add_argument("--seed", type=int, default=1997, help="sampling seed")
     s.set_defaults(func=cmd_audit)
 
@@ -146,7 +147,8 @@ def _add_run(sub, case_help: str) -> None:
     s = sub.add_parser("run", help="the main job: the whole pipeline and a report")
     s.add_argument("case", nargs="?", help=case_help)
     s.add_argument("--out", metavar="DIR", default="symdfl-report", help="report directory")
-    s.add_argument("--points", type=int, default=10_000, help="audit points per identity")
+    s.add_argument("--points", type=int, help="audit points per identity (default 10,000 up "
+                                               "to 12 machines, then falling like 1/n^2)")
     s.add_argument("--scenarios", help="comma-separated subset of the scenarios (default: all; the "
                                        "39-bus case's 66 took 10.6 min)")
     s.add_argument("--scheduler", metavar="ADDRESS",

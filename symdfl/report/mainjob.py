@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.audit import AuditResult, run_audit
+from ..analysis.audit import AuditResult, default_points, run_audit
 from ..analysis.compare import Comparison, compare
 from ..analysis.hypotheses import audit_assumptions
 from ..certification.certify import CertifyResult, certify
@@ -211,7 +211,7 @@ def _compare_progress(k: int, total: int, res) -> None:
     _progress(progress_line(k, total, res))
 
 
-def run(case: Case, out: Path, *, audit_points: int = 10_000, scheduler: str | None = None) -> Path:
+def run(case: Case, out: Path, *, audit_points: int | None = None, scheduler: str | None = None) -> Path:
     """Run everything and write ``out/report.md`` (figures, certificates and tables beside it).
 
     Parameters
@@ -220,8 +220,9 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000, scheduler: str | N
         The case.
     out : Path
         The report directory (created).
-    audit_points : int
-        Sampled points per identity in the derivation audit.
+    audit_points : int, optional
+        Sampled points per identity in the derivation audit (default
+        :func:`symdfl.analysis.audit.default_points`).
     scheduler : str, optional
         A Dask scheduler's address: the comparison (the main job's batch) runs on its workers.
 
@@ -235,6 +236,7 @@ def run(case: Case, out: Path, *, audit_points: int = 10_000, scheduler: str | N
     t0 = time.perf_counter()
     _progress("[1/5] operating points")
     rep = render.header(case) + render.operating_points(case, stage_operating_points(case))
+    audit_points = default_points(case.n) if audit_points is None else audit_points
     _progress(f"[2/5] derivation audit ({audit_points} points per identity)")
     audit: AuditResult = run_audit(case, points=audit_points)
     write_report(audit, out)

@@ -32,6 +32,18 @@ def _series(tr: Trajectory, key: str) -> np.ndarray:
     return getattr(tr, key)
 
 
+#: Above this many machines a figure labels only this many, those of largest angle swing.
+LABELLED_MAX = 8
+
+
+def _labelled(tr: Trajectory) -> set[int]:
+    """The machines a figure labels: all up to :data:`LABELLED_MAX`, else the largest swings."""
+    if len(tr.machines) <= LABELLED_MAX:
+        return set(range(len(tr.machines)))
+    swing = np.ptp(tr.delta, axis=0)
+    return set(np.argsort(-swing)[:LABELLED_MAX].tolist())
+
+
 def plot_trajectory(tr: Trajectory, path: Path, *, title: str | None = None,
                     panels: tuple[str, ...] = ("delta", "omega", "Pe", "Vt", "Ef")) -> Path:
     """One panel per signal, every machine; event times dashed.
@@ -51,18 +63,25 @@ def plot_trajectory(tr: Trajectory, path: Path, *, title: str | None = None,
     labels = dict(PANELS)
     fig, axes = plt.subplots(len(panels), 1, figsize=(7, 1.9 * len(panels) + 0.6), sharex=True)
     axes = np.atleast_1d(axes)
+    shown = _labelled(tr)
     for ax, key in zip(axes, panels, strict=True):
         y = _series(tr, key)
         for i, m in enumerate(tr.machines):
-            ax.plot(tr.t, y[:, i], label=m)
+            if i in shown:
+                ax.plot(tr.t, y[:, i], label=m)
+            else:                                   # many machines: the rest thin, unlabelled
+                ax.plot(tr.t, y[:, i], color="0.7", lw=0.6)
         for te in tr.events:
             ax.axvline(te, color="0.6", lw=0.7, ls="--")
         ax.set_ylabel(labels[key])
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
+    more = len(tr.machines) - len(shown)
+    axes[0].legend(loc="best", fontsize=8, title=f"largest swings ({more} more in grey)" if more
+                   else None, title_fontsize=7)
     axes[-1].set_xlabel("time (s)")
     status = "stable" if tr.stable else tr.reason
-    fig.suptitle(title or f"{tr.case}: {tr.scenario}, controller {tr.controller} ({status})",
+    name = tr.case if len(tr.case) <= 40 else tr.case[:37] + "..."
+    fig.suptitle(title or f"{name}: {tr.scenario}, controller {tr.controller} ({status})",
                  fontsize=10)
     fig.tight_layout()
     path = Path(path)

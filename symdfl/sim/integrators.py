@@ -14,7 +14,7 @@ import casadi as ca
 
 from ..concurrency import locked_cache
 from ..options import DEFAULT_OPTIONS, SimOptions
-from ..symbolic.closedloop import Layout, closed_loop
+from ..symbolic.closedloop import Layout, closed_loop, closed_loop_jacobian
 from ..symbolic.codegen import Compiled, compile_function, numpy_call
 from . import rosenbrock
 from .steps import rk4_step, switched_step
@@ -65,7 +65,7 @@ def _roll(step: ca.Function, c: int, n: int) -> ca.Function:
 
 @locked_cache(maxsize=32)
 def _integrator(n: int, kind: str, options: SimOptions, backend: str) -> Integrator:
-    rhs = closed_loop(n, kind, iq_guard=options.iq_guard)
+    rhs = closed_loop(n, kind, iq_guard=options.iq_guard, mapped=n > options.sx_max_n)
     if n <= options.sx_max_n:
         rhs = rhs.expand()
     step = (switched_step(rhs, n, depth=options.switch_depth_for(n), iters=options.switch_iter)
@@ -105,15 +105,28 @@ def _rodas_rhs(n: int, kind: str, options: SimOptions) -> ca.Function:
     """The closed loop as Rodas4 needs it: f(x, p) -> (xdot, [Pe; Vt; Ef; guard], sw), with
     the physical (clipped) limiter and its switching functions sw = [Ef_raw - Ef_min;
     Ef_raw - Ef_max]."""
-    rhs, lay = closed_loop(n, kind, iq_guard=options.iq_guard), Layout(n)
-    sym = ca.SX.sym if n <= options.sx_max_n else ca.MX.sym
-    if n <= options.sx_max_n:
+    small = n <= options.sx_max_n
+    rhs, lay = closed_loop(n, kind, iq_guard=options.iq_guard, mapped=not small), Layout(n)
+    sym = ca.SX.sym if small else ca.MX.sym
+    if small:
         rhs = rhs.expand()
     x, p = sym("x", rhs.size1_in(0)), sym("p", lay.size)
     xdot, Pe, Vt, Ef, guard, Ef_raw = rhs(x, p, ca.DM.ones(n) * 2)
     lo, hi = lay.offset("Ef_min"), lay.offset("Ef_max")
     sw = ca.vertcat(Ef_raw - p[lo:lo + n], Ef_raw - p[hi:hi + n])
     return ca.Function(f"cl_{kind}_{n}", [x, p], [xdot, ca.vertcat(Pe, Vt, Ef, guard), sw])
+
+
+def _rodas_jacobian(n: int, kind: str, options: SimOptions) -> ca.Function | None:
+    """Above ``options.sx_max_n`` machines, J(x, p) assembled by the chain rule
+    (:func:`symdfl.symbolic.closedloop.closed_loop_jacobian`; CasADi's Jacobian of the whole MX
+    loop generated 4.3 MB of C at n = 45, which gcc did not compile in 12 min and 15 GB); None
+    (CasADi's Jacobian of the SX loop) below."""
+    if n <= options.sx_max_n:
+        return None
+    jf = closed_loop_jacobian(n, kind, iq_guard=options.iq_guard)
+    x, p = ca.MX.sym("x", jf.size1_in(0)), ca.MX.sym("p", jf.size1_in(1))
+    return ca.Function(f"jx_{kind}_{n}", [x, p], [jf(x, p, ca.DM.ones(n) * 2)])
 
 
 @dataclass(frozen=True)
@@ -140,7 +153,8 @@ class RodasIntegrator:
 @locked_cache(maxsize=32)
 def _rodas_integrator(n: int, kind: str, options: SimOptions, backend: str) -> RodasIntegrator:
     f = _rodas_rhs(n, kind, options)
-    att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "qr")
+    att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "qr",
+                                    jac=_rodas_jacobian(n, kind, options))
     roll = rosenbrock.roll(att, options.rodas_roll)
     if backend == "vm":
         return RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),

@@ -123,23 +123,24 @@ def lu_functions(sp: ca.Sparsity, name: str) -> tuple[ca.Function, ca.Function]:
     return factor, solve
 
 
-def _start_and_stage(f: ca.Function) -> tuple[ca.Function, ca.Function]:
+def _start_and_stage(f: ca.Function, jac: ca.Function | None = None) -> tuple[ca.Function, ca.Function]:
     """From f(x, p) -> (xdot, y_x, sw): the start of a step, (x, p) -> (xdot, y_x, sw, J) with
-    CasADi's Jacobian J = d xdot / dx sharing f's subexpressions, and a stage, (x, p) ->
-    (xdot, sw) (y_x is not needed there)."""
+    J = d xdot / dx (``jac(x, p)`` if given, else CasADi's Jacobian of f, sharing f's
+    subexpressions), and a stage, (x, p) -> (xdot, sw) (y_x is not needed there)."""
     sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
     x, p = sym("x", f.size1_in(0)), sym("p", f.size1_in(1))
     xdot, y_x, sw = f(x, p)
-    start = ca.Function(f"{f.name()}_start", [x, p], [xdot, y_x, sw, ca.jacobian(xdot, x)])
+    J = ca.jacobian(xdot, x) if jac is None else jac(x, p)
+    start = ca.Function(f"{f.name()}_start", [x, p], [xdot, y_x, sw, J])
     stage = ca.Function(f"{f.name()}_stage", [x, p], [xdot, sw])
     return start, stage
 
 
-def _rodas4_core(f: ca.Function, lu: str) -> ca.Function:
+def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None) -> ca.Function:
     """(x, p, h) -> [x_new; error estimate; switching functions at the stage points; LU
     residual; y_x; f0]: the six stages of one Rodas4 step with W = I/(h gamma) - J."""
     nx, n_p = f.size1_in(0), f.size1_in(1)
-    start, stage = _start_and_stage(f)
+    start, stage = _start_and_stage(f, jac)
     x, p, h = ca.MX.sym("x", nx), ca.MX.sym("p", n_p), ca.MX.sym("h")
     f0, y_x, sw0, J = start(x, p)
     sp = J.sparsity() + ca.Sparsity.diag(nx)
@@ -168,7 +169,7 @@ def _rodas4_core(f: ca.Function, lu: str) -> ca.Function:
                        [ca.vertcat(x_new, err_v, *(sw_st[i] for i in _SW_STAGES), res, y_x, f0)])
 
 
-def rodas4_attempt(f: ca.Function, *, lu: str = "sx") -> ca.Function:
+def rodas4_attempt(f: ca.Function, *, lu: str = "sx", jac: ca.Function | None = None) -> ca.Function:
     """(s, p, c) -> (s_next, y): one step attempt.
 
     ``f(x, p) -> (xdot, y_x, sw)``: the closed loop, its outputs at x and its switching
@@ -185,10 +186,12 @@ def rodas4_attempt(f: ca.Function, *, lu: str = "sx") -> ca.Function:
         The closed loop ``f(x, p) -> (xdot, y_x, sw)``.
     lu : {"sx", "qr"}
         The linear solve: LU written out in SX, or CasADi's sparse QR.
+    jac : casadi.Function, optional
+        J(x, p) = d xdot / dx (default CasADi's Jacobian of f).
     """
     nx = f.size1_in(0)
     ny, nsw = f.size1_out(1), f.size1_out(2)
-    core = _rodas4_core(f, lu)
+    core = _rodas4_core(f, lu, jac)
     p = ca.MX.sym("p", f.size1_in(1))
     s, c = ca.MX.sym("s", nx + 4), ca.MX.sym("c", 4)
     x, t, h, h_mem, rejected = s[:nx], s[nx], s[nx + 1], s[nx + 2], s[nx + 3]

@@ -17,7 +17,10 @@ Integration, per stage (every event lands on a stage boundary), by one of:
 - ``rodas4``: the stiff, adaptive Rodas4 of :mod:`.rosenbrock` (rtol = atol =
   ``options.rodas_tol``, steps of at most ``options.rodas_h_max``), also generated to C.
 - ``auto`` (default): ``rodas4`` where the closed loop is stiff for RK4 (its fastest
-  mode would hold RK4 below ``options.stiff_h``) and n <= ``options.sx_max_n``, else ``rk4``.
+  mode would hold RK4 below ``options.stiff_h``), else ``rk4``.  Above
+  ``options.sx_max_n`` machines Rodas4's Jacobian is assembled by the chain rule from one
+  machine's derivatives (:func:`symdfl.symbolic.closedloop.closed_loop_jacobian`) and W is
+  factorized by CasADi's QR.
 
 Rodas4's samples are its accepted steps, with cubic Hermite points (``options.rodas_dt_out``)
 inside longer steps; RK4's are its steps.  Every tunable is a field of
@@ -140,7 +143,7 @@ def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOption
     elif kind != "const":
         h_stab = opt.rk4_stab / _linear_fastest_mode(case, controller, tuple(map(tuple, Kc)))
     if method == "auto":
-        method = "rodas4" if (h_stab < opt.stiff_h and case.n <= opt.sx_max_n) else "rk4"
+        method = "rodas4" if h_stab < opt.stiff_h else "rk4"
     return method, min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
 
 

@@ -22,7 +22,7 @@ from ..data.types import Case
 from ..errors import DataError
 from .codegen import compile_function, numpy_call
 from .dfl import derive
-from .model import MACHINE_FIELDS, build_model, infinite_bus_phasor
+from .model import MACHINE_FIELDS, build_model, emf, infinite_bus_phasor
 
 #: The compiled kinds of controller.
 KINDS = ("dfl", "lin", "const", "avr", "pss")
@@ -108,7 +108,8 @@ class Layout:
         return np.concatenate(chunks)
 
 
-def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Function:
+def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3,
+                mapped: bool = False) -> ca.Function:
     """rhs(x, p, m) -> (xdot, Pe, Vt, Ef, guard, Ef_raw) for a compiled kind: 'dfl', 'lin',
     'const', 'avr' or 'pss' (:data:`KINDS`).
 
@@ -120,20 +121,124 @@ def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Functi
         The compiled kind.
     iq_guard : float
         The guard of the law's singularity (p.u.).
+    mapped : bool
+        Build the machine-level part (plant machine layer, law, limiter) once for one machine
+        (SX) and map it over the n machines: the same function, with generated code and
+        derivatives of one machine's size instead of n copies (for large n).
 
     ``Ef_raw = k_c u`` before the limiter; ``iq_guard`` bounds |I_q| away from 0 in the law
     (15) (the guard flag says where it acted).  The mode vector ``m`` selects, per machine,
     ``Ef = Ef_max`` (m = 1), ``Ef = Ef_min`` (m = -1), ``Ef = Ef_raw`` unclipped (m = 0,
     the smooth extension used inside a step) or the clipped value (m = 2, the physical limiter).
+    Every machine's right-hand side depends on its own states and its own network current only
+    (the law is decentralized), which is what ``mapped`` uses.
     """
-    model, deriv, lay = build_model(n), derive(n), Layout(n)
+    model, lay = build_model(n), Layout(n)
+    k = 3 + EXTRA_STATES[controller]
     x = ca.MX.sym("x", n_states(n, controller))
     p, m = ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
     P = lay.unpack(p)
-    delta, omega, Eq_p, xc = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+    I_re, I_im = model.network(x[:n], x[2 * n:3 * n], P["G"], P["B"], P["e_inf"])
+    if not mapped:
+        X = [x[j * n:(j + 1) * n] for j in range(k)]
+        xdot, Pe, Vt, Ef, guard, Ef_raw = _machine_loop(n, controller, iq_guard, X, I_re, I_im, P, m)
+        guard_any = ca.mmax(guard)
+    else:
+        one = _machine_loop_function(controller, iq_guard).map(n)
+        Q = ca.horzcat(*(P[b] for b in _PER_MACHINE)).T           # parameters, a column each
+        out = one(ca.reshape(x, n, k).T, ca.horzcat(I_re, I_im).T, Q, m.T)
+        xdot = ca.reshape(out[0].T, k * n, 1)
+        Pe, Vt, Ef, Ef_raw = (out[j].T for j in (1, 2, 3, 5))
+        guard_any = ca.mmax(out[4])
+    return ca.Function(f"rhs_{controller}_{n}", [x, p, m], [xdot, Pe, Vt, Ef, guard_any, Ef_raw],
+                       ["x", "p", "m"], ["xdot", "Pe", "Vt", "Ef", "guard", "Ef_raw"])
+
+
+def closed_loop_jacobian(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Function:
+    """J(x, p, m) = d xdot / dx of :func:`closed_loop`, assembled by the chain rule from CasADi's
+    derivatives of one machine, so that its size grows like the n x n network and not like n
+    copies of a machine's derivative graph.
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    controller : str
+        The compiled kind.
+    iq_guard : float
+        The guard of the law's singularity (p.u.).
+
+    Machine i's right-hand side is f_i(x_i, I_i) (its own states and its own network current,
+    :func:`closed_loop`), and I = Y e(delta, E'_q) with the linear network Y = G + jB and the
+    EMFs e_j = E'_qj e^{j delta_j} (:func:`symdfl.symbolic.model.emf`), so
+    J = blockdiag(df_i/dx_i) + diag(df/dI) Y diag(de/d(delta, E'_q)); the three derivatives are
+    CasADi's (one machine, SX, mapped over n), Y is the network's matrix.
+    """
+    lay, k = Layout(n), 3 + EXTRA_STATES[controller]
+    one = _machine_loop_function(controller, iq_guard)
+    xi, Ii, qi, mi = (ca.SX.sym(nm, *one.sparsity_in(j).shape) for j, nm in enumerate("xIqm"))
+    fi = one(xi, Ii, qi, mi)[0]
+    d, E = ca.SX.sym("delta"), ca.SX.sym("Eq_p")
+    de = ca.jacobian(ca.vertcat(*emf(d, E)), ca.vertcat(d, E))
+    parts = ca.Function("machine_jac", [xi, Ii, qi, mi, d, E],
+                        [ca.vec(ca.jacobian(fi, xi)), ca.vec(ca.jacobian(fi, Ii)), ca.vec(de)]).map(n)
+    x, p, m = ca.MX.sym("x", n_states(n, controller)), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
+    P = lay.unpack(p)
+    model = build_model(n)
+    delta, Eq_p = x[:n], x[2 * n:3 * n]
     I_re, I_im = model.network(delta, Eq_p, P["G"], P["B"], P["e_inf"])
+    Q = ca.horzcat(*(P[b] for b in _PER_MACHINE)).T
+    Jx, JI, De = parts(ca.reshape(x, n, k).T, ca.horzcat(I_re, I_im).T, Q, m.T, delta.T, Eq_p.T)
+    G, B = P["G"][:n, :n], P["B"][:n, :n]
+    row = lambda v: ca.repmat(v, n, 1)             # noqa: E731  (scales column j by v_j)
+    # dI/d(delta, E'_q): columns of Y scaled by de_j (De rows: d e_re/d delta, d e_im/d delta,
+    # d e_re/dE, d e_im/dE, column-major 2 x 2)
+    dIre = [G * row(De[0 + 2 * c, :]) - B * row(De[1 + 2 * c, :]) for c in (0, 1)]
+    dIim = [G * row(De[1 + 2 * c, :]) + B * row(De[0 + 2 * c, :]) for c in (0, 1)]
+    blocks = []
+    for a in range(k):
+        line = []
+        for b in range(k):
+            blk = ca.diag(Jx[a + k * b, :].T)
+            if b in (0, 2):                        # delta and E'_q reach the network
+                c = 0 if b == 0 else 1
+                blk = blk + ca.repmat(JI[a, :].T, 1, n) * dIre[c] + ca.repmat(JI[a + k, :].T, 1, n) * dIim[c]
+            line.append(blk)
+        blocks.append(line)
+    return ca.Function(f"jac_{controller}_{n}", [x, p, m], [ca.blockcat(blocks)], ["x", "p", "m"], ["J"])
+
+
+#: The per-machine blocks of the parameter vector (one row per machine), in the order the
+#: mapped machine function takes them.
+_PER_MACHINE = ("mach", "mach_law", "K", "delta_ref", "v0", "u0", "Ef_min", "Ef_max", "exc")
+
+
+@locked_cache(maxsize=16)
+def _machine_loop_function(controller: str, iq_guard: float) -> ca.Function:
+    """One machine's part of the closed loop (SX): (x_i, [I_re; I_im], q_i, m_i) -> (xdot_i,
+    Pe_i, Vt_i, Ef_i, guard_i, Ef_raw_i), q_i the machine's rows of :data:`_PER_MACHINE`."""
+    k = 3 + EXTRA_STATES[controller]
+    parts = dict(Layout(1).parts)
+    names, widths = _PER_MACHINE, [parts[b][1] for b in _PER_MACHINE]
+    x, I, m = ca.SX.sym("x", k), ca.SX.sym("I", 2), ca.SX.sym("m")
+    q = ca.SX.sym("q", sum(widths))
+    P, at = {}, 0
+    for b, w in zip(names, widths, strict=True):
+        P[b] = q[at:at + w].T
+        at += w
+    xdot, Pe, Vt, Ef, guard, Ef_raw = _machine_loop(1, controller, iq_guard, [x[j] for j in range(k)],
+                                                   I[0], I[1], P, m)
+    return ca.Function(f"machine_{controller}", [x, I, q, m], [xdot, Pe, Vt, Ef, guard, Ef_raw])
+
+
+def _machine_loop(n: int, controller: str, iq_guard: float, X: list, I_re, I_im, P: dict, m):
+    """The machine-level closed loop on n-vectors (every operation elementwise): states X (one
+    n-vector per state kind), network currents, parameter blocks P, modes m ->
+    (xdot, Pe, Vt, Ef, guard per machine, Ef_raw)."""
+    model, deriv = build_model(n), derive(n)
+    delta, omega, Eq_p, xc = X[0], X[1], X[2], X[3:]
     kc = P["mach"][:, MACHINE_FIELDS.index("kc")]
-    guard_any = ca.MX(0)
+    guard = ca.DM.zeros(n)
     xc_dot = []
     if controller in ("dfl", "lin"):
         # the measured signals of both feedbacks: z = [delta - delta0, omega, Pe - Pm0]
@@ -150,14 +255,13 @@ def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Functi
         guard = ca.logic_and(ca.fabs(b_loc) < b_min, flux > 0.5)  # classical: no law (b = 0)
         b_g = ca.if_else(guard, ca.if_else(b_loc >= 0, b_min, -b_min), b_loc)
         u_raw = numer / b_g                                       # (15), guarded
-        guard_any = ca.mmax(guard)
     elif controller == "lin":                                     # E_f = E_f0 - K z
         u_raw = P["u0"] - ca.sum2(P["K"] * z) / kc
     elif controller in ("avr", "pss"):
         E = {f: P["exc"][:, k] for k, f in enumerate(EXC_FIELDS)}
-        v_m, v_s = xc[:n], ca.MX.zeros(n)
+        v_m, v_s = xc[0], 0
         if controller == "pss":                                   # washout, two lead-lags
-            x_w, x_1, x_2 = xc[n:2 * n], xc[2 * n:3 * n], xc[3 * n:]
+            x_w, x_1, x_2 = xc[1], xc[2], xc[3]
             u_p = E["K_S"] * omega / P["mach"][:, MACHINE_FIELDS.index("omega0")]
             y_w = u_p - x_w
             a = E["T1"] / E["T2"]
@@ -173,12 +277,11 @@ def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Functi
     Ef_clip = ca.fmin(ca.fmax(Ef_raw, P["Ef_min"]), P["Ef_max"])  # excitation limits
     Ef = ca.if_else(m > 1.5, Ef_clip, ca.if_else(m > 0.5, P["Ef_max"],
                                                  ca.if_else(m < -0.5, P["Ef_min"], Ef_raw)))
-    xdot, Pe, _, _, _, Vt = model.plant(x[:3 * n], Ef / kc, P["mach"], P["G"], P["B"], P["e_inf"])
+    dd, dw, dE, Pe, _, _, _, Vt, _ = model.machine(delta, omega, Eq_p, I_re, I_im, Ef / kc, P["mach"])
+    xdot = [dd, dw, dE]
     if controller in ("avr", "pss"):
-        xc_dot = [(Vt - v_m) / E["T_R"], *xc_dot]                 # voltage transducer
-        xdot = ca.vertcat(xdot, *xc_dot)
-    return ca.Function(f"rhs_{controller}_{n}", [x, p, m], [xdot, Pe, Vt, Ef, guard_any, Ef_raw],
-                       ["x", "p", "m"], ["xdot", "Pe", "Vt", "Ef", "guard", "Ef_raw"])
+        xdot += [(Vt - v_m) / E["T_R"], *xc_dot]                  # voltage transducer
+    return ca.vertcat(*xdot), Pe, Vt, Ef, guard, Ef_raw
 
 
 @locked_cache(maxsize=16)

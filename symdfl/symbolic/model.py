@@ -104,12 +104,24 @@ def _machine_layer(n: int) -> ca.Function:
         ["ddelta", "domega", "dEq_p", "Pe", "Qe", "Iq", "Id", "Vt", "Eq"])
 
 
+def emf(delta, Eq_p):
+    """The internal EMF phasor E'_q e^{j delta} as (re, im) (elementwise; any CasADi type).
+
+    Parameters
+    ----------
+    delta, Eq_p : casadi expression
+        Rotor angles (rad) and E'_q (p.u.).
+    """
+    return Eq_p * ca.cos(delta), Eq_p * ca.sin(delta)
+
+
 def _network_layer(n: int) -> ca.Function:
     delta, Eq_p = ca.MX.sym("delta", n), ca.MX.sym("Eq_p", n)
     G, B = ca.MX.sym("G", n + 1, n + 1), ca.MX.sym("B", n + 1, n + 1)
     e_inf = ca.MX.sym("e_inf", 2)                  # infinite bus phasor (re, im)
-    e_re = ca.vertcat(Eq_p * ca.cos(delta), e_inf[0])
-    e_im = ca.vertcat(Eq_p * ca.sin(delta), e_inf[1])
+    e_m = emf(delta, Eq_p)
+    e_re = ca.vertcat(e_m[0], e_inf[0])
+    e_im = ca.vertcat(e_m[1], e_inf[1])
     I_re = ca.mtimes(G, e_re) - ca.mtimes(B, e_im)
     I_im = ca.mtimes(G, e_im) + ca.mtimes(B, e_re)
     return ca.Function("network", [delta, Eq_p, G, B, e_inf], [I_re[:n], I_im[:n]],
