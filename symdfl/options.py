@@ -42,6 +42,13 @@ class SimOptions:
         Rodas4 attempts per compiled roll-out (baked into generated code).
     rodas_max_attempts : int
         Rodas4 gives up (SolverError) after this many attempts in one run.
+    rodas_max_n : int
+        ``method="auto"`` uses Rodas4 (where RK4 is stiff) up to this many machines; its dense
+        QR grows like n^3 (per output sample 1.9 ms at n = 39, 91 ms at n = 100, where RK4 took
+        13 s for the 5 s run and Rodas4 61 s: benchmarks/bench_sim_scale.py).
+    rk4_auto_max_steps : int
+        Above ``rodas_max_n`` machines ``auto`` still uses Rodas4 where RK4 would need more steps
+        than this (the 45-machine NPCC grid's 10 s run: 655,000).
     chunks : tuple of int
         Sizes of the compiled RK4 roll-outs (baked into generated code).
     sx_max_n : int
@@ -74,6 +81,8 @@ class SimOptions:
     rodas_h_min: float = 1.0e-10
     rodas_roll: int = 128
     rodas_max_attempts: int = 1_000_000
+    rodas_max_n: int = 60
+    rk4_auto_max_steps: int = 200_000
     chunks: tuple[int, ...] = (400, 40)
     sx_max_n: int = 12
     switch_iter: int = 3

@@ -61,6 +61,12 @@ def test_rodas4_above_the_sx_limit_agrees_with_rk4():
     K = design_case(case, search=False).K
     ra = simulate(case, "fault_R0", "robust", K=K)
     rk = simulate(case, "fault_R0", "robust", K=K, method="rk4")
+    # above rodas_max_n machines auto keeps RK4 unless RK4 would need too many steps
+    from symdfl.options import SimOptions
+    assert simulate(case, "fault_R0", "robust", K=K, t_end=0.2,
+                    options=SimOptions(rodas_max_n=12)).method == "rk4"
+    assert simulate(case, "fault_R0", "robust", K=K, t_end=0.2,
+                    options=SimOptions(rodas_max_n=12, rk4_auto_max_steps=100)).method == "rodas4"
     assert ra.method == "rodas4" and ra.stable and rk.stable and ra.t.size * 10 < rk.t.size
     err = max(np.abs(np.interp(ra.t, rk.t, rk.delta[:, j]) - ra.delta[:, j]).max() for j in range(13))
     assert err < 2e-6, err

@@ -8,8 +8,10 @@ case's was made with (``examples/make_ieee39_case.py``):
 * v_i = 0.7 x the largest v with a stabilizing Riccati solution (searched below 1.0, two
   significant digits): near that limit the gains and the fastest closed-loop mode grow.
 
-These are symdfl's choices, not data; the section says so.  A machine without any solvable v
-(searched down to 2^-20) keeps v = 0.7 with a comment that says so, and is listed in the result's
+These are symdfl's choices, not data; the section says so.  The choice is verified: a machine
+whose chosen v has no solution (solvability is not monotone in v at extreme gains) moves to the
+nearest solvable v below it, or, if there is none, to the largest v found.  A machine without any solvable v (searched down to 2^-20) keeps
+v = 0.7 with a comment that says so, and is listed in the result's
 ``unsolvable`` (with the design's reason), so that the design, and the report of the main job,
 show why the robust controller cannot run on that grid.
 """
@@ -84,6 +86,17 @@ def generated_design(text: str, source: str) -> tuple[str, dict]:
         else:
             largest[m.name] = vmax
         chosen.append(float(f"{V_FRACTION * vmax:.2g}"))
+    # solvability need not be monotone in v where the gains reach 1e5-1e6 (the Riccati
+    # equation is then at the edge of what double precision resolves: 3 of the 28 WECC 179
+    # machines had a solution at the largest v found but not at 0.7 of it); verify the choice
+    # and move a failing machine to the nearest solvable v below it, or to that largest v
+    check = design_case(loads_case(text + "\n" + _section(case, rho, chosen), source), search=True)
+    for i, m in enumerate(check.machines):
+        if m.model == "classical" or m.solvable or m.name in unsolvable:
+            continue
+        near = (m.nearest or {}).get("v")
+        # a machine's equation involves its own v only, so the largest v found still solves
+        chosen[i] = float(f"{near * (1 - 1e-3):.3g}") if near is not None else largest[m.name]
     fd = [i for i, m in enumerate(case.machines) if not m.classical]
     return _section(case, rho, chosen, unsolvable), {
         "largest_v": largest, "v": {case.machine_names[i]: chosen[i] for i in fd},

@@ -133,6 +133,9 @@ def certification(stage, full_p_max_n: int) -> list[str]:
     list of str
     """
     lines = ["", "## LMI certification (cvxpy + Clarabel; exact rational re-check)", ""]
+    if not stage.results:
+        return lines + ["Not attempted: the robust design has no solution for some machine and "
+                        "the case has no printed gains, so there are no gains to certify."]
     rows, alphas = [], []
     for gains, r, verdict_ in stage.results:
         if r.not_covered:

@@ -17,7 +17,9 @@ Integration, per stage (every event lands on a stage boundary), by one of:
 - ``rodas4``: the stiff, adaptive Rodas4 of :mod:`.rosenbrock` (rtol = atol =
   ``options.rodas_tol``, steps of at most ``options.rodas_h_max``), also generated to C.
 - ``auto`` (default): ``rodas4`` where the closed loop is stiff for RK4 (its fastest
-  mode would hold RK4 below ``options.stiff_h``), else ``rk4``.  Above
+  mode would hold RK4 below ``options.stiff_h``) up to ``options.rodas_max_n`` machines, and
+  above only where RK4 would take more than ``options.rk4_auto_max_steps`` steps; else
+  ``rk4``.  Above
   ``options.sx_max_n`` machines Rodas4's Jacobian is assembled by the chain rule from one
   machine's derivatives (:func:`symdfl.symbolic.closedloop.closed_loop_jacobian`) and W is
   factorized by CasADi's QR.
@@ -106,7 +108,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     Kc, common, x0, v0 = closed_loop_parameters(case, op, stages[0], controller, K=K,
                                                 saturation=saturation, Td0_scale=Td0_scale,
                                                 sx_max_n=opt.sx_max_n)
-    method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt)
+    method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt, t_end)
     e_inf = infinite_bus_phasor(case)
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
     if method == "rk4":
@@ -133,18 +135,22 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
                       case.infinite_bus.angle, tuple(bounds[1:-1]), method)
 
 
-def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOptions):
+def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOptions, t_end: float):
     """(integrator, RK4 step bound): Rodas4 for ``auto`` where RK4's stability-limited step
-    would be below ``opt.stiff_h``; the RK4 step bounded by the loop's fastest mode."""
+    would be below ``opt.stiff_h``, up to ``opt.rodas_max_n`` machines or where RK4 would take
+    more than ``opt.rk4_auto_max_steps`` steps; the RK4 step bounded by the loop's fastest mode."""
     kind = KIND[controller]
     h_stab = math.inf
     if kind == "dfl":
         h_stab = step_bound(case, Kc, mach_law, rk4_stab=opt.rk4_stab)
     elif kind != "const":
         h_stab = opt.rk4_stab / _linear_fastest_mode(case, controller, tuple(map(tuple, Kc)))
+    h = min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
     if method == "auto":
-        method = "rodas4" if h_stab < opt.stiff_h else "rk4"
-    return method, min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
+        stiff = h_stab < opt.stiff_h
+        method = "rodas4" if stiff and (case.n <= opt.rodas_max_n or
+                                        t_end / h > opt.rk4_auto_max_steps) else "rk4"
+    return method, h
 
 
 def _check_output_size(bounds, h_max: float, per_sample: int, opt: SimOptions) -> None:

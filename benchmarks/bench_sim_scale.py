@@ -1,0 +1,57 @@
+"""Compiled simulation against n above the SX limit: Rodas4 (mapped loop, chain-rule
+Jacobian, QR) against RK4 (mapped loop) on the robust design's 5 s fault run.
+
+Run: python benchmarks/bench_sim_scale.py [N ...]   (default 13 20 39 100)
+Synthetic lossless cases (symdfl/data/synthetic.py) at 0.95 x the nearest solvable v; a fresh
+code cache, so the compile columns include code generation; the run columns are the second
+run (warm).  The first n is the baseline of the ratio columns.  samples: the run's output
+points (Rodas4: accepted steps plus Hermite points at most rodas_dt_out apart; RK4: its steps).
+'agree' is the largest angle difference between the two integrators at Rodas4's samples (RK4
+interpolated).
+"""
+
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+
+def main():
+    ns = [int(a) for a in sys.argv[1:]] or [13, 20, 39, 100]
+    os.environ["SYMDFL_CACHE"] = tempfile.mkdtemp(prefix="symdfl-simscale-")
+    from symdfl.control.robust import design_case, with_design_v
+    from symdfl.data.synthetic import synthetic_case
+    from symdfl.sim.integrators import integrator, rodas_integrator
+    from symdfl.sim.simulate import simulate
+    print(f"{'n':>4s} {'Rodas4 compile (s)':>18s} {'run (s)':>8s} {'ratio':>6s} {'samples':>7s} "
+          f"{'us/sample':>9s} | {'RK4 compile (s)':>15s} {'run (s)':>8s} {'samples':>7s} {'agree (rad)':>11s}")
+    base = None
+    for n in ns:
+        case = synthetic_case(n)
+        probe = design_case(case, search=True)
+        if not probe.solved:
+            case = with_design_v(case, 0.95 * min(m.nearest["v"] for m in probe.machines if m.nearest))
+        K = design_case(case, search=False).K
+        t = time.perf_counter()
+        rodas_integrator(n, "dfl")
+        c_ro = time.perf_counter() - t
+        simulate(case, "fault_R0", "robust", K=K, method="rodas4")
+        ra = simulate(case, "fault_R0", "robust", K=K, method="rodas4")
+        t = time.perf_counter()
+        integrator(n, "dfl")
+        c_rk = time.perf_counter() - t
+        simulate(case, "fault_R0", "robust", K=K, method="rk4")
+        rk = simulate(case, "fault_R0", "robust", K=K, method="rk4")
+        agree = max(np.abs(np.interp(ra.t, rk.t, rk.delta[:, j]) - ra.delta[:, j]).max()
+                    for j in range(n))
+        base = base or ra.wall_time_s
+        steps = ra.t.size - 1
+        print(f"{n:4d} {c_ro:18.2f} {ra.wall_time_s:8.3f} {ra.wall_time_s / base:6.1f} {steps:7d} "
+              f"{ra.wall_time_s / steps * 1e6:9.0f} | {c_rk:15.2f} {rk.wall_time_s:8.3f} "
+              f"{rk.t.size - 1:7d} {agree:11.1e}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
