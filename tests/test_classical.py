@@ -163,3 +163,17 @@ def test_cli_certify_exit_and_json(tmp_path, mixed, text39):
     assert r.returncode == 4, r.stderr
     d = json.loads(r.stdout)
     assert d["feasible"] is False and "not covered" in d["not_covered"] and d["assumptions"] == []
+
+
+def test_main_job_on_a_mixed_case(tmp_path, text39):
+    """The main job on the mixed case (one scenario): the design table names the classical
+    machines, the certification section says why there is no certificate, every controller is
+    simulated and has a CCT row."""
+    from pathlib import Path
+    case = symdfl.loads_case(make_classical(text39, CLASSICAL), "mixed.toml")
+    case = replace(case, scenarios=(case.scenario("L16-17@16"),))
+    report = Path(symdfl.run(case, tmp_path / "rep", audit_points=100)).read_text()
+    assert "| G30 | - | classical (not excited) |" in report
+    assert "not covered: G30, G35 are classical" in report
+    cct = report.split("## Critical clearing times")[1].split("\n\n")[2]
+    assert cct.splitlines()[0].startswith("| scenario | robust |") and "L16-17@16" in cct
