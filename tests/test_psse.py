@@ -402,3 +402,25 @@ def test_unknown_models_needs_a_dyr_file(wscc9, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err.endswith("--unknown-models: applies to a dyr file's records (give --dyr)")
     assert len(err.splitlines()) == 1
+
+
+def test_generator_on_an_unknown_bus_and_an_island_are_named(wscc9, tmp_path):
+    """A generator record on a bus the raw file does not have: the line and the bus; a bus no
+    branch reaches (here one with a load and no branch): the import names it as an island."""
+    case, op = wscc9
+    text = write_raw(tmp_path / "w.raw", case, op).read_text()
+    gen = next(ln for ln in text.splitlines() if ln.startswith("2, '1', "))
+    (tmp_path / "g.raw").write_text(text.replace(gen, "77" + gen[1:], 1))
+    with pytest.raises(DataError, match=r"g\.raw, line \d+: .*generator: unknown bus 77"):
+        read_raw(tmp_path / "g.raw")
+    bus9 = next(ln for ln in text.splitlines() if ln.startswith("9, 'BUS 9'"))
+    lone = bus9.replace("9, 'BUS 9'", "99, 'BUS 99'", 1)
+    load = "99, '1', 1, 1, 1, 10.0, 2.0, 0, 0, 0, 0, 1, 1, 0"
+    isl = text.replace(bus9, bus9 + "\n" + lone, 1).replace(
+        "0 / END OF LOAD DATA", load + "\n0 / END OF LOAD DATA", 1)
+    (tmp_path / "i.raw").write_text(isl)
+    dyr = write_dyr(tmp_path / "w.dyr", case)
+    text_i, _ = matpower_to_toml(read_raw(tmp_path / "i.raw"), dynamics=(read_dyr(dyr)[0], str(dyr)),
+                                 scenarios="none")
+    with pytest.raises(DataError, match=r"i\.toml: bus: buses 99 form an island"):
+        symdfl.loads_case(text_i, "i.toml")
