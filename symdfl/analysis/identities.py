@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..concurrency import BUILD_LOCK
+from ..control.loop import CLASSICAL_EF_LIMIT
 from ..data.types import Case
 from ..grid.network import ReducedNetwork
 from ..grid.powerflow import OperatingPoint
@@ -189,8 +190,8 @@ def evaluate_lossy_stage(case: Case, deriv: DFLDerivation, op: OperatingPoint, n
     # limits): the unclipped law asks for huge E_f near I_q = 0, which no machine sees
     u = evaluate(deriv.law, N, x=X, v=S["v"].T, mach=mach, **kw)["u"]
     kc = np.array([m.kc for m in case.machines])[:, None]
-    lo = np.array([max(m.Ef_min, -1e6) for m in case.machines])[:, None]
-    hi = np.array([min(m.Ef_max, 1e6) for m in case.machines])[:, None]
+    lo = np.array([max(m.Ef_min, -CLASSICAL_EF_LIMIT) for m in case.machines])[:, None]
+    hi = np.array([min(m.Ef_max, CLASSICAL_EF_LIMIT) for m in case.machines])[:, None]
     u_c = np.clip(kc * u, lo, hi) / kc
     dE = evaluate(deriv.model.plant, N, x=X, u=u_c, mach=mach, **kw)["xdot"][2 * n:]
     self_term = np.abs(np.einsum("kii->ki", G1) * dE.T)

@@ -133,9 +133,14 @@ CLASSICAL_NOT_COVERED = (
     "attempted (the flux-decay machines' designs treat its speed as a bounded speed channel)")
 
 
-def _not_covered(case: Case, source: str, K: np.ndarray) -> CertifyResult:
+def _classical_why(case: Case) -> str:
     names = case.classical_names
-    why = CLASSICAL_NOT_COVERED.format(names=", ".join(names), verb="is" if len(names) == 1 else "are")
+    return CLASSICAL_NOT_COVERED.format(names=", ".join(names),
+                                        verb="is" if len(names) == 1 else "are")
+
+
+def _not_covered(case: Case, source: str, K: np.ndarray) -> CertifyResult:
+    why = _classical_why(case)
     machines = [{"name": m.name, "inequality_feasible": None, "max_eig_normalized": None}
                 for m in case.machines]
     return CertifyResult(source, K, False, None, 0.0,
@@ -272,9 +277,7 @@ def synthesize(case: Case, *, kappa: float | None = None, alpha: float = 1.0) ->
     if not alpha > 0:
         raise DataError(f"alpha: must be > 0, got {alpha}")
     if case.classical_names:
-        names = case.classical_names
-        raise DataError(f"{case.source}: synthesis " + CLASSICAL_NOT_COVERED.format(
-            names=", ".join(names), verb="is" if len(names) == 1 else "are"))
+        raise DataError(f"{case.source}: synthesis {_classical_why(case)}")
     _, _, _, chans, A, B = certification_data(case, np.zeros((case.n, 3)))
     if kappa is None:
         r = synthesize_lmi(A, B, chans, alpha=alpha, kappa=None)

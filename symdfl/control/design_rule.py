@@ -10,10 +10,10 @@ case's was made with (``examples/make_ieee39_case.py``):
 
 These are symdfl's choices, not data; the section says so.  The choice is verified: a machine
 whose chosen v has no solution (solvability is not monotone in v at extreme gains) moves to the
-nearest solvable v below it, or, if there is none, to the largest v found.  A machine without any solvable v (searched down to 2^-20) keeps
-v = 0.7 with a comment that says so, and is listed in the result's
-``unsolvable`` (with the design's reason), so that the design, and the report of the main job,
-show why the robust controller cannot run on that grid.
+nearest solvable v below it, or, if there is none, to the largest v found.  A machine without
+any solvable v (searched down to 2^-20) keeps v = 0.7 with a comment that says so, and is listed
+in the result's ``unsolvable`` (with the design's reason), so that the design, and the report
+of the main job, show why the robust controller cannot run on that grid.
 """
 
 from __future__ import annotations

@@ -145,8 +145,7 @@ def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3,
         guard_any = ca.mmax(guard)
     else:
         one = _machine_loop_function(controller, iq_guard).map(n)
-        Q = ca.horzcat(*(P[b] for b in _PER_MACHINE)).T           # parameters, a column each
-        out = one(ca.reshape(x, n, k).T, ca.horzcat(I_re, I_im).T, Q, m.T)
+        out = one(*_per_machine_columns(x, P, I_re, I_im, m, n, k))
         xdot = ca.reshape(out[0].T, k * n, 1)
         Pe, Vt, Ef, Ef_raw = (out[j].T for j in (1, 2, 3, 5))
         guard_any = ca.mmax(out[4])
@@ -187,8 +186,7 @@ def closed_loop_jacobian(n: int, controller: str, *, iq_guard: float = 1e-3) -> 
     model = build_model(n)
     delta, Eq_p = x[:n], x[2 * n:3 * n]
     I_re, I_im = model.network(delta, Eq_p, P["G"], P["B"], P["e_inf"])
-    Q = ca.horzcat(*(P[b] for b in _PER_MACHINE)).T
-    Jx, JI, De = parts(ca.reshape(x, n, k).T, ca.horzcat(I_re, I_im).T, Q, m.T, delta.T, Eq_p.T)
+    Jx, JI, De = parts(*_per_machine_columns(x, P, I_re, I_im, m, n, k), delta.T, Eq_p.T)
     G, B = P["G"][:n, :n], P["B"][:n, :n]
     row = lambda v: ca.repmat(v, n, 1)             # noqa: E731  (scales column j by v_j)
     # dI/d(delta, E'_q): columns of Y scaled by de_j (De rows: d e_re/d delta, d e_im/d delta,
@@ -206,6 +204,13 @@ def closed_loop_jacobian(n: int, controller: str, *, iq_guard: float = 1e-3) -> 
             line.append(blk)
         blocks.append(line)
     return ca.Function(f"jac_{controller}_{n}", [x, p, m], [ca.blockcat(blocks)], ["x", "p", "m"], ["J"])
+
+
+def _per_machine_columns(x, P: dict, I_re, I_im, m, n: int, k: int) -> tuple:
+    """The mapped machine function's arguments, one column per machine: states (k x n), network
+    current (2 x n), parameters (rows of :data:`_PER_MACHINE`, stacked) and limiter mode."""
+    Q = ca.horzcat(*(P[b] for b in _PER_MACHINE)).T
+    return ca.reshape(x, n, k).T, ca.horzcat(I_re, I_im).T, Q, m.T
 
 
 #: The per-machine blocks of the parameter vector (one row per machine), in the order the
