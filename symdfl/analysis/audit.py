@@ -230,6 +230,8 @@ def run_audit(case: Case, *, points: int | None = None, seed: int = 1997,
             result.lossy.append(dict(info, stage=label))
         fd = [i for i, m in enumerate(case.machines) if not m.classical]   # classical: no law
         for name, (dv, hv) in identities.items():
+            if not fd:                          # every machine classical: no law to audit
+                break
             mabs, mrel = residual(dv[:, fd], hv[:, fd])
             for k, i in enumerate(fd):
                 result.identities.append(Identity(name, case.machines[i].name, label, float(mabs[k]),

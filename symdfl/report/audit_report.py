@@ -109,5 +109,8 @@ def summary_lines(result: AuditResult) -> list[str]:
     if result.classical:
         out.append(f"  info classical machines (no law, E'_q constant; their rows are not compared): "
                    f"{', '.join(result.classical)}")
+    if not result.identities:
+        out.append("  info no flux-decay machine: no identity was compared (the verdict covers the "
+                   "structural checks only)")
     out.append(f"Verdict: {'PASSED' if result.passed else 'FAILED'}")
     return out
