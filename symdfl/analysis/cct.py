@@ -48,13 +48,14 @@ def with_duration(scenario, d: float):
     return replace(scenario, fault=replace(f, t_open=t_open, t_reclose=t_reclose), t_end=t_end)
 
 
-def _stable(case: Case, scenario, controller: str, K) -> bool:
+def _stable(case: Case, scenario, controller: str, K, Td0_scale=1.0) -> bool:
     prep = prepare(case, scenario)
-    return simulate(case, scenario.name, controller, K=K, prepared=prep).stable
+    return simulate(case, scenario.name, controller, K=K, prepared=prep,
+                    Td0_scale=Td0_scale).stable
 
 
 def critical_clearing_time(case: Case, scenario: str, controller: str, *, K=None,
-                           d_max: float = D_MAX, tol: float = CCT_TOL) -> dict:
+                           d_max: float = D_MAX, tol: float = CCT_TOL, Td0_scale=1.0) -> dict:
     """The critical clearing time of one scenario and controller, by bisection of the fault
     duration t_open - t_fault between :data:`D_MIN` and ``d_max`` to ``tol``.
 
@@ -72,6 +73,8 @@ def critical_clearing_time(case: Case, scenario: str, controller: str, *, K=None
         The longest duration tried (s).
     tol : float
         The bisection's resolution (s).
+    Td0_scale : float or ndarray
+        The plant's T'd0 scaled by this (per machine; the law keeps the nominal T'd0).
 
     Returns
     -------
@@ -84,10 +87,10 @@ def critical_clearing_time(case: Case, scenario: str, controller: str, *, K=None
     if not (0 < tol < d_max):
         raise DataError(f"cct: need 0 < tol < d_max, got tol = {tol}, d_max = {d_max}")
     sc = case.scenario(scenario)
-    at_scenario = _stable(case, sc, controller, K)
+    at_scenario = _stable(case, sc, controller, K, Td0_scale)
 
     def ok(d):
-        return _stable(case, with_duration(sc, d), controller, K)
+        return _stable(case, with_duration(sc, d), controller, K, Td0_scale)
 
     out = {"scenario": scenario, "controller": controller, "stable_at_scenario": at_scenario,
            "cct_s": None, "note": ""}

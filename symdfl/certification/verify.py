@@ -4,9 +4,11 @@ error hierarchy."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from ..errors import CertificateError
+from . import cctcheck
 from .proofcheck import Rejected, check
 
 
@@ -40,6 +42,38 @@ def check_certificate(path: str | Path, *, case_path: str | Path | None = None) 
         The certificate is rejected (the message says which check failed).
     """
     try:
+        if _format(path) == cctcheck.FORMAT:
+            proved = cctcheck.check_cct_proof(path, case_path=case_path)
+            return f"{path}: VALID: {cctcheck.verdict_text(proved)}"
         return check(path, case_path=case_path)
-    except Rejected as exc:
+    except (Rejected, cctcheck.CctRejected) as exc:
         raise CertificateError(f"{path}: REJECTED: {exc}") from None
+
+
+def _format(path) -> str | None:
+    """The ``format`` field of a JSON file (None when it has none or is not readable: the
+    LMI checker then names the problem)."""
+    try:
+        d = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    return d.get("format") if isinstance(d, dict) else None
+
+
+def check_files(paths) -> int:
+    """Check each proof or certificate named (LMI certificates and certified-CCT proofs); print
+    one verdict line each; 0 when all are valid, else 1.
+
+    Parameters
+    ----------
+    paths : sequence of str
+        The files.
+    """
+    bad = 0
+    for p in paths:
+        try:
+            print(check_certificate(p))
+        except CertificateError as exc:
+            print(exc)
+            bad += 1
+    return 1 if bad else 0

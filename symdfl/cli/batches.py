@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..analysis.cct import batch, critical_clearing_time
+from ..analysis.certified import DEFAULT_BUDGET_S
 from ..analysis.compare import compare
 from ..analysis.study import study
 from ..control.controllers import CONTROLLERS
@@ -18,6 +19,7 @@ from ..report.cct_report import write_cct_table
 from ..report.compare_report import progress_line, verdict, write_outputs
 from ..report.study_report import write_study
 from ..report.tables import fmt
+from .certified import cmd_cct_certified
 from .helpers import controller_list, name_list, progress, ran_on_line, scheduler_address
 
 
@@ -44,6 +46,12 @@ def cmd_cct(args) -> int:
     args : argparse.Namespace
         The parsed command line.
     """
+    if args.certified:
+        case = load_case(args.case)
+        ctls = controller_list(case, args.controllers) if args.all else []
+        return cmd_cct_certified(args, case, ctls)
+    if args.robust or args.budget != DEFAULT_BUDGET_S:
+        raise DataError("--robust, --budget: only with --certified")
     if args.out:
         check_output_dir(args.out, "--out")
     case = load_case(args.case)

@@ -15,7 +15,7 @@ from ..analysis.audit import run_audit
 from ..analysis.hypotheses import audit_assumptions
 from ..analysis.modes import modes
 from ..certification.certify import certify, synthesize
-from ..certification.proofcheck import main as check_main
+from ..certification.verify import check_files
 from ..data.load import load_case
 from ..control.controllers import resolve_gains
 from ..control.robust import design_case, with_design_v
@@ -182,14 +182,14 @@ def cmd_modes(args) -> int:
 
 
 def cmd_check_proof(args) -> int:
-    """Re-verify certificates with the stand-alone checker.
+    """Re-verify LMI certificates and certified-CCT proofs with the independent checkers.
 
     Parameters
     ----------
     args : argparse.Namespace
         The parsed command line.
     """
-    return check_main(args.files)
+    return check_files(args.files)
 
 
 def _simulate_text(case, s: dict) -> list[str]:

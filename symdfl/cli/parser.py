@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..analysis.certified import DEFAULT_BUDGET_S
 from ..data.load import BUILTIN_CASES
 from ..control.controllers import CONTROLLERS
 from ..control.robust import READINGS
@@ -75,8 +76,18 @@ def _add_cct(sub, case_help: str) -> None:
     s.add_argument("--controller", default="paper", help="one of: " + ", ".join(CONTROLLERS))
     s.add_argument("--all", action="store_true", help="every scenario with every controller, on all cores")
     s.add_argument("--controllers", help="with --all: comma-separated subset")
-    s.add_argument("--out", metavar="DIR", help="with --all: write cct.csv and cct.md")
+    s.add_argument("--out", metavar="DIR|PROOF.json",
+                   help="with --all: write cct.csv and cct.md; with --certified: the proof file")
     s.add_argument("--json", action="store_true", help="print {\"cct\": [...]}")
+    s.add_argument("--certified", action="store_true",
+                   help="the certified CCT (every duration in [0, T] proved survived) beside the "
+                        "simulated one; exit 4 when no positive duration is certified")
+    s.add_argument("--robust", action="store_true",
+                   help="with --certified: for every plant with T'd0 within the case's "
+                        "Td0_uncertainty")
+    s.add_argument("--budget", type=float, default=DEFAULT_BUDGET_S, metavar="SECONDS",
+                   help=f"with --certified: wall-time budget of the DFL tube (default "
+                        f"{DEFAULT_BUDGET_S:g} s)")
     s.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on a Dask cluster (default $DASK_SCHEDULER_ADDRESS, else local processes)")
     s.set_defaults(func=cmd_cct)
@@ -118,7 +129,7 @@ def _add_study(sub, case_help: str) -> None:
 
 
 def _add_check_proof(sub, case_help: str) -> None:
-    s = sub.add_parser("check-proof", help="re-verify certificates in exact arithmetic (no solver)")
+    s = sub.add_parser("check-proof", help="re-verify LMI certificates (exact arithmetic) and certified-CCT proofs (ball arithmetic)")
     s.add_argument("files", nargs="+", metavar="FILE.json")
     s.set_defaults(func=cmd_check_proof)
 

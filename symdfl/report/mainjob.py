@@ -16,18 +16,22 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.audit import AuditResult, default_points, run_audit
+from ..analysis.certified import region_row
 from ..analysis.compare import Comparison, compare
 from ..analysis.hypotheses import audit_assumptions
 from ..certification.certify import CertifyResult, certify
 from ..certification.proofcheck import Rejected, verdict_text, verify
+from ..certification.smib import covered as smib_covered
 from ..data.types import Case
-from ..control.controllers import applicable_controllers
+from ..control.controllers import KIND, applicable_controllers
 from ..control.robust import DesignResult, design_case, with_design_v
 from ..grid.powerflow import OperatingPoint, solve_power_flow
+from ..errors import DataError, SolverError
 from ..outputs import make_output_dir
 from ..sim.simulate import simulate
 from . import render
 from .audit_report import write_report
+from .certified_report import certified_section
 from .compare_report import progress_line, write_outputs
 from .plots import plot_trajectory
 
@@ -35,6 +39,9 @@ from .plots import plot_trajectory
 #: machines; on the 39-bus case (n = 9) it took about 10 minutes and Clarabel could not settle
 #: it beyond alpha = 1.675 (the block-diagonal search reached 4.77).
 FULL_P_ALPHA_MAX_N = 4
+#: The most scenario x controller pairs whose terminal regions the main job computes (about
+#: 0.1 s each at n = 2, 1 s at n = 9).
+CERTIFIED_MAX_ROWS = 24
 
 
 def _progress(msg: str) -> None:
@@ -207,6 +214,45 @@ def stage_paper_claims(case: Case) -> PaperClaims:
     return PaperClaims(tuple(rows))
 
 
+def stage_certified(case: Case, controllers: list[str], K_robust, cmp: Comparison) -> list[str]:
+    """The certified-CCT section: per scenario and DFL controller (or 'none' for a classical
+    machine against an infinite bus), up to :data:`CERTIFIED_MAX_ROWS` rows.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    controllers : list of str
+        The controllers the job runs.
+    K_robust : ndarray or None
+        The designed gains.
+    cmp : Comparison
+        The comparison (its simulated CCTs).
+    """
+    ctls = [c for c in controllers if KIND.get(c) == "dfl"]
+    if not ctls and "none" in controllers and not smib_covered(case, case.scenarios[0].name, "none"):
+        ctls = ["none"]
+    jobs = [(sc.name, c) for sc in case.scenarios for c in ctls]
+    skipped = ""
+    if not ctls:
+        skipped = "No controller here is covered by a certified CCT (the DFL laws, or 'none' for one classical machine against an infinite bus)."
+    elif len(jobs) > CERTIFIED_MAX_ROWS or case.classical_names and ctls != ["none"]:
+        skipped = (f"Not computed by the main job for this case ({len(jobs)} scenario x controller "
+                   f"pairs{'; classical machines are not covered by the DFL proof' if case.classical_names else ''}): "
+                   f"`symdfl cct CASE --certified --all` computes them.")
+        jobs = []
+    rows = []
+    for sc, c in jobs:
+        try:
+            rows.append(region_row(case, sc, c, K=K_robust if c == "robust" else None))
+        except (DataError, SolverError) as exc:
+            rows.append({"scenario": sc, "controller": c, "certified_cct_s": None,
+                         "method": f"failed: {exc}", "c": None, "delta_half_width_rad": None,
+                         "fast_estimate_s": None, "reason": str(exc)})
+    cct = {(r["scenario"], r["controller"]): r["cct_s"] for r in cmp.rows}
+    return certified_section(rows, cct, skipped)
+
+
 def _compare_progress(k: int, total: int, res) -> None:
     _progress(progress_line(k, total, res))
 
@@ -262,6 +308,8 @@ def run(case: Case, out: Path, *, audit_points: int | None = None, scheduler: st
     cmp: Comparison = compare(case, controllers, progress=_compare_progress, scheduler=scheduler)
     write_outputs(case, cmp, out)
     rep += render.clearing_times(case, cmp) + render.conventional(cmp)
+    _progress("      certified clearing times (terminal regions, fast estimates)")
+    rep += stage_certified(case, controllers, K_robust, cmp)
     if case.paper is not None and case.paper.claims:
         rep += render.paper_claims(case, stage_paper_claims(case))
     rep += ["", f"Wall time of the whole job: {time.perf_counter() - t0:.1f} s."]
@@ -271,4 +319,4 @@ def run(case: Case, out: Path, *, audit_points: int | None = None, scheduler: st
 
 
 __all__ = ["run", "stage_operating_points", "stage_design", "stage_certification",
-           "stage_simulations", "stage_paper_claims"]
+           "stage_simulations", "stage_paper_claims", "stage_certified"]

@@ -1,0 +1,282 @@
+r"""Certified critical clearing times against simulated ones (issue 15): the largest T such
+that the plant survives *every* fault duration in [0, T], proved, beside the bisected CCT.
+
+Two methods, chosen by the case:
+
+* **one classical machine against an infinite bus, no control** (the known answer): the
+  fault-on enclosure inside the post-fault energy region (:mod:`symdfl.certification.smib`);
+  the proof is re-verified at once by the independent checker
+  (:mod:`symdfl.certification.cctcheck`) and the number reported is the checker's.
+* **a DFL controller** (robust, paper, or gains): the fault-on, open-line and reclosed stages
+  enclosed into the certified quadratic terminal region
+  (:func:`symdfl.certification.clearing.certify_fault`) for consecutive pieces
+  [d, d + w] of durations from d = ``D_START`` (w doubled after a proof, quartered after a
+  failure), while a wall-time budget lasts.  Measured on case 1 with the printed gains: near
+  d = 0 a piece of 1e-4 s is proved in ~19 s and one of 1e-3 s is not (its enclosure is lost in
+  the open-line stage); near d = 0.15 s a piece of 1e-5 s takes ~100 s.  So a budget of minutes
+  covers about a millisecond of durations, and the certified CCT is 0 or 1 ms against a
+  simulated 0.25 s — reported as such, with the range covered and why it stopped.
+
+Beside either, the **fast estimate**: the last time of the (simulated) fault-on trajectory that
+lies in the final network's terminal region {V ≤ c}, with no reachability — what a quadratic
+V alone would give.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ..certification.cctcheck import CctRejected, check_cct_data
+from ..certification.clearing import certify_fault
+from ..certification.smib import covered as smib_covered
+from ..certification.smib import smib_proof
+from ..certification.terminal import terminal_region
+from ..control.controllers import KIND, check_controller
+from ..data.types import Case
+from ..errors import DataError, SolverError
+from ..grid.stages import prepare
+from ..options import DEFAULT_OPTIONS
+from ..parallel import run_batch
+from ..sim.simulate import simulate
+from .cct import critical_clearing_time, with_duration
+
+#: The shortest duration of the DFL method's first piece (s): the proof needs a fault.
+D_START = 1e-6
+#: The narrowest and widest piece of durations the DFL method tries (s).
+PIECE_MIN_S, PIECE_MAX_S = 1e-6, 0.01
+#: The DFL method's default wall-time budget (s).
+DEFAULT_BUDGET_S = 120.0
+#: The fast estimate's window of fault durations (s) and its simulator settings (RK4 steps of
+#: 20 µs, so the estimate resolves durations far below the certified CCT's 1 ms).
+FAST_WINDOW_S = 0.3
+FAST_OPTIONS = replace(DEFAULT_OPTIONS, h_max=2e-5)
+#: The longest budget a single certified CCT may take (s).
+MAX_BUDGET_S = 86_400.0
+
+
+def fast_estimate(case: Case, scenario: str, controller: str, region, *, K=None) -> float | None:
+    """The last fault duration whose simulated fault-on state lies in ``region`` (s, to RK4's
+    20 µs steps, within :data:`FAST_WINDOW_S`; None when there is no region or the operating
+    point is outside it).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    scenario : str
+        The scenario.
+    controller : str
+        The controller.
+    region : TerminalRegion
+        A terminal region of the scenario's final network.
+    K : ndarray, optional
+        Gains replacing the controller's own.
+    """
+    if region.c <= 0:
+        return None
+    sc = with_duration(case.scenario(scenario), FAST_WINDOW_S)
+    t_f = sc.fault.t_fault
+    tr = simulate(case, scenario, controller, K=K, t_end=t_f + FAST_WINDOW_S,
+                  prepared=prepare(case, sc), method="rk4", options=FAST_OPTIONS)
+    on = tr.t >= t_f - 1e-12
+    dx = np.column_stack([tr.delta, tr.omega, tr.Eq_p])[on] - region.x_star
+    inside = np.einsum("ij,jk,ik->i", dx, region.P, dx) <= region.c
+    if not inside.size or not inside[0]:
+        return None
+    k = inside.size if inside.all() else int(np.argmin(inside))
+    return float(tr.t[on][k - 1] - t_f)
+
+
+def _smib(case: Case, scenario: str, h: float, proof_path) -> dict:
+    proof = smib_proof(case, scenario, h=h)
+    try:
+        proved = check_cct_data(proof, case.source)
+    except CctRejected as exc:
+        raise SolverError(f"certified CCT: the independent checker rejected the proof just made "
+                          f"({exc})") from None
+    if proof_path is not None:
+        Path(proof_path).write_text(json.dumps(proof, allow_nan=False) + "\n")
+    t = proof["terminal"]
+    return {"certified_cct_s": proved["certified_cct_s"], "method": "energy",
+            "proved_range_s": [0.0, float(proved["durations_s"])],
+            "terminal": {"c": t["W_c"], "P_eig": None, "structure": "energy (W < W_c)"},
+            "boxes": len(proof["steps"]), "checked": True, "fast_estimate_s": None,
+            "reason": proof["claim"]["reason"], "covered_s": float(proved["durations_s"])}
+
+
+def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: float,
+         piece_s: float, h: float) -> dict:
+    region = terminal_region(case, scenario, controller, K=K, Td0_uncertainty=e)
+    out = {"method": "tube", "terminal": {"c": region.c, "P_eig": [float(v) for v in region.P_eig],
+                                           "structure": region.structure},
+           "boxes": 0, "checked": False, "covered_s": 0.0,
+           "fast_estimate_s": fast_estimate(case, scenario, controller, region, K=K)}
+    if region.c <= 0:
+        return out | {"certified_cct_s": 0.0, "proved_range_s": None,
+                      "reason": f"no terminal region: {region.reason}"}
+    t0, d, w, reason = time.perf_counter(), D_START, piece_s, f"the {budget_s:g} s budget ran out"
+    while time.perf_counter() - t0 < budget_s:
+        res = certify_fault(case, scenario, controller, d, width=w, K=K, region=region, h=h,
+                            Td0_uncertainty=e)
+        out["boxes"] += res.steps
+        if res.certified:                 # the next piece twice as wide, up to PIECE_MAX_S
+            d, w = d + w, min(2 * w, PIECE_MAX_S)
+        elif w / 4 >= PIECE_MIN_S:        # a narrower piece from the same duration
+            w /= 4
+        else:
+            reason = f"durations [{d:.6g}, {d + w:.6g}] s not proved: {res.reason}"
+            break
+    covered = d - D_START
+    done = (f"every duration in [{D_START:g}, {d:.6g}] s proved" if covered > 0 else
+            "no range of durations proved")
+    return out | {"certified_cct_s": math.floor(covered * 1000 + 1e-9) / 1000,
+                  "covered_s": covered, "proved_range_s": [D_START, d] if covered > 0 else None,
+                  "reason": (f"{done} (pieces from {piece_s:g} s, doubled after a proof, "
+                             f"quartered after a failure); {reason}")}
+
+
+def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust: bool = False,
+                  budget_s: float = DEFAULT_BUDGET_S, piece_s: float = 1e-4, h: float = 1e-4,
+                  proof_path=None) -> dict:
+    """The certified CCT of one scenario and controller beside the simulated one (module
+    docstring).
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    scenario : str
+        The scenario.
+    controller : str
+        ``none`` for a classical machine against an infinite bus, else a DFL controller.
+    K : ndarray, optional
+        Gains replacing the controller's own.
+    robust : bool
+        Prove it for every plant with T'd0 in [1 − e, 1 + e] x nominal (e the case's
+        ``Td0_uncertainty``); a classical machine has no T'd0, so its proof holds as it is.
+    budget_s : float
+        Wall-time budget of the DFL method (s).
+    piece_s : float
+        The DFL method's piece of durations (s).
+    h : float
+        The validated integrator's step (s).
+    proof_path : str or Path, optional
+        Write the proof there (the energy method's proofs only).
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``controller``, ``certified_cct_s``, ``simulated_cct_s``, ``ratio``,
+        ``terminal`` {``c``, ``P_eig``, ``structure``}, ``boxes``, ``wall_time_s``, and
+        ``method``, ``checked``, ``covered_s``, ``proved_range_s``, ``fast_estimate_s``,
+        ``robust``, ``reason``; with ``robust`` (DFL) also ``simulated_corners_s``, the simulated
+        CCT at each corner of the T'd0 box (keys: the scale factors, machine order).
+    """
+    check_controller(controller)
+    case.scenario(scenario)
+    for name, v, hi in (("budget_s", budget_s, MAX_BUDGET_S), ("piece_s", piece_s, 1.0),
+                        ("h", h, 0.01)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= hi):
+            raise DataError(f"{name}: a positive number up to {hi:g}, got {v!r}")
+    t0, e = time.perf_counter(), 0.0
+    why = smib_covered(case, scenario, controller)
+    if not why:
+        res = _smib(case, scenario, h, proof_path)
+    elif KIND.get(controller) == "dfl":
+        if proof_path is not None:
+            raise DataError("--out: proof files are written for the energy method (one classical "
+                            "machine against an infinite bus); the DFL tube has no independent "
+                            "checker yet")
+        e = case.design.Td0_uncertainty if robust and case.design is not None else 0.0
+        res = _dfl(case, scenario, controller, K, e, budget_s, piece_s, h)
+    else:
+        raise DataError(f"controller: a certified CCT is proved for the DFL controllers (robust, "
+                        f"paper, or gains) or, for one classical machine against an infinite "
+                        f"bus, 'none' ({why}); not {controller!r}")
+    sim = critical_clearing_time(case, scenario, controller, K=K)["cct_s"]
+    corners = {}
+    if robust and res["method"] == "tube" and e > 0:      # the simulated CCT at the box's corners
+        for sc in itertools.product((1 - e, 1 + e), repeat=case.n):
+            key = ",".join(f"{v:g}" for v in sc)
+            corners[key] = critical_clearing_time(case, scenario, controller, K=K,
+                                                  Td0_scale=np.array(sc))["cct_s"]
+    cert = res["certified_cct_s"]
+    return {"scenario": scenario, "controller": controller, "certified_cct_s": cert,
+            "simulated_cct_s": sim,
+            "ratio": cert / sim if sim else None, **{k: res[k] for k in ("terminal", "boxes")},
+            "wall_time_s": time.perf_counter() - t0, "method": res["method"],
+            "checked": res["checked"], "covered_s": res["covered_s"],
+            "fast_estimate_s": res["fast_estimate_s"], "robust": bool(robust),
+            "proved_range_s": res.get("proved_range_s"),
+            **({"simulated_corners_s": corners} if corners else {}),
+            "reason": res["reason"]}
+
+
+def region_row(case: Case, scenario: str, controller: str, *, K=None) -> dict:
+    """What the main job reports for one scenario and controller without the (costly) tube:
+    the energy method's certified CCT where it applies, else the terminal region and the fast
+    estimate.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    scenario : str
+        The scenario.
+    controller : str
+        ``none`` (one classical machine against an infinite bus) or a DFL controller.
+    K : ndarray, optional
+        Gains replacing the controller's own.
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``controller``, ``certified_cct_s`` (None where the tube was not run),
+        ``method``, ``c``, ``delta_half_width_rad`` (the region's largest half-width in an angle),
+        ``fast_estimate_s``, ``reason``.
+    """
+    if not smib_covered(case, scenario, controller):
+        proof = smib_proof(case, scenario)
+        cct = check_cct_data(proof, case.source)["certified_cct_s"]
+        return {"scenario": scenario, "controller": controller, "certified_cct_s": cct,
+                "method": "energy", "c": proof["terminal"]["W_c"], "delta_half_width_rad": None,
+                "fast_estimate_s": None, "reason": proof["claim"]["reason"]}
+    region = terminal_region(case, scenario, controller, K=K)
+    hw = float(np.max(region.half_widths[:case.n])) if region.c > 0 else None
+    return {"scenario": scenario, "controller": controller, "certified_cct_s": None,
+            "method": "tube (not run here)", "c": region.c, "delta_half_width_rad": hw,
+            "fast_estimate_s": fast_estimate(case, scenario, controller, region, K=K),
+            "reason": region.reason}
+
+
+def _job(case: Case, job: tuple) -> dict:
+    scenario, controller, kw = job
+    return certified_cct(case, scenario, controller, **dict(kw))
+
+
+def certified_batch(case: Case, controllers: list[str], *, workers: int | None = None,
+                    progress=None, **kw) -> list[dict]:
+    """:func:`certified_cct` of every scenario with every controller, on every core.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    controllers : list of str
+        The controllers.
+    workers : int, optional
+        Worker processes (default one per core).
+    progress : callable, optional
+        ``progress(done, total, row)`` after each row.
+    **kw
+        Passed to :func:`certified_cct` (not ``proof_path``).
+    """
+    jobs = [(sc.name, c, tuple(sorted(kw.items()))) for sc in case.scenarios for c in controllers]
+    return run_batch(_job, case, jobs, workers=workers, progress=progress).results
