@@ -285,3 +285,14 @@ def test_dfl_tube_one_piece_is_sound():
     assert res["certified_cct_s"] == 0.0 and res["simulated_cct_s"] == 0.25
     assert res["terminal"]["c"] > 0 and len(res["terminal"]["P_eig"]) == 6
     assert 0 < res["fast_estimate_s"] < res["simulated_cct_s"]
+
+
+def test_threads_give_the_same_proof(work):
+    """Four threads producing the same proof get identical steps (CasADi builds are locked,
+    python-flint's precision is set once)."""
+    from concurrent.futures import ThreadPoolExecutor
+    case = symdfl.load_case(work / "smib.toml")
+    with ThreadPoolExecutor(4) as ex:
+        proofs = list(ex.map(lambda _: smib_proof(case, "bolted", t_max=0.05), range(4)))
+    assert all(p["steps"] == proofs[0]["steps"] for p in proofs[1:])
+    assert proofs[0]["claim"]["covered_s"] == pytest.approx(0.05)

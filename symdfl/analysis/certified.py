@@ -189,6 +189,9 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
     why = smib_covered(case, scenario, controller)
     if not why:
         res = _smib(case, scenario, h, proof_path)
+        if robust:
+            res["reason"] += ("; --robust: a classical machine has no T'd0, so this proof holds "
+                              "for the whole T'd0 set")
     elif KIND.get(controller) == "dfl":
         if proof_path is not None:
             raise DataError("--out: proof files are written for the energy method (one classical "
@@ -262,7 +265,7 @@ def _job(case: Case, job: tuple) -> dict:
 
 
 def certified_batch(case: Case, controllers: list[str], *, workers: int | None = None,
-                    progress=None, **kw) -> list[dict]:
+                    progress=None, scheduler: str | None = None, **kw) -> list[dict]:
     """:func:`certified_cct` of every scenario with every controller, on every core.
 
     Parameters
@@ -275,8 +278,13 @@ def certified_batch(case: Case, controllers: list[str], *, workers: int | None =
         Worker processes (default one per core).
     progress : callable, optional
         ``progress(done, total, row)`` after each row.
+    scheduler : str, optional
+        A Dask scheduler's address: run on its workers (``symdfl[dask]``).
     **kw
         Passed to :func:`certified_cct` (not ``proof_path``).
     """
     jobs = [(sc.name, c, tuple(sorted(kw.items()))) for sc in case.scenarios for c in controllers]
-    return run_batch(_job, case, jobs, workers=workers, progress=progress).results
+    for c in controllers:
+        check_controller(c)
+    return run_batch(_job, case, jobs, workers=workers, progress=progress,
+                     scheduler=scheduler).results

@@ -10,8 +10,8 @@ the switch: a comparison gives 0, 1 or the ball [0, 1] when undecided, ``if_else
 the union of 0 and x, ``fmin``/``fmax``/``fabs`` arb's own enclosures.  An operation the
 interpreter does not know is an error, never a guess.
 
-This is the engine of the certified critical clearing time (issue 15); python-flint is an
-optional dependency (``pip install 'symdfl[proof]'``).
+This is the engine of the certified critical clearing time (issue 15); python-flint is a
+runtime dependency.
 """
 
 from __future__ import annotations

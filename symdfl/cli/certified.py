@@ -10,7 +10,7 @@ from ..control.controllers import CONTROLLERS
 from ..errors import DataError
 from ..outputs import check_output_file, json_text
 from ..report.tables import fmt
-from .helpers import progress
+from .helpers import progress, scheduler_address
 
 #: Exit status when no positive duration is certified.
 EXIT_NONE_CERTIFIED = 4
@@ -19,7 +19,7 @@ EXIT_NONE_CERTIFIED = 4
 def _line(r: dict) -> str:
     return (f"{r['scenario']:<16s} {r['controller']:<8s} certified {fmt(r['certified_cct_s'], '{:.3f}')} s"
             f"  simulated {fmt(r['simulated_cct_s'], '{:.3f}')} s  ratio {fmt(r['ratio'], '{:.3f}')}"
-            f"  fast estimate {fmt(r['fast_estimate_s'], '{:.4f}')} s  [{r['method']}"
+            f"  fast estimate {fmt(r['fast_estimate_s'], '{:.4f} s')}  [{r['method']}"
             f"{', re-checked' if r['checked'] else ''}; {r['boxes']} boxes, {r['wall_time_s']:.1f} s]"
             f"\n    {r['reason']}")
 
@@ -48,8 +48,11 @@ def cmd_cct_certified(args, case, controllers) -> int:
                             "scenario and controller)")
         print(f"certified CCT of {len(case.scenarios)} scenarios x {len(controllers)} controllers",
               file=sys.stderr)
-        rows = certified_batch(case, controllers, progress=_progress, **kw)
+        rows = certified_batch(case, controllers, progress=_progress,
+                               scheduler=scheduler_address(args), **kw)
     else:
+        if args.scheduler:
+            raise DataError("--scheduler: with --certified, only for --all")
         if args.scenario is None:
             raise DataError(f"{case.source}: --scenario: required unless --all")
         if args.controller not in CONTROLLERS:

@@ -1,0 +1,91 @@
+"""Certified critical clearing times (issue 15) against the simulated CCT's bisection, measured
+in the same run.
+
+Run: python benchmarks/bench_certified_cct.py                  (the classical example, then
+                                                                 one DFL piece at n = 2, 3, 4)
+     python benchmarks/bench_certified_cct.py --n 2 3 4 6 --width 1e-5
+
+Prints, for examples/smib.toml (energy method), the certified and the simulated CCT, the wall
+time of each and their ratio; then, for the DFL tube, per machine count n: the terminal
+region's time and level, the wall time of one piece of durations [1e-6, 1e-6 + w] (the first
+piece of `cct --certified`), and its ratio to one compiled simulation of the same scenario.
+n = 2 is the built-in case 1 with the printed gains; n >= 3 are synthetic cases
+(symdfl.data.synthetic) with the robust design.
+"""
+
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _best(fn, k=3):
+    out = []
+    for _ in range(k):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return min(out)
+
+
+def smib():
+    from symdfl.analysis.cct import critical_clearing_time
+    from symdfl.analysis.certified import certified_cct
+    from symdfl.data.load import load_case
+    case = load_case(ROOT / "examples" / "smib.toml")
+    critical_clearing_time(case, "bolted", "none")                   # compile / load once
+    t_sim = _best(lambda: critical_clearing_time(case, "bolted", "none"))
+    res = {}
+    t_cert = _best(lambda: res.update(certified_cct(case, "bolted", "none")))
+    t_cert -= t_sim                                    # certified_cct runs the bisection too
+    print(f"smib (energy method): certified {res['certified_cct_s']:.3f} s, simulated "
+          f"{res['simulated_cct_s']:.3f} s, ratio {res['ratio']:.3f}; {res['boxes']} boxes")
+    print(f"  wall: proof + independent check {t_cert:.3f} s, simulated bisection {t_sim:.3f} s "
+          f"(ratio {t_cert / t_sim:.2f})")
+
+
+def dfl(n: int, width: float):
+    from symdfl.certification.clearing import certify_fault
+    from symdfl.certification.terminal import terminal_region
+    from symdfl.data.load import load_case
+    from symdfl.data.synthetic import synthetic_case
+    from symdfl.sim.simulate import simulate
+    if n == 2:
+        case, sc, ctl = load_case(), "case1", "paper"
+    else:
+        case = synthetic_case(n)
+        sc, ctl = case.scenarios[0].name, "robust"
+    simulate(case, sc, ctl)
+    t_sim = _best(lambda: simulate(case, sc, ctl))
+    t0 = time.perf_counter()
+    region = terminal_region(case, sc, ctl)
+    t_reg = time.perf_counter() - t0
+    line = (f"n = {n} ({case.name}/{sc}/{ctl}): terminal region c = {region.c:.3g} in {t_reg:.1f} s")
+    if region.c <= 0:
+        print(line + f" (none: {region.reason})")
+        return
+    t0 = time.perf_counter()
+    res = certify_fault(case, sc, ctl, 1e-6, width=width, region=region)
+    t_piece = time.perf_counter() - t0
+    print(line + f"; piece [1e-6, {1e-6 + width:g}] s {'proved' if res.certified else 'NOT proved'}"
+          f" in {t_piece:.1f} s, {res.steps} steps ({t_piece / t_sim:.0f}x one simulation of "
+          f"{t_sim * 1e3:.1f} ms){'' if res.certified else ': ' + res.reason}")
+
+
+def main():
+    import argparse
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, nargs="+", default=[2, 3, 4])
+    ap.add_argument("--width", type=float, default=1e-4)
+    args = ap.parse_args()
+    smib()
+    from symdfl.errors import SymdflError
+    for n in args.n:
+        try:
+            dfl(n, args.width)
+        except SymdflError as exc:
+            print(f"n = {n}: not attempted: {str(exc)[:160]}")
+
+
+if __name__ == "__main__":
+    main()
