@@ -265,7 +265,8 @@ def test_cli_all_and_flag_errors(work):
     assert r.returncode == 0, r.stderr
     rows = json.loads(r.stdout)["certified"]
     assert [(x["scenario"], x["controller"]) for x in rows] == [("bolted", "none")]
-    for args, msg in ((["--robust"], "--robust, --budget: only with --certified"),
+    for args, msg in ((["--robust"], "--robust, --budget, --gains: only with --certified"),
+                      (["--certified", "--gains", "paper"], "--gains: with a DFL controller"),
                       (["--certified", "--budget", "nan"], "budget_s: a positive number"),
                       (["--certified", "--budget", "-1"], "budget_s: a positive number")):
         r = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", str(work / "smib.toml"),

@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 
 from ..analysis.certified import certified_batch, certified_cct
-from ..control.controllers import CONTROLLERS
+from ..control.controllers import CONTROLLERS, KIND, resolve_gains
 from ..errors import DataError
 from ..outputs import check_output_file, json_text
 from ..report.tables import fmt
@@ -43,6 +43,8 @@ def cmd_cct_certified(args, case, controllers) -> int:
     """
     kw = {"robust": args.robust, "budget_s": args.budget}
     if args.all:
+        if args.gains:
+            raise DataError("--gains: with --certified, for one scenario (not --all)")
         if args.out:
             raise DataError("--out: with --certified --all no proof file is written (name one "
                             "scenario and controller)")
@@ -58,7 +60,15 @@ def cmd_cct_certified(args, case, controllers) -> int:
         if args.controller not in CONTROLLERS:
             raise DataError(f"--controller: unknown controller {args.controller!r}")
         out = str(check_output_file(args.out, "--out")) if args.out else None
-        rows = [certified_cct(case, args.scenario, args.controller, proof_path=out, **kw)]
+        K = None
+        if args.gains:
+            if KIND.get(args.controller) != "dfl":
+                raise DataError(f"--gains: with a DFL controller (robust, paper), not "
+                                f"{args.controller!r}")
+            _, K = resolve_gains(case, args.gains)
+        rows = [certified_cct(case, args.scenario, args.controller, K=K, proof_path=out, **kw)]
+        if args.gains:
+            rows[0]["gains"] = args.gains
         if out:
             progress(f"proof: {out} (check with: symdfl check-proof {out})")
     if args.json:
