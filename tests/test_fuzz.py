@@ -12,6 +12,7 @@ longer run on demand, SYMDFL_FUZZ_RANDOM=1 for fresh random examples).
 
 import contextlib
 import copy
+import functools
 import io
 import json
 import math
@@ -204,3 +205,44 @@ def test_mutated_certificates_are_valid_or_rejected(tmp_path_factory, doc):
         assert str(exc)
         return
     assert "VALID" in verdict            # a mutation that changed nothing checked (e.g. a claim)
+
+
+# ------------------------------------------------------------------ certified-CCT proofs
+
+@functools.cache
+def _cct_proof() -> dict:
+    """A short proof of the classical example (0.02 s of durations, 200 steps)."""
+    from symdfl.certification.smib import smib_proof
+    from symdfl.data.load import load_case
+    return smib_proof(load_case(ROOT / "examples" / "smib.toml"), "bolted", t_max=0.02)
+
+
+@st.composite
+def mutated_cct_proofs(draw):
+    doc = _cct_proof()
+    for _ in range(draw(st.integers(1, 3))):
+        paths = [p for p in _paths(doc) if p]
+        path = draw(st.sampled_from(paths))
+        doc = _mutate(doc, path, draw(st.sampled_from(["value", "delete", "duplicate"])),
+                      draw(JSON | st.floats()))
+    return doc
+
+
+@FUZZ
+@given(doc=mutated_cct_proofs())
+def test_mutated_cct_proofs_are_valid_or_rejected(tmp_path_factory, doc):
+    """The checker says VALID or CctRejected, never raises anything else; and whatever it
+    accepts never certifies more than the equal-area CCT of the example (0.15666 s)."""
+    from symdfl.certification.cctcheck import CctRejected, check_cct_proof
+    d = tmp_path_factory.mktemp("cctproof")
+    (d / "smib.toml").write_bytes((ROOT / "examples" / "smib.toml").read_bytes())
+    if isinstance(doc.get("case"), dict) and "file" in doc["case"]:
+        doc["case"]["file"] = "smib.toml"
+    p = d / "p.json"
+    p.write_text(json.dumps(doc))
+    try:
+        proved = check_cct_proof(p)
+    except CctRejected as exc:
+        assert str(exc)
+        return
+    assert proved["durations_s"] < 0.15666
