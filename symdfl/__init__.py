@@ -21,6 +21,7 @@ Every error raised on purpose is a :class:`SymdflError`.
 from .analysis.audit import AuditResult
 from .analysis.audit import run_audit as audit
 from .analysis.cct import critical_clearing_time
+from .analysis.certified import certified_cct
 from .analysis.compare import Comparison, compare
 from .analysis.hypotheses import audit_assumptions
 from .analysis.modes import modes
@@ -43,7 +44,8 @@ from .symbolic.dfl import DFLDerivation, derive
 
 __all__ = [
     "load_case", "loads_case", "solve_power_flow", "derive", "audit", "design", "certify",
-    "check_certificate", "synthesize", "simulate", "critical_clearing_time", "compare", "modes",
+    "check_certificate", "synthesize", "simulate", "critical_clearing_time", "certified_cct",
+    "compare", "modes",
     "study", "audit_assumptions", "controller_gains", "applicable_controllers", "run",
     "Case", "OperatingPoint", "DFLDerivation", "AuditResult", "DesignResult", "MachineResult",
     "CertifyResult", "Trajectory", "Comparison", "SimOptions", "DEFAULT_OPTIONS",
