@@ -81,6 +81,7 @@ def test_sound_against_simulation_and_reference(proved, work):
     from symdfl.sim.reference import reference_run
     res, _ = proved
     assert res["simulated_cct_s"] is not None and res["certified_cct_s"] <= res["simulated_cct_s"]
+    assert res["covered_s"] < res["simulated_unstable_s"]
     case = symdfl.load_case(work / "smib.toml")
     sc = with_duration(case.scenario("bolted"), res["covered_s"])
     prep = prepare(case, sc)
@@ -93,11 +94,16 @@ def test_sound_against_simulation_and_reference(proved, work):
 
 def test_lossy_damped_variant(work, tmp_path):
     """Resistance on the lines, damping and a fault inside the line (every coefficient of P_e
-    and the fault-on transfer non-zero): certified <= simulated, within 5 % of it, checked."""
+    and the fault-on transfer non-zero): the durations proved end below the shortest one the
+    simulation finds unstable, the certified CCT is within 5 % of the simulated one, checked.
+    (A tight certified CCT may exceed the simulated one by up to its 1 ms resolution: the
+    simulated CCT is the bisection's stable end floored to 1 ms.)"""
     res = certified_cct(symdfl.load_case(work / "lossy.toml"), "bolted", "none",
                         proof_path=tmp_path / "lossy.json")
     assert res["checked"] and res["simulated_cct_s"] is not None
-    assert 0.95 * res["simulated_cct_s"] <= res["certified_cct_s"] <= res["simulated_cct_s"]
+    # sound: below the shortest duration the simulation found unstable; tight: within 5 %
+    assert 0.95 * res["simulated_cct_s"] <= res["certified_cct_s"]
+    assert res["covered_s"] < res["simulated_unstable_s"]
     (tmp_path / "lossy.toml").write_text((work / "lossy.toml").read_text())
     assert check_cct_proof(tmp_path / "lossy.json")["certified_cct_s"] == res["certified_cct_s"]
 
@@ -297,3 +303,25 @@ def test_threads_give_the_same_proof(work):
         proofs = list(ex.map(lambda _: smib_proof(case, "bolted", t_max=0.05), range(4)))
     assert all(p["steps"] == proofs[0]["steps"] for p in proofs[1:])
     assert proofs[0]["claim"]["covered_s"] == pytest.approx(0.05)
+
+
+def test_fault_inside_the_line_against_the_reference(work, tmp_path):
+    """A fault at mid-line (power still flows while it lasts): the proved durations end below
+    the bisection's unstable end, and the independent Radau reference stays in step at the
+    longest proved duration."""
+    from symdfl.analysis.cct import with_duration
+    from symdfl.control.controllers import closed_loop_parameters
+    from symdfl.grid.stages import prepare
+    from symdfl.sim.reference import reference_run
+    text = (work / "smib.toml").read_text().replace("location = 0.0", "location = 0.5")
+    (tmp_path / "mid.toml").write_text(text)
+    case = symdfl.load_case(tmp_path / "mid.toml")
+    res = certified_cct(case, "bolted", "none")
+    assert res["checked"] and res["covered_s"] < res["simulated_unstable_s"]
+    assert res["certified_cct_s"] <= res["simulated_cct_s"] + 1e-3
+    sc = with_duration(case.scenario("bolted"), res["covered_s"])
+    prep = prepare(case, sc)
+    K, _, _, v0 = closed_loop_parameters(case, prep.op, prep.stages[0], "none")
+    grid = np.concatenate([[0.0, sc.fault.t_fault], np.linspace(sc.fault.t_open, sc.t_end, 801)])
+    x = reference_run(case, prep, "none", K, v0, grid)
+    assert np.all(np.abs(x[:, 0]) < math.pi)

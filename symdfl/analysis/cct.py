@@ -55,7 +55,8 @@ def _stable(case: Case, scenario, controller: str, K, Td0_scale=1.0) -> bool:
 
 
 def critical_clearing_time(case: Case, scenario: str, controller: str, *, K=None,
-                           d_max: float = D_MAX, tol: float = CCT_TOL, Td0_scale=1.0) -> dict:
+                           d_max: float = D_MAX, tol: float = CCT_TOL, Td0_scale=1.0,
+                           bracket: bool = False) -> dict:
     """The critical clearing time of one scenario and controller, by bisection of the fault
     duration t_open - t_fault between :data:`D_MIN` and ``d_max`` to ``tol``.
 
@@ -75,6 +76,9 @@ def critical_clearing_time(case: Case, scenario: str, controller: str, *, K=None
         The bisection's resolution (s).
     Td0_scale : float or ndarray
         The plant's T'd0 scaled by this (per machine; the law keeps the nominal T'd0).
+    bracket : bool
+        Also return ``bracket_s``: the (stable, unstable) durations the bisection ended with
+        (None for an end that was not found).
 
     Returns
     -------
@@ -96,13 +100,15 @@ def critical_clearing_time(case: Case, scenario: str, controller: str, *, K=None
            "cct_s": None, "note": ""}
     if ok(d_max):
         out["note"] = f"stable for every fault duration up to {d_max:g} s (CCT beyond the range)"
-        return out
+        return out | ({"bracket_s": (d_max, None)} if bracket else {})
     if not ok(D_MIN):
         out["note"] = f"unstable even for a {D_MIN * 1e3:g} ms fault (no clearing time in range)"
-        return out
+        return out | ({"bracket_s": (None, D_MIN)} if bracket else {})
     lo, hi = bisect_boundary(ok, D_MIN, d_max, tol=tol)
     out["cct_s"] = float(np.floor(lo / tol) * tol)
     out["note"] = f"bisection to {tol * 1e3:g} ms: stable at {lo:.4f} s, unstable at {hi:.4f} s"
+    if bracket:
+        out["bracket_s"] = (lo, hi)
     return out
 
 

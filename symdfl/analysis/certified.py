@@ -175,7 +175,10 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
     dict
         ``scenario``, ``controller``, ``certified_cct_s``, ``simulated_cct_s``, ``ratio``,
         ``terminal`` {``c``, ``P_eig``, ``structure``}, ``boxes``, ``wall_time_s``, and
-        ``method``, ``checked``, ``covered_s``, ``proved_range_s``, ``fast_estimate_s``,
+        ``method``, ``checked``, ``covered_s``, ``proved_range_s``, ``simulated_unstable_s`` (the
+        shortest duration the bisection found unstable: a sound certified CCT is below it; the
+        simulated CCT is its stable end floored to 1 ms, so a tight certified CCT can exceed
+        that by up to 1 ms), ``fast_estimate_s``,
         ``robust``, ``reason``; with ``robust`` (DFL) also ``simulated_corners_s``, the simulated
         CCT at each corner of the T'd0 box (keys: the scale factors, machine order).
     """
@@ -203,7 +206,8 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
         raise DataError(f"controller: a certified CCT is proved for the DFL controllers (robust, "
                         f"paper, or gains) or, for one classical machine against an infinite "
                         f"bus, 'none' ({why}); not {controller!r}")
-    sim = critical_clearing_time(case, scenario, controller, K=K)["cct_s"]
+    sim_res = critical_clearing_time(case, scenario, controller, K=K, bracket=True)
+    sim = sim_res["cct_s"]
     corners = {}
     if robust and res["method"] == "tube" and e > 0:      # the simulated CCT at the box's corners
         for sc in itertools.product((1 - e, 1 + e), repeat=case.n):
@@ -218,6 +222,7 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
             "checked": res["checked"], "covered_s": res["covered_s"],
             "fast_estimate_s": res["fast_estimate_s"], "robust": bool(robust),
             "proved_range_s": res.get("proved_range_s"),
+            "simulated_unstable_s": (sim_res.get("bracket_s") or (None, None))[1],
             **({"simulated_corners_s": corners} if corners else {}),
             "reason": res["reason"]}
 
