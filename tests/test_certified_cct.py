@@ -224,7 +224,8 @@ def test_outside_the_methods_is_named(work):
     (work / "reclose.toml").write_text(reclose)
     with pytest.raises(symdfl.DataError, match="stays open"):
         smib_proof(symdfl.load_case(work / "reclose.toml"), "bolted")
-    for kw in ({"budget_s": 0}, {"budget_s": float("nan")}, {"h": 1.0}, {"piece_s": -1}):
+    for kw in ({"budget_s": 0}, {"budget_s": float("nan")}, {"h": 1.0}, {"piece_s": -1},
+               {"structure": "diagonal"}):
         with pytest.raises(symdfl.DataError, match=next(iter(kw))):
             certified_cct(case, "bolted", "none", **kw)
     with pytest.raises(symdfl.DataError, match="--out: proof files"):
@@ -271,7 +272,7 @@ def test_cli_all_and_flag_errors(work):
     assert r.returncode == 0, r.stderr
     rows = json.loads(r.stdout)["certified"]
     assert [(x["scenario"], x["controller"]) for x in rows] == [("bolted", "none")]
-    for args, msg in ((["--robust"], "--robust, --budget, --gains: only with --certified"),
+    for args, msg in ((["--robust"], "--robust, --budget, --gains, --structure: only with --certified"),
                       (["--certified", "--gains", "paper"], "--gains: with a DFL controller"),
                       (["--certified", "--budget", "nan"], "budget_s: a positive number"),
                       (["--certified", "--budget", "-1"], "budget_s: a positive number")):

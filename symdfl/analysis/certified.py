@@ -112,8 +112,9 @@ def _smib(case: Case, scenario: str, h: float, proof_path) -> dict:
 
 
 def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: float,
-         piece_s: float, h: float) -> dict:
-    region = terminal_region(case, scenario, controller, K=K, Td0_uncertainty=e)
+         piece_s: float, h: float, structure: str) -> dict:
+    region = terminal_region(case, scenario, controller, K=K, Td0_uncertainty=e,
+                             structure=structure)
     out = {"method": "tube", "terminal": {"c": region.c, "P_eig": [float(v) for v in region.P_eig],
                                            "structure": region.structure},
            "boxes": 0, "checked": False, "covered_s": 0.0,
@@ -144,7 +145,7 @@ def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: floa
 
 def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust: bool = False,
                   budget_s: float = DEFAULT_BUDGET_S, piece_s: float = 1e-4, h: float = 1e-4,
-                  proof_path=None) -> dict:
+                  structure: str = "full", proof_path=None) -> dict:
     """The certified CCT of one scenario and controller beside the simulated one (module
     docstring).
 
@@ -167,6 +168,8 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
         The DFL method's piece of durations (s).
     h : float
         The validated integrator's step (s).
+    structure : {"full", "block-diagonal"}
+        The DFL terminal region's P (:func:`symdfl.certification.terminal.terminal_region`).
     proof_path : str or Path, optional
         Write the proof there (the energy method's proofs only).
 
@@ -184,6 +187,8 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
     """
     check_controller(controller)
     case.scenario(scenario)
+    if structure not in ("full", "block-diagonal"):
+        raise DataError(f"structure: 'full' or 'block-diagonal', got {structure!r}")
     for name, v, hi in (("budget_s", budget_s, MAX_BUDGET_S), ("piece_s", piece_s, 1.0),
                         ("h", h, 0.01)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= hi):
@@ -201,7 +206,7 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
                             "machine against an infinite bus); the DFL tube has no independent "
                             "checker yet")
         e = case.design.Td0_uncertainty if robust and case.design is not None else 0.0
-        res = _dfl(case, scenario, controller, K, e, budget_s, piece_s, h)
+        res = _dfl(case, scenario, controller, K, e, budget_s, piece_s, h, structure)
     else:
         raise DataError(f"controller: a certified CCT is proved for the DFL controllers (robust, "
                         f"paper, or gains) or, for one classical machine against an infinite "

@@ -41,7 +41,7 @@ def cmd_cct_certified(args, case, controllers) -> int:
     controllers : list of str
         With ``--all``: the controllers to run.
     """
-    kw = {"robust": args.robust, "budget_s": args.budget}
+    kw = {"robust": args.robust, "budget_s": args.budget, "structure": args.structure}
     if args.all:
         if args.gains:
             raise DataError("--gains: with --certified, for one scenario (not --all)")

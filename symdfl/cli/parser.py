@@ -87,6 +87,8 @@ def _add_cct(sub, case_help: str) -> None:
                         "Td0_uncertainty")
     s.add_argument("--gains", metavar="{designed,paper,paper-alt,FILE}",
                    help="with --certified: the DFL law with these gains (e.g. from synthesize --out)")
+    s.add_argument("--structure", choices=("full", "block-diagonal"), default="full",
+                   help="with --certified: the DFL terminal region's P (default full)")
     s.add_argument("--budget", type=float, default=DEFAULT_BUDGET_S, metavar="SECONDS",
                    help=f"with --certified: wall-time budget of the DFL tube (default "
                         f"{DEFAULT_BUDGET_S:g} s)")

@@ -53,6 +53,12 @@ def certified_section(rows: list[dict], cct: dict, skipped: str = "") -> list[st
                 "0.25 s). Run it with `symdfl cct CASE --scenario S --controller C --certified "
                 "--budget SECONDS`. A region c of 0 means no level was certified (the reason is "
                 "in `symdfl cct --certified --json`)."]
+    if any(r["certified_cct_s"] is not None and cct.get((r["scenario"], r["controller"]))
+           and r["certified_cct_s"] > cct[(r["scenario"], r["controller"])] for r in rows):
+        out += ["", "A ratio above 1: the simulated CCT is the bisection's stable end floored to "
+                "1 ms, so a tight certified CCT can exceed it by up to 1 ms (soundness is against "
+                "the shortest duration the bisection found unstable, `symdfl cct --certified "
+                "--json`: `simulated_unstable_s`)."]
     if skipped:
         out += ["", skipped]
     return out
