@@ -143,6 +143,24 @@ def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: floa
                              f"quartered after a failure); {reason}")}
 
 
+def _check_arguments(structure: str, **positive) -> None:
+    if structure not in ("full", "block-diagonal"):
+        raise DataError(f"structure: 'full' or 'block-diagonal', got {structure!r}")
+    limits = {"budget_s": MAX_BUDGET_S, "piece_s": 1.0, "h": 0.01}
+    for name, v in positive.items():
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= limits[name]):
+            raise DataError(f"{name}: a positive number up to {limits[name]:g}, got {v!r}")
+
+
+def _corner_ccts(case: Case, scenario: str, controller: str, K, e: float) -> dict:
+    """The simulated CCT at every corner of the T'd0 box (keys: the scale factors)."""
+    out = {}
+    for sc in itertools.product((1 - e, 1 + e), repeat=case.n):
+        out[",".join(f"{v:g}" for v in sc)] = critical_clearing_time(
+            case, scenario, controller, K=K, Td0_scale=np.array(sc))["cct_s"]
+    return out
+
+
 def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust: bool = False,
                   budget_s: float = DEFAULT_BUDGET_S, piece_s: float = 1e-4, h: float = 1e-4,
                   structure: str = "full", proof_path=None) -> dict:
@@ -187,12 +205,7 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
     """
     check_controller(controller)
     case.scenario(scenario)
-    if structure not in ("full", "block-diagonal"):
-        raise DataError(f"structure: 'full' or 'block-diagonal', got {structure!r}")
-    for name, v, hi in (("budget_s", budget_s, MAX_BUDGET_S), ("piece_s", piece_s, 1.0),
-                        ("h", h, 0.01)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= hi):
-            raise DataError(f"{name}: a positive number up to {hi:g}, got {v!r}")
+    _check_arguments(structure, budget_s=budget_s, piece_s=piece_s, h=h)
     t0, e = time.perf_counter(), 0.0
     why = smib_covered(case, scenario, controller)
     if not why:
@@ -213,12 +226,8 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
                         f"bus, 'none' ({why}); not {controller!r}")
     sim_res = critical_clearing_time(case, scenario, controller, K=K, bracket=True)
     sim = sim_res["cct_s"]
-    corners = {}
-    if robust and res["method"] == "tube" and e > 0:      # the simulated CCT at the box's corners
-        for sc in itertools.product((1 - e, 1 + e), repeat=case.n):
-            key = ",".join(f"{v:g}" for v in sc)
-            corners[key] = critical_clearing_time(case, scenario, controller, K=K,
-                                                  Td0_scale=np.array(sc))["cct_s"]
+    corners = (_corner_ccts(case, scenario, controller, K, e)
+               if robust and res["method"] == "tube" and e > 0 else {})
     cert = res["certified_cct_s"]
     return {"scenario": scenario, "controller": controller, "certified_cct_s": cert,
             "simulated_cct_s": sim,
