@@ -42,7 +42,7 @@ def certified_section(rows: list[dict], cct: dict, skipped: str = "") -> list[st
             body.append([r["scenario"], r["controller"], fmt(sim, "{:.3f}"),
                          "not run" if cert is None else f"{cert:.3f}", fmt(ratio, "{:.3f}"),
                          r["method"], fmt(r["c"], "{:.3g}"),
-                         fmt(None if hw is None else hw * 1e3, "{:.2f}"),
+                         fmt(None if hw is None else hw * 1e3, "{:.3g}"),
                          fmt(r["fast_estimate_s"], "{:.4f}")])
         out += md_table(["scenario", "controller", "simulated (s)", "certified (s)", "ratio",
                          "method", "region c", "region ±δ (mrad)", "fast estimate (s)"], body)
