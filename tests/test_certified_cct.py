@@ -215,15 +215,11 @@ def test_not_json_and_cli_rejection(work):
 
 
 def test_outside_the_methods_is_named(work):
-    """The energy method refuses a controller, a reclosing line or a flux-decay case, each with
-    the reason; bad numbers are named."""
+    """The energy method refuses a controller or a flux-decay case, each with the reason; bad
+    numbers are named."""
     case = symdfl.load_case(work / "smib.toml")
     with pytest.raises(symdfl.DataError, match="DFL controllers .* 'none'"):
         certified_cct(case, "bolted", "avr")
-    reclose = (work / "smib.toml").read_text().replace("t_open = 0.2 }", "t_open = 0.2, t_reclose = 0.8 }")
-    (work / "reclose.toml").write_text(reclose)
-    with pytest.raises(symdfl.DataError, match="stays open"):
-        smib_proof(symdfl.load_case(work / "reclose.toml"), "bolted")
     for kw in ({"budget_s": 0}, {"budget_s": float("nan")}, {"h": 1.0}, {"piece_s": -1},
                {"structure": "diagonal"}):
         with pytest.raises(symdfl.DataError, match=next(iter(kw))):
@@ -326,3 +322,25 @@ def test_fault_inside_the_line_against_the_reference(work, tmp_path):
     grid = np.concatenate([[0.0, sc.fault.t_fault], np.linspace(sc.fault.t_open, sc.t_end, 801)])
     x = reference_run(case, prep, "none", K, v0, grid)
     assert np.all(np.abs(x[:, 0]) < math.pi)
+
+
+def test_reclosing_line(work, tmp_path):
+    """The line recloses 0.6 s after the clearing: the proof carries a level of the open
+    network's energy region that lies inside the reclosed network's, the checker re-proves the
+    inclusion (its own subdivision), the durations proved end below the simulation's unstable
+    one; a reclosed level lowered by 0.5 or a missing reclosed region is rejected."""
+    text = (work / "smib.toml").read_text().replace("t_open = 0.2 }", "t_open = 0.2, t_reclose = 0.8 }")
+    (tmp_path / "smib.toml").write_text(text)
+    case = symdfl.load_case(tmp_path / "smib.toml")
+    res = certified_cct(case, "bolted", "none", proof_path=tmp_path / "p.json")
+    assert res["checked"] and res["covered_s"] < res["simulated_unstable_s"]
+    assert res["certified_cct_s"] >= 0.95 * res["simulated_cct_s"]
+    proof = json.loads((tmp_path / "p.json").read_text())
+    assert "reclosed" in proof["terminal"]
+    assert check_cct_proof(tmp_path / "p.json")["certified_cct_s"] == res["certified_cct_s"]
+
+    def lower(p):
+        p["terminal"]["reclosed"]["W_c"] -= 0.5
+    assert "not proved inside the reclosed" in _tampered(tmp_path, proof, "lowered", lower)
+    assert "has no region of the reclosed" in _tampered(
+        tmp_path, proof, "missing", lambda p: p["terminal"].pop("reclosed"))

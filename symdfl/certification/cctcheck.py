@@ -157,8 +157,6 @@ def _case_model(case, scenario_name: str) -> dict:
         raise CctRejected("case: this checker covers one classical machine against an infinite bus")
     sc = case.scenario(scenario_name)
     f = sc.fault
-    if f.t_reclose is not None:
-        raise CctRejected(f"scenario {sc.name!r}: the line recloses (not covered by this checker)")
     loaded = [b.id for b in case.buses if b.load_p or b.load_q]
     if loaded:
         raise CctRejected(f"case: loads at {', '.join(loaded)} (not covered by this checker: the "
@@ -182,6 +180,8 @@ def _case_model(case, scenario_name: str) -> dict:
             sh[bus] = _add(sh.get(bus, (Fraction(0), Fraction(0))), y)
     stages = {"fault": _stage(case, lines if grounded else others, sh, grounded, m, ib),
               "post": _stage(case, others, {}, set(), m, ib)}
+    if f.t_reclose is not None:                 # the intact network again after the reclosing
+        stages["reclosed"] = _stage(case, lines, {}, set(), m, ib)
     # the operating point: the pre-fault network reduced to (terminal, infinite bus)
     Y = _ybus(case, lines, {}, set())
     R = _kron(Y, sorted({k for key in Y for k in key}, key=str), [m.bus, ib.bus])
@@ -221,8 +221,8 @@ def _rhs(mod: dict, X: list) -> tuple[list, list, list]:
     return f, J, [J[0][0] * f[0] + J[0][1] * f[1], J[1][0] * f[0] + J[1][1] * f[1]]
 
 
-def _energy(mod: dict):
-    a, b, c = mod["coeff"]["post"]
+def _energy(mod: dict, stage: str = "post"):
+    a, b, c = mod["coeff"][stage]
     M = 2 * mod["H"] / mod["omega0"]
     Pa = mod["Pm"] - a
 
@@ -254,18 +254,67 @@ def _inside(inner: arb, outer: arb) -> bool:
     return bool(outer.contains(inner))
 
 
-def _check_steps(mod: dict, steps, terminal: dict) -> Fraction:
-    W = _energy(mod)
-    W_c = _q(_num(terminal.get("W_c"), "terminal.W_c"))
-    lo = _q(_num(terminal.get("phi_lo"), "terminal.phi_lo"))
-    hi = _q(_num(terminal.get("phi_hi"), "terminal.phi_hi"))
+def _of(where: str) -> str:
+    return f" ({where})" if where else ""
+
+
+def _strip(terminal: dict, where: str):
+    """(W_c, lo, hi) of a terminal region's claim, the strip within [-pi, pi] in order."""
+    field = "terminal" + (f".{where}" if where else "")
+    W_c = _q(_num(terminal.get("W_c"), f"{field}.W_c"))
+    lo = _q(_num(terminal.get("phi_lo"), f"{field}.phi_lo"))
+    hi = _q(_num(terminal.get("phi_hi"), f"{field}.phi_hi"))
     pi = arb.pi()
     if not (lo >= -pi and hi <= pi and lo < hi):
-        raise CctRejected("terminal region: the strip's edges are not within [-pi, pi] in order")
+        raise CctRejected(f"terminal region{_of(where)}: the strip's edges are not within "
+                          f"[-pi, pi] in order")
+    return W_c, lo, hi
+
+
+def _edges_hold(W, W_c, lo, hi, where: str) -> None:
     for name, e in (("phi_lo", lo), ("phi_hi", hi)):
         if not W(e, arb(0)) >= W_c:
-            raise CctRejected(f"terminal region: W({name}, 0) >= W_c is not proved (the region "
-                              f"would not be invariant)")
+            raise CctRejected(f"terminal region{_of(where)}: W({name}, 0) >= W_c is not proved "
+                              f"(the region would not be invariant)")
+
+
+def _check_reclosing(mod: dict, terminal: dict, W_c, lo, hi) -> None:
+    """{W_post < W_c} between lo and hi lies inside the reclosed network's region: its strip
+    holds [lo, hi] and U_R - U_post + W_c < W_c,R on [lo, hi] (bounded on sub-intervals, halved
+    where the bound is not yet good enough)."""
+    rec = terminal.get("reclosed")
+    if "reclosed" not in mod["coeff"]:
+        if rec is not None:
+            raise CctRejected("terminal region: a reclosed region for a line that stays open")
+        return
+    if not isinstance(rec, dict):
+        raise CctRejected("terminal region: reclosed: the line recloses and the proof has no "
+                          "region of the reclosed network")
+    W_R = _energy(mod, "reclosed")
+    c_R, lo_R, hi_R = _strip(rec, "reclosed")
+    _edges_hold(W_R, c_R, lo_R, hi_R, "reclosed")
+    if not (lo_R <= lo and hi <= hi_R):
+        raise CctRejected("terminal region: reclosed: its strip does not hold the open network's")
+    W_o = _energy(mod)
+    todo, pieces = [(lo, hi)], 0
+    while todo:
+        a, z = todo.pop()
+        phi = arb.union(a, z)
+        if W_R(phi, arb(0)) - W_o(phi, arb(0)) + W_c < c_R:
+            continue
+        pieces += 1
+        if pieces > 100_000 or not z - a > arb(1e-12):
+            raise CctRejected("terminal region: reclosed: the open network's region is not proved "
+                              "inside the reclosed network's")
+        m = (a + z) / 2
+        todo += [(a, m), (m, z)]
+
+
+def _check_steps(mod: dict, steps, terminal: dict) -> Fraction:
+    W = _energy(mod)
+    W_c, lo, hi = _strip(terminal, "")
+    _edges_hold(W, W_c, lo, hi, "")
+    _check_reclosing(mod, terminal, W_c, lo, hi)
     if not isinstance(steps, list) or not steps:
         raise CctRejected("malformed: steps: a non-empty list expected")
     T = Fraction(0)

@@ -44,7 +44,7 @@ from flint import arb
 from ..concurrency import BUILD_LOCK
 from ..control.controllers import closed_loop_parameters
 from ..data.types import Case
-from ..errors import DataError
+from ..errors import DataError, SolverError
 from ..grid.stages import prepare
 from ..symbolic.closedloop import Layout, closed_loop
 from ..symbolic.model import infinite_bus_phasor
@@ -54,6 +54,8 @@ from .interval import PREC_BITS, IntervalFunction, bounds
 FORMAT = "symdfl-cct-smib-v1"
 #: Relative widening of every stored box (over its own width and magnitude).
 WIDEN = 1e-9
+#: Sub-intervals on which the producer bounds U_R − U_o when the line recloses.
+SUBDIVISIONS = 512
 
 
 def covered(case: Case, scenario: str, controller: str) -> str:
@@ -72,8 +74,6 @@ def covered(case: Case, scenario: str, controller: str) -> str:
         return "the energy method covers one classical machine against an infinite bus"
     if controller != "none":
         return "the energy method covers the classical machine without control ('none')"
-    if case.scenario(scenario).fault.t_reclose is not None:
-        return "the energy method covers a fault whose line stays open (no reclosing)"
     return ""
 
 
@@ -82,13 +82,11 @@ def _stage_coefficients(st, E: float, e_inf: np.ndarray) -> tuple[float, float, 
     return E * E * float(st.G[0, 0]), E * V * float(st.G[0, 1]), E * V * float(st.B[0, 1])
 
 
-def _energy_region(case: Case, Pm: float, a: float, b: float, c: float):
-    """(W, phi_lo, phi_hi, W_c) of the post-fault stage: W in ball arithmetic, the strip's
-    edges as floats within (−π, π), W_c the lower bound of W at both edges (docstring)."""
-    M = 2 * arb(case.machines[0].H) / arb(case.omega0)
+def _energy_region_from(Pm: float, a: float, b: float, c: float, M: arb = arb(1)):
+    """:func:`_energy_region` for a stage's coefficients (M only scales the kinetic part)."""
     Pa, Y = arb(Pm) - arb(a), (arb(b) ** 2 + arb(c) ** 2).sqrt()
     if not abs(Pa) < Y:
-        raise DataError(f"{case.source}: no post-fault equilibrium (|Pm - a| >= the peak transfer "
+        raise DataError(f"no post-fault equilibrium (|Pm - a| >= the peak transfer "
                         f"{float(Y.mid()):.6g} p.u.)")
     phi_u = float((arb.pi() - (Pa / Y).asin() - arb.atan2(arb(b), arb(c))).mid())
 
@@ -98,6 +96,70 @@ def _energy_region(case: Case, Pm: float, a: float, b: float, c: float):
     phi_hi, phi_lo = min(phi_u, math.pi), max(phi_u - 2 * math.pi, -math.pi)
     W_c = min(float(W(arb(e), arb(0)).lower()) for e in (phi_lo, phi_hi))
     return W, phi_lo, phi_hi, W_c - 1e-12 * abs(W_c)
+
+
+def _energy_region(case: Case, Pm: float, a: float, b: float, c: float):
+    """(W, phi_lo, phi_hi, W_c) of the post-fault stage: W in ball arithmetic, the strip's
+    edges as floats within (−π, π), W_c the lower bound of W at both edges (docstring)."""
+    M = 2 * arb(case.machines[0].H) / arb(case.omega0)
+    try:
+        return _energy_region_from(Pm, a, b, c, M)
+    except DataError as exc:
+        raise DataError(f"{case.source}: {exc}") from None
+
+
+def _U(Pm: float, a: float, b: float, c: float):
+    """The potential part of W, U(φ) = W(φ, 0), in ball arithmetic."""
+    Pa = arb(Pm) - arb(a)
+    return lambda phi: -Pa * phi + arb(b) * phi.sin() - arb(c) * phi.cos()
+
+
+def _upper_bound(g, lo: float, hi: float, pieces: int = SUBDIVISIONS) -> arb:
+    """An upper bound of g over [lo, hi] (the largest upper end of g on equal sub-intervals)."""
+    out = None
+    for k in range(pieces):
+        a, z = lo + (hi - lo) * k / pieces, lo + (hi - lo) * (k + 1) / pieces
+        v = g(arb.union(arb(a), arb(z))).upper()
+        out = v if out is None or v > out else out
+    return out
+
+
+def _reclosing_region(Pm: float, opened: tuple, reclosed: tuple, W_o, lo_o, hi_o, c_o):
+    """A level c' <= c_o of the open network's energy whose region {W_o < c'} lies inside the
+    reclosed network's {W_R < c_R} (module docstring), or None.
+
+    Returns (c', lo', hi', reclosed terminal dict)."""
+    _, lo_R, hi_R, c_R = _energy_region_from(Pm, *reclosed)
+    U_o, U_R = _U(Pm, *opened), _U(Pm, *reclosed)
+
+    def edges(level):
+        """The strip where U_o < level, its edges where U_o >= level (floats inside lo_o, hi_o)."""
+        grid = np.linspace(lo_o, hi_o, 4001)
+        inside = [float(U_o(arb(v)).mid()) < level for v in grid]
+        if not any(inside):
+            return None
+        k0, k1 = inside.index(True), len(inside) - 1 - inside[::-1].index(True)
+        lo, hi = grid[max(k0 - 1, 0)], grid[min(k1 + 1, len(grid) - 1)]
+        ok = all(W_o(arb(e), arb(0)) >= arb(level) for e in (lo, hi))
+        return (float(lo), float(hi)) if ok and lo_R <= lo and hi <= hi_R else None
+
+    def fits(level):
+        e = edges(level)
+        return e is not None and _upper_bound(lambda phi: U_R(phi) - U_o(phi), *e) + arb(level) < arb(c_R)
+
+    if fits(c_o):
+        best = c_o
+    else:
+        floor = min(float(U_o(arb(v)).mid()) for v in np.linspace(lo_o, hi_o, 4001))
+        lo_c, hi_c = floor, c_o
+        for _ in range(40):
+            mid = (lo_c + hi_c) / 2
+            lo_c, hi_c = (mid, hi_c) if fits(mid) else (lo_c, mid)
+        best = lo_c
+        if not fits(best):
+            return None
+    lo, hi = edges(best)
+    return best, lo, hi, {"W_c": c_R, "phi_lo": lo_R, "phi_hi": hi_R}
 
 
 def _fault_flow(case: Case, scenario: str):
@@ -190,9 +252,21 @@ def smib_proof(case: Case, scenario: str, *, h: float = 1e-4, t_max: float = 2.0
     prep, x0, fns = _fault_flow(case, scenario)
     e_inf = infinite_bus_phasor(case)
     theta = math.atan2(e_inf[1], e_inf[0])
-    post = prep.stages[-1]
-    a, b, c = _stage_coefficients(post, float(x0[2]), e_inf)
-    W, e_lo, e_hi, W_c = _energy_region(case, float(prep.op.Pm0[0]), a, b, c)
+    Pm = float(prep.op.Pm0[0])
+    opened = _stage_coefficients(prep.stages[2], float(x0[2]), e_inf)
+    W, e_lo, e_hi, W_c = _energy_region(case, Pm, *opened)
+    reclosed_terminal = None
+    if len(prep.stages) > 3:                  # the line recloses: a level inside the reclosed region
+        reclosed = _stage_coefficients(prep.stages[3], float(x0[2]), e_inf)
+        try:
+            found = _reclosing_region(Pm, opened, reclosed, W, e_lo, e_hi, W_c)
+        except DataError as exc:
+            raise DataError(f"{case.source}: the reclosed network: {exc}") from None
+        if found is None:
+            raise SolverError(f"{case.source}: scenario {scenario!r}: no level of the open "
+                              f"network's energy region lies inside the reclosed network's "
+                              f"(the energy method cannot carry the state across the reclosing)")
+        W_c, e_lo, e_hi, reclosed_terminal = found
     X = [arb(float(x0[0]), r0), arb(0), arb(float(x0[2]))]
     steps, t, reason = [], 0.0, f"every step up to t_max = {t_max:g} s is certified"
     while t < t_max - 1e-12:
@@ -214,7 +288,8 @@ def smib_proof(case: Case, scenario: str, *, h: float = 1e-4, t_max: float = 2.0
             "case": {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()},
             "scenario": scenario, "controller": "none", "plant": {"Td0_uncertainty": 0.0},
             "precision_bits": PREC_BITS, "state": ["delta", "omega"],
-            "terminal": {"kind": "energy", "W_c": W_c, "phi_lo": e_lo, "phi_hi": e_hi},
+            "terminal": {"kind": "energy", "W_c": W_c, "phi_lo": e_lo, "phi_hi": e_hi,
+                         **({"reclosed": reclosed_terminal} if reclosed_terminal else {})},
             "claim": {"certified_cct_s": math.floor(covered_s * 1000 + 1e-9) / 1000,
                       "covered_s": covered_s, "reason": reason},
             "steps": steps, "wall_time_s": time.perf_counter() - t0}
