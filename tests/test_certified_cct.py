@@ -231,18 +231,20 @@ def test_outside_the_methods_is_named(work):
 
 
 def test_checker_shares_only_the_case_parser():
-    """cctcheck imports the standard library, python-flint, the case parser and the error
-    classes: nothing of the producer (no casadi, numpy, grid, symbolic, interval, smib)."""
+    """cctcheck and its cctplant import the standard library, python-flint, the case parser and
+    the error classes: nothing of the producer (no casadi, numpy, grid, symbolic, interval,
+    smib)."""
     import ast
-    src = (Path(symdfl.__file__).parent / "certification" / "cctcheck.py").read_text()
     mods = set()
-    for node in ast.walk(ast.parse(src)):
-        if isinstance(node, ast.Import):
-            mods |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            mods.add(("." * node.level) + (node.module or ""))
+    for name in ("cctcheck.py", "cctplant.py"):
+        src = (Path(symdfl.__file__).parent / "certification" / name).read_text()
+        for node in ast.walk(ast.parse(src)):
+            if isinstance(node, ast.Import):
+                mods |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                mods.add(("." * node.level) + (node.module or ""))
     allowed = {"__future__", "hashlib", "json", "math", "dataclasses", "fractions", "pathlib",
-               "flint", "..data.load", "..errors"}
+               "flint", "..data.load", "..errors", ".cctplant"}
     assert mods <= allowed, mods - allowed
 
 
