@@ -346,3 +346,17 @@ def test_reclosing_line(work, tmp_path):
     assert "not proved inside the reclosed" in _tampered(tmp_path, proof, "lowered", lower)
     assert "has no region of the reclosed" in _tampered(
         tmp_path, proof, "missing", lambda p: p["terminal"].pop("reclosed"))
+
+
+def test_all_picks_the_certifiable_controllers(work):
+    """`cct --certified --all` without --controllers runs the controllers that have a certified
+    CCT (here 'none' of the classical example, not avr or avr_pss); one that has none, asked
+    for by name, is one line naming it."""
+    r = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", str(work / "smib.toml"), "--all",
+                        "--certified", "--json"], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert [x["controller"] for x in json.loads(r.stdout)["certified"]] == ["none"]
+    r = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", str(work / "smib.toml"), "--all",
+                        "--certified", "--controllers", "none,avr"], capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 2 and "--controllers: 'avr':" in r.stderr and "Traceback" not in r.stderr

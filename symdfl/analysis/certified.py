@@ -38,7 +38,7 @@ from ..certification.clearing import certify_fault
 from ..certification.smib import covered as smib_covered
 from ..certification.smib import smib_proof
 from ..certification.terminal import terminal_region
-from ..control.controllers import KIND, check_controller
+from ..control.controllers import KIND, applicable_controllers, check_controller
 from ..data.types import Case
 from ..errors import DataError, SolverError
 from ..grid.stages import prepare
@@ -276,6 +276,29 @@ def region_row(case: Case, scenario: str, controller: str, *, K=None) -> dict:
             "method": "tube (not run here)", "c": region.c, "delta_half_width_rad": hw,
             "fast_estimate_s": fast_estimate(case, scenario, controller, region, K=K),
             "reason": region.reason}
+
+
+def certifiable(case: Case, controller: str) -> str:
+    """Why no certified CCT is attempted for ``controller`` on ``case``, or "" when it is.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    controller : str
+        The controller.
+    """
+    if controller not in applicable_controllers(case):
+        return "not applicable to this case (symdfl.applicable_controllers)"
+    if KIND.get(controller) == "dfl":
+        if case.classical_names:
+            return (f"the DFL tube needs every machine flux-decay ({', '.join(case.classical_names)} "
+                    f"classical)")
+        return ""
+    if controller == "none" and not smib_covered(case, case.scenarios[0].name, "none"):
+        return ""
+    return ("a certified CCT is proved for the DFL controllers (robust, paper) or, for one "
+            "classical machine against an infinite bus, 'none'")
 
 
 def _job(case: Case, job: tuple) -> dict:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 
-from ..analysis.certified import certified_batch, certified_cct
+from ..analysis.certified import certifiable, certified_batch, certified_cct
 from ..control.controllers import CONTROLLERS, KIND, resolve_gains
 from ..errors import DataError
 from ..outputs import check_output_file, json_text
@@ -39,7 +39,8 @@ def cmd_cct_certified(args, case, controllers) -> int:
     case : Case
         The loaded case.
     controllers : list of str
-        With ``--all``: the controllers to run.
+        With ``--all``: the controllers asked for (``--controllers``), or every applicable one,
+        of which those with a certified CCT are run.
     """
     kw = {"robust": args.robust, "budget_s": args.budget, "structure": args.structure}
     if args.all:
@@ -48,6 +49,17 @@ def cmd_cct_certified(args, case, controllers) -> int:
         if args.out:
             raise DataError("--out: with --certified --all no proof file is written (name one "
                             "scenario and controller)")
+        if args.controllers:
+            for c in controllers:
+                why = certifiable(case, c)
+                if why:
+                    raise DataError(f"--controllers: {c!r}: {why}")
+        else:
+            controllers = [c for c in controllers if not certifiable(case, c)]
+            if not controllers:
+                raise DataError(f"{case.source}: no controller of this case has a certified CCT "
+                                f"(the DFL laws, or 'none' for one classical machine against an "
+                                f"infinite bus)")
         print(f"certified CCT of {len(case.scenarios)} scenarios x {len(controllers)} controllers",
               file=sys.stderr)
         rows = certified_batch(case, controllers, progress=_progress,
