@@ -171,6 +171,15 @@ def test_random_bytes_as_a_case_file(tmp_path_factory, data):
 
 # ---------------------------------------------------------------------------- certificates
 
+def _beside(tmp_path_factory, doc: dict, case: Path) -> Path:
+    """``doc`` written as JSON in a fresh folder, next to a copy of ``case``."""
+    d = tmp_path_factory.mktemp("proof")
+    (d / case.name).write_bytes(case.read_bytes())
+    p = d / "p.json"
+    p.write_text(json.dumps(doc))
+    return p
+
+
 CERT = json.loads((ROOT / "proofs" / "wang1997_designed.json").read_text())
 JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) |
                     st.sampled_from(["1/0", "x", "", "1e999", "-1/3", "9" * 50]),
@@ -192,13 +201,10 @@ def mutated_certificates(draw):
 @FUZZ
 @given(doc=mutated_certificates())
 def test_mutated_certificates_are_valid_or_rejected(tmp_path_factory, doc):
-    d = tmp_path_factory.mktemp("cert")
-    (d / "wang1997.toml").write_bytes(CASE.read_bytes())
     if isinstance(doc.get("case"), dict) and "file" in doc["case"]:
-        doc["case"]["file"] = "wang1997.toml"
+        doc["case"]["file"] = CASE.name
     doc["digest"] = payload_digest(doc)
-    p = d / "c.json"
-    p.write_text(json.dumps(doc))
+    p = _beside(tmp_path_factory, doc, CASE)
     try:
         verdict = check(p)
     except Rejected as exc:
@@ -234,12 +240,9 @@ def test_mutated_cct_proofs_are_valid_or_rejected(tmp_path_factory, doc):
     """The checker says VALID or CctRejected, never raises anything else; and whatever it
     accepts never certifies more than the equal-area CCT of the example (0.15666 s)."""
     from symdfl.certification.cctcheck import CctRejected, check_cct_proof
-    d = tmp_path_factory.mktemp("cctproof")
-    (d / "smib.toml").write_bytes((ROOT / "examples" / "smib.toml").read_bytes())
     if isinstance(doc.get("case"), dict) and "file" in doc["case"]:
         doc["case"]["file"] = "smib.toml"
-    p = d / "p.json"
-    p.write_text(json.dumps(doc))
+    p = _beside(tmp_path_factory, doc, ROOT / "examples" / "smib.toml")
     try:
         proved = check_cct_proof(p)
     except CctRejected as exc:
