@@ -21,3 +21,11 @@ def test_riccati_reading(capsys):
     out = capsys.readouterr().out
     assert "spec           no stabilizing solution" in out
     assert "every one with s = +1 (the printed sign) has no solution: True" in out
+
+
+def test_certified_cct_figure(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["certified_cct.py", "--out", str(tmp_path)])
+    runpy.run_path(str(EX / "certified_cct.py"), run_name="__main__")
+    out = capsys.readouterr().out
+    assert "certified CCT 0.156 s" in out and "re-checked: True" in out
+    assert (tmp_path / "certified_cct.png").stat().st_size > 10_000
