@@ -221,7 +221,7 @@ def test_outside_the_methods_is_named(work):
     with pytest.raises(symdfl.DataError, match="DFL controllers .* 'none'"):
         certified_cct(case, "bolted", "avr")
     for kw in ({"budget_s": 0}, {"budget_s": float("nan")}, {"h": 1.0}, {"piece_s": -1},
-               {"structure": "diagonal"}):
+               {"structure": "diagonal"}, {"pieces": 0}, {"pieces": 2.5}):
         with pytest.raises(symdfl.DataError, match=next(iter(kw))):
             certified_cct(case, "bolted", "none", **kw)
     with pytest.raises(symdfl.DataError, match="--out: proof files"):
@@ -270,7 +270,7 @@ def test_cli_all_and_flag_errors(work):
     assert r.returncode == 0, r.stderr
     rows = json.loads(r.stdout)["certified"]
     assert [(x["scenario"], x["controller"]) for x in rows] == [("bolted", "none")]
-    for args, msg in ((["--robust"], "--robust, --budget, --gains, --structure: only with --certified"),
+    for args, msg in ((["--robust"], "--robust, --budget, --gains, --structure, --pieces: only with --certified"),
                       (["--certified", "--gains", "paper"], "--gains: with a DFL controller"),
                       (["--certified", "--budget", "nan"], "budget_s: a positive number"),
                       (["--certified", "--budget", "-1"], "budget_s: a positive number")):
@@ -281,13 +281,15 @@ def test_cli_all_and_flag_errors(work):
 
 
 def test_dfl_tube_one_piece_is_sound():
-    """Case 1 with the printed gains, a budget of one piece: the first range of durations is
-    proved (the plant survives every duration in it), the certified CCT rounds down to 0 ms
-    below the simulated 0.25 s, and the fast estimate lies below the simulated CCT."""
+    """Case 1 with the printed gains, a budget of one round of two pieces (two worker
+    processes): both consecutive ranges of durations are proved (the plant survives every
+    duration in them), the certified CCT rounds down to 0 ms below the simulated 0.25 s, and the
+    fast estimate lies below the simulated CCT."""
     case = symdfl.load_case()
-    res = certified_cct(case, "case1", "paper", budget_s=1.0, piece_s=1e-4)
+    res = certified_cct(case, "case1", "paper", budget_s=1.0, piece_s=1e-4, pieces=2)
     assert res["method"] == "tube" and not res["checked"]
-    assert res["proved_range_s"] is not None and res["covered_s"] == pytest.approx(1e-4)
+    assert res["proved_range_s"] == pytest.approx([1e-6, 1e-6 + 2e-4])
+    assert res["covered_s"] == pytest.approx(2e-4) and "2 at a time" in res["reason"]
     assert res["certified_cct_s"] == 0.0 and res["simulated_cct_s"] == 0.25
     assert res["terminal"]["c"] > 0 and len(res["terminal"]["P_eig"]) == 6
     assert 0 < res["fast_estimate_s"] < res["simulated_cct_s"]

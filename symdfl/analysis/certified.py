@@ -112,7 +112,7 @@ def _smib(case: Case, scenario: str, h: float, proof_path) -> dict:
 
 
 def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: float,
-         piece_s: float, h: float, structure: str) -> dict:
+         piece_s: float, h: float, structure: str, pieces: int, scheduler) -> dict:
     region = terminal_region(case, scenario, controller, K=K, Td0_uncertainty=e,
                              structure=structure)
     out = {"method": "tube", "terminal": {"c": region.c, "P_eig": [float(v) for v in region.P_eig],
@@ -123,24 +123,36 @@ def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: floa
         return out | {"certified_cct_s": 0.0, "proved_range_s": None,
                       "reason": f"no terminal region: {region.reason}"}
     t0, d, w, reason = time.perf_counter(), D_START, piece_s, f"the {budget_s:g} s budget ran out"
+    spec = (scenario, controller, K, e, h, region)
     while time.perf_counter() - t0 < budget_s:
-        res = certify_fault(case, scenario, controller, d, width=w, K=K, region=region, h=h,
-                            Td0_uncertainty=e)
-        out["boxes"] += res.steps
-        if res.certified:                 # the next piece twice as wide, up to PIECE_MAX_S
-            d, w = d + w, min(2 * w, PIECE_MAX_S)
-        elif w / 4 >= PIECE_MIN_S:        # a narrower piece from the same duration
+        # `pieces` consecutive pieces at once (local processes or a Dask cluster)
+        items = [(spec, d + k * w, w) for k in range(pieces)]
+        results = run_batch(_piece, case, items, workers=pieces, scheduler=scheduler).results
+        out["boxes"] += sum(r[1] for r in results)
+        proved = next((k for k, r in enumerate(results) if not r[0]), len(results))
+        d += proved * w
+        if proved == len(results):        # the next pieces twice as wide, up to PIECE_MAX_S
+            w = min(2 * w, PIECE_MAX_S)
+        elif w / 4 >= PIECE_MIN_S:        # narrower pieces from the first one not proved
             w /= 4
         else:
-            reason = f"durations [{d:.6g}, {d + w:.6g}] s not proved: {res.reason}"
+            reason = f"durations [{d:.6g}, {d + w:.6g}] s not proved: {results[proved][2]}"
             break
     covered = d - D_START
     done = (f"every duration in [{D_START:g}, {d:.6g}] s proved" if covered > 0 else
             "no range of durations proved")
     return out | {"certified_cct_s": math.floor(covered * 1000 + 1e-9) / 1000,
                   "covered_s": covered, "proved_range_s": [D_START, d] if covered > 0 else None,
-                  "reason": (f"{done} (pieces from {piece_s:g} s, doubled after a proof, "
-                             f"quartered after a failure); {reason}")}
+                  "reason": (f"{done} (pieces from {piece_s:g} s, {pieces} at a time, doubled "
+                             f"after a proof, quartered after a failure); {reason}")}
+
+
+def _piece(case: Case, item: tuple) -> tuple:
+    """(proved, steps, reason) of one piece of durations (a worker's job)."""
+    (scenario, controller, K, e, h, region), d, w = item
+    res = certify_fault(case, scenario, controller, d, width=w, K=K, region=region, h=h,
+                        Td0_uncertainty=e)
+    return res.certified, res.steps, res.reason
 
 
 def _check_arguments(structure: str, **positive) -> None:
@@ -163,7 +175,8 @@ def _corner_ccts(case: Case, scenario: str, controller: str, K, e: float) -> dic
 
 def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust: bool = False,
                   budget_s: float = DEFAULT_BUDGET_S, piece_s: float = 1e-4, h: float = 1e-4,
-                  structure: str = "full", proof_path=None) -> dict:
+                  structure: str = "full", pieces: int = 1, scheduler: str | None = None,
+                  proof_path=None) -> dict:
     """The certified CCT of one scenario and controller beside the simulated one (module
     docstring).
 
@@ -188,6 +201,11 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
         The validated integrator's step (s).
     structure : {"full", "block-diagonal"}
         The DFL terminal region's P (:func:`symdfl.certification.terminal.terminal_region`).
+    pieces : int
+        The DFL method's pieces proved at once (consecutive ranges, one per worker process, or
+        on the Dask cluster of ``scheduler``); 1 runs them in this process.
+    scheduler : str, optional
+        A Dask scheduler's address for the pieces (``symdfl[dask]``).
     proof_path : str or Path, optional
         Write the proof there (the energy method's proofs only).
 
@@ -206,6 +224,8 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
     check_controller(controller)
     case.scenario(scenario)
     _check_arguments(structure, budget_s=budget_s, piece_s=piece_s, h=h)
+    if not (isinstance(pieces, int) and not isinstance(pieces, bool) and 1 <= pieces <= 4096):
+        raise DataError(f"pieces: a whole number in [1, 4096], got {pieces!r}")
     t0, e = time.perf_counter(), 0.0
     why = smib_covered(case, scenario, controller)
     if not why:
@@ -219,7 +239,8 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
                             "machine against an infinite bus); the DFL tube has no independent "
                             "checker yet")
         e = case.design.Td0_uncertainty if robust and case.design is not None else 0.0
-        res = _dfl(case, scenario, controller, K, e, budget_s, piece_s, h, structure)
+        res = _dfl(case, scenario, controller, K, e, budget_s, piece_s, h, structure, pieces,
+                   scheduler)
     else:
         raise DataError(f"controller: a certified CCT is proved for the DFL controllers (robust, "
                         f"paper, or gains) or, for one classical machine against an infinite "

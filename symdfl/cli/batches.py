@@ -50,8 +50,9 @@ def cmd_cct(args) -> int:
         case = load_case(args.case)
         ctls = controller_list(case, args.controllers) if args.all else []
         return cmd_cct_certified(args, case, ctls)
-    if args.robust or args.budget != DEFAULT_BUDGET_S or args.gains or args.structure != "full":
-        raise DataError("--robust, --budget, --gains, --structure: only with --certified")
+    if (args.robust or args.budget != DEFAULT_BUDGET_S or args.gains or args.structure != "full"
+            or args.pieces is not None):
+        raise DataError("--robust, --budget, --gains, --structure, --pieces: only with --certified")
     if args.out:
         check_output_dir(args.out, "--out")
     case = load_case(args.case)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 from ..analysis.certified import certifiable, certified_batch, certified_cct
@@ -44,8 +45,9 @@ def cmd_cct_certified(args, case, controllers) -> int:
     """
     kw = {"robust": args.robust, "budget_s": args.budget, "structure": args.structure}
     if args.all:
-        if args.gains:
-            raise DataError("--gains: with --certified, for one scenario (not --all)")
+        if args.gains or args.pieces:
+            raise DataError("--gains, --pieces: with --certified, for one scenario (not --all, "
+                            "which runs one row per worker)")
         if args.out:
             raise DataError("--out: with --certified --all no proof file is written (name one "
                             "scenario and controller)")
@@ -65,8 +67,8 @@ def cmd_cct_certified(args, case, controllers) -> int:
         rows = certified_batch(case, controllers, progress=_progress,
                                scheduler=scheduler_address(args), **kw)
     else:
-        if args.scheduler:
-            raise DataError("--scheduler: with --certified, only for --all")
+        kw["pieces"] = args.pieces if args.pieces is not None else (os.cpu_count() or 1)
+        kw["scheduler"] = scheduler_address(args)
         if args.scenario is None:
             raise DataError(f"{case.source}: --scenario: required unless --all")
         if args.controller not in CONTROLLERS:

@@ -87,6 +87,9 @@ def _add_cct(sub, case_help: str) -> None:
                         "Td0_uncertainty")
     s.add_argument("--gains", metavar="{designed,paper,paper-alt,FILE}",
                    help="with --certified: the DFL law with these gains (e.g. from synthesize --out)")
+    s.add_argument("--pieces", type=int, metavar="N",
+                   help="with --certified (one scenario): DFL pieces of durations proved at once, "
+                        "one per worker (default one per core; on the cluster with --scheduler)")
     s.add_argument("--structure", choices=("full", "block-diagonal"), default="full",
                    help="with --certified: the DFL terminal region's P (default full)")
     s.add_argument("--budget", type=float, default=DEFAULT_BUDGET_S, metavar="SECONDS",
