@@ -155,13 +155,22 @@ def _piece(case: Case, item: tuple) -> tuple:
     return res.certified, res.steps, res.reason
 
 
-def _check_arguments(structure: str, **positive) -> None:
+def _check_arguments(structure: str, pieces, **positive) -> None:
     if structure not in ("full", "block-diagonal"):
         raise DataError(f"structure: 'full' or 'block-diagonal', got {structure!r}")
+    if not (isinstance(pieces, int) and not isinstance(pieces, bool) and 1 <= pieces <= 4096):
+        raise DataError(f"pieces: a whole number in [1, 4096], got {pieces!r}")
     limits = {"budget_s": MAX_BUDGET_S, "piece_s": 1.0, "h": 0.01}
     for name, v in positive.items():
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= limits[name]):
             raise DataError(f"{name}: a positive number up to {limits[name]:g}, got {v!r}")
+
+
+def _no_proof_file(proof_path) -> None:
+    if proof_path is not None:
+        raise DataError("--out: proof files are written for the energy method (one classical "
+                        "machine against an infinite bus); the DFL tube has no independent "
+                        "checker yet")
 
 
 def _corner_ccts(case: Case, scenario: str, controller: str, K, e: float) -> dict:
@@ -217,15 +226,12 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
         ``method``, ``checked``, ``covered_s``, ``proved_range_s``, ``simulated_unstable_s`` (the
         shortest duration the bisection found unstable: a sound certified CCT is below it; the
         simulated CCT is its stable end floored to 1 ms, so a tight certified CCT can exceed
-        that by up to 1 ms), ``fast_estimate_s``,
-        ``robust``, ``reason``; with ``robust`` (DFL) also ``simulated_corners_s``, the simulated
-        CCT at each corner of the T'd0 box (keys: the scale factors, machine order).
+        that by up to 1 ms), ``fast_estimate_s``, ``robust``, ``reason``; with ``robust`` (DFL)
+        also ``simulated_corners_s``, the simulated CCT at each T'd0 corner.
     """
     check_controller(controller)
     case.scenario(scenario)
-    _check_arguments(structure, budget_s=budget_s, piece_s=piece_s, h=h)
-    if not (isinstance(pieces, int) and not isinstance(pieces, bool) and 1 <= pieces <= 4096):
-        raise DataError(f"pieces: a whole number in [1, 4096], got {pieces!r}")
+    _check_arguments(structure, pieces, budget_s=budget_s, piece_s=piece_s, h=h)
     t0, e = time.perf_counter(), 0.0
     why = smib_covered(case, scenario, controller)
     if not why:
@@ -234,10 +240,7 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
             res["reason"] += ("; --robust: a classical machine has no T'd0, so this proof holds "
                               "for the whole T'd0 set")
     elif KIND.get(controller) == "dfl":
-        if proof_path is not None:
-            raise DataError("--out: proof files are written for the energy method (one classical "
-                            "machine against an infinite bus); the DFL tube has no independent "
-                            "checker yet")
+        _no_proof_file(proof_path)
         e = case.design.Td0_uncertainty if robust and case.design is not None else 0.0
         res = _dfl(case, scenario, controller, K, e, budget_s, piece_s, h, structure, pieces,
                    scheduler)
@@ -246,13 +249,12 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
                         f"paper, or gains) or, for one classical machine against an infinite "
                         f"bus, 'none' ({why}); not {controller!r}")
     sim_res = critical_clearing_time(case, scenario, controller, K=K, bracket=True)
-    sim = sim_res["cct_s"]
+    sim, cert = sim_res["cct_s"], res["certified_cct_s"]
     corners = (_corner_ccts(case, scenario, controller, K, e)
                if robust and res["method"] == "tube" and e > 0 else {})
-    cert = res["certified_cct_s"]
     return {"scenario": scenario, "controller": controller, "certified_cct_s": cert,
-            "simulated_cct_s": sim,
-            "ratio": cert / sim if sim else None, **{k: res[k] for k in ("terminal", "boxes")},
+            "simulated_cct_s": sim, "ratio": cert / sim if sim else None,
+            **{k: res[k] for k in ("terminal", "boxes")},
             "wall_time_s": time.perf_counter() - t0, "method": res["method"],
             "checked": res["checked"], "covered_s": res["covered_s"],
             "fast_estimate_s": res["fast_estimate_s"], "robust": bool(robust),
