@@ -50,6 +50,17 @@ def test_study_on_dask_equals_the_local_run(case, cluster):
            {k: v for k, v in local["summary"].items() if k not in drop}
 
 
+def test_certified_pieces_on_dask_equal_the_local_run(case, cluster):
+    """The DFL tube's pieces (one round of two) on the cluster prove the same durations with the
+    same boxes as on local processes."""
+    from symdfl.analysis.certified import certified_cct
+    kw = {"budget_s": 1.0, "piece_s": 1e-4, "pieces": 2}
+    local = certified_cct(case, "case1", "paper", **kw)
+    remote = certified_cct(case, "case1", "paper", scheduler=cluster.scheduler_address, **kw)
+    for key in ("proved_range_s", "covered_s", "boxes", "certified_cct_s", "reason"):
+        assert remote[key] == local[key], key
+
+
 def test_unreachable_scheduler_is_a_solver_error(case):
     with pytest.raises(SolverError, match="cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'"):
         batch(case, ["paper"], scenarios=["case1"], scheduler="tcp://127.0.0.1:9")
