@@ -5,7 +5,7 @@ Run: python benchmarks/bench_certified_cct.py                  (the classical ex
                                                                  one DFL piece at n = 2, 3, 4)
      python benchmarks/bench_certified_cct.py --n 2 3 4 6 --width 1e-5
 
-Prints, for examples/smib.toml (energy method), the certified and the simulated CCT, the wall
+Prints, for the built-in smib case (energy method), the certified and the simulated CCT, the wall
 time of each and their ratio; then, for the DFL tube, per machine count n: the terminal
 region's time and level, the wall time of one piece of durations [1e-6, 1e-6 + w] (the first
 piece of `cct --certified`), and its ratio to one compiled simulation of the same scenario.
@@ -14,9 +14,7 @@ n = 2 is the built-in case 1 with the printed gains; n >= 3 are synthetic cases
 """
 
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def _best(fn, k=3):
@@ -32,7 +30,7 @@ def smib():
     from symdfl.analysis.cct import critical_clearing_time
     from symdfl.analysis.certified import certified_cct
     from symdfl.data.load import load_case
-    case = load_case(ROOT / "examples" / "smib.toml")
+    case = load_case("smib")
     critical_clearing_time(case, "bolted", "none")                   # compile / load once
     t_sim = _best(lambda: critical_clearing_time(case, "bolted", "none"))
     res = {}

@@ -1,5 +1,5 @@
 """What a certified critical clearing time is, in one picture: the known answer of
-examples/smib.toml (a classical machine against an infinite bus).
+the built-in case smib (a classical machine against an infinite bus).
 
 Run: python examples/certified_cct.py [--out DIR]
 Writes DIR/certified_cct.png (default: the current folder) and prints the certified CCT beside
@@ -18,9 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=".")
@@ -35,7 +32,7 @@ def main():
     from symdfl.data.load import load_case
     from symdfl.grid.stages import prepare
     from symdfl.sim.simulate import simulate
-    case = load_case(HERE / "smib.toml")
+    case = load_case("smib")
     with tempfile.TemporaryDirectory() as tmp:
         res = certified_cct(case, "bolted", "none", proof_path=Path(tmp) / "proof.json")
         proof = json.loads((Path(tmp) / "proof.json").read_text())

@@ -16,7 +16,7 @@ from symdfl.analysis.certified import certified_cct
 from symdfl.certification.cctcheck import CctRejected, check_cct_proof
 from symdfl.certification.smib import smib_proof
 
-SMIB = Path(__file__).resolve().parent.parent / "examples" / "smib.toml"
+SMIB = Path(symdfl.__file__).resolve().parent / "data" / "cases" / "smib.toml"
 #: The lossy variant: resistance on the lines and a fault inside L1 (power still flows while it
 #: lasts, and the network has transfer conductances: every term a, b, c of P_e is non-zero).
 LOSSY = {'x = 0.4\n[[line]]\nname = "L2"': 'x = 0.4\nr = 0.04\n[[line]]\nname = "L2"',
@@ -25,7 +25,7 @@ LOSSY = {'x = 0.4\n[[line]]\nname = "L2"': 'x = 0.4\nr = 0.04\n[[line]]\nname = 
 
 
 def equal_area_cct() -> float:
-    """The equal-area CCT of examples/smib.toml in closed form, from its data by hand (not by
+    """The equal-area CCT of the built-in smib case in closed form, from its data by hand (not by
     any symdfl code): E' from the terminal voltage and power over x_T + x_line/2, then
     delta_u = pi - asin(Pm/Pmax_post), cos delta_c = (Pm (delta_u - delta_0) + Pmax_post cos
     delta_u)/Pmax_post, t_c = sqrt(2 M (delta_c - delta_0)/Pm)."""
@@ -362,3 +362,24 @@ def test_all_picks_the_certifiable_controllers(work):
                         "--certified", "--controllers", "none,avr"], capture_output=True, text=True,
                        timeout=900)
     assert r.returncode == 2 and "--controllers: 'avr':" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_built_in_case_proof_is_checked_anywhere(tmp_path):
+    """`cct smib --certified --out` on the built-in case, then `check-proof` in another folder:
+    the checker finds the built-in case file by the name the proof gives (and checks its
+    sha256)."""
+    out = tmp_path / "p.json"
+    r = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", "smib", "--scenario", "bolted",
+                        "--controller", "none", "--certified", "--out", str(out)],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    proof = json.loads(out.read_text())
+    assert proof["case"]["file"] == "smib.toml"
+    r = subprocess.run([sys.executable, "-m", "symdfl.cli", "check-proof", str(out)],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0 and "VALID" in r.stdout, r.stdout + r.stderr
+    proof["case"]["sha256"] = "0" * 64
+    out.write_text(json.dumps(proof))
+    r = subprocess.run([sys.executable, "-m", "symdfl.cli", "check-proof", str(out)],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 1 and "differs" in r.stdout

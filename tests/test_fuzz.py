@@ -220,7 +220,7 @@ def _cct_proof() -> dict:
     """A short proof of the classical example (0.02 s of durations, 200 steps)."""
     from symdfl.certification.smib import smib_proof
     from symdfl.data.load import load_case
-    return smib_proof(load_case(ROOT / "examples" / "smib.toml"), "bolted", t_max=0.02)
+    return smib_proof(load_case(ROOT / "symdfl" / "data" / "cases" / "smib.toml"), "bolted", t_max=0.02)
 
 
 @st.composite
@@ -242,7 +242,7 @@ def test_mutated_cct_proofs_are_valid_or_rejected(tmp_path_factory, doc):
     from symdfl.certification.cctcheck import CctRejected, check_cct_proof
     if isinstance(doc.get("case"), dict) and "file" in doc["case"]:
         doc["case"]["file"] = "smib.toml"
-    p = _beside(tmp_path_factory, doc, ROOT / "examples" / "smib.toml")
+    p = _beside(tmp_path_factory, doc, ROOT / "symdfl" / "data" / "cases" / "smib.toml")
     try:
         proved = check_cct_proof(p)
     except CctRejected as exc:

@@ -1,4 +1,4 @@
-"""examples/kundur.toml, Kundur's two-area system (Example 12.6 of Kundur 1994): a real grid of
+"""The built-in kundur case, Kundur's two-area system (Example 12.6 of Kundur 1994): a real grid of
 four 900 MVA units (three flux-decay machines and G3 as the infinite bus), its power flow
 against the book's, its design, and one fault with the robust controller."""
 
@@ -12,7 +12,7 @@ import symdfl
 from symdfl.grid.network import bus_index, effective_lines, ybus
 from symdfl.grid.powerflow import solve_power_flow
 
-CASE = Path(__file__).resolve().parent.parent / "examples" / "kundur.toml"
+CASE = Path(symdfl.__file__).resolve().parent / "data" / "cases" / "kundur.toml"
 #: Example 12.6's generation (MW, MVAr on 100 MVA) and terminal voltages (p.u., deg).
 BOOK = {"1": (7.00, 1.85, 1.03, 20.2), "2": (7.00, 2.35, 1.01, 10.5),
         "3": (7.19, 1.76, 1.03, -6.8), "4": (7.00, 2.02, 1.01, -17.0)}

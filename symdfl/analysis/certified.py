@@ -39,6 +39,7 @@ from ..certification.smib import covered as smib_covered
 from ..certification.smib import smib_proof
 from ..certification.terminal import terminal_region
 from ..control.controllers import KIND, applicable_controllers, check_controller
+from ..data.load import case_file
 from ..data.types import Case
 from ..errors import DataError, SolverError
 from ..grid.stages import prepare
@@ -97,7 +98,7 @@ def fast_estimate(case: Case, scenario: str, controller: str, region, *, K=None)
 def _smib(case: Case, scenario: str, h: float, proof_path) -> dict:
     proof = smib_proof(case, scenario, h=h)
     try:
-        proved = check_cct_data(proof, case.source)
+        proved = check_cct_data(proof, case_file(case))
     except CctRejected as exc:
         raise SolverError(f"certified CCT: the independent checker rejected the proof just made "
                           f"({exc})") from None
@@ -289,7 +290,7 @@ def region_row(case: Case, scenario: str, controller: str, *, K=None) -> dict:
     """
     if not smib_covered(case, scenario, controller):
         proof = smib_proof(case, scenario)
-        cct = check_cct_data(proof, case.source)["certified_cct_s"]
+        cct = check_cct_data(proof, case_file(case))["certified_cct_s"]
         return {"scenario": scenario, "controller": controller, "certified_cct_s": cct,
                 "method": "energy", "c": proof["terminal"]["W_c"], "delta_half_width_rad": None,
                 "fast_estimate_s": None, "reason": proof["claim"]["reason"]}

@@ -34,7 +34,7 @@ from pathlib import Path
 
 from flint import arb
 
-from ..data.load import load_case          # the case parser: all the checker shares
+from ..data.load import BUILTIN_CASES, builtin_case_path, load_case  # the case parser only
 from ..errors import SymdflError
 from .cctplant import CctRejected, ball, energy, fault_rhs, plant_model
 
@@ -171,7 +171,8 @@ def check_cct_proof(path: str | Path, *, case_path: str | Path | None = None) ->
     path : str or Path
         The proof (JSON).
     case_path : str or Path, optional
-        The case file (default the one the proof names, next to it).
+        The case file (default the one the proof names, next to it, else the built-in case of
+        that name).
 
     Returns
     -------
@@ -187,7 +188,12 @@ def check_cct_proof(path: str | Path, *, case_path: str | Path | None = None) ->
         proof.get("case"), dict) else None
     if not (isinstance(name, str) and name and Path(name).name == name):
         raise CctRejected(f"malformed: {path}: case.file: a file name next to the proof expected")
-    return check_cct_data(proof, case_path or path.parent / proof["case"]["file"])
+    if case_path is None:
+        case_path = path.parent / name
+        stem = name.removesuffix(".toml")
+        if not case_path.exists() and name.endswith(".toml") and stem in BUILTIN_CASES:
+            case_path = builtin_case_path(stem)     # a built-in case (its sha256 is still checked)
+    return check_cct_data(proof, case_path)
 
 
 def check_cct_data(proof, case_path: str | Path) -> dict:

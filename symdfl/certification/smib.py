@@ -43,6 +43,7 @@ from flint import arb
 
 from ..concurrency import BUILD_LOCK
 from ..control.controllers import closed_loop_parameters
+from ..data.load import case_file
 from ..data.types import Case
 from ..errors import DataError, SolverError
 from ..grid.stages import prepare
@@ -211,8 +212,8 @@ def _step(fns, X: list, Y: list, h: float) -> list[arb]:
 
 
 def _case_file(case: Case) -> Path:
-    p = Path(case.source)
-    if not p.is_file():
+    p = case_file(case)
+    if p is None:
         raise DataError(f"{case.source}: a proof names its case file, and this case was not read "
                         f"from one")
     return p

@@ -20,7 +20,7 @@ from .sections import (parse_buses, parse_infinite_bus, parse_lines, parse_machi
 from .types import Case
 
 #: The cases shipped with the package (``symdfl/data/cases/NAME.toml``).
-BUILTIN_CASES = ("wang1997", "ieee39", "wscc9")
+BUILTIN_CASES = ("wang1997", "ieee39", "wscc9", "kundur", "smib")
 
 #: Top-level sections of a case file.
 SECTIONS = {"system", "bus", "line", "machine", "infinite_bus", "operating_point", "scenario",
@@ -186,3 +186,19 @@ def builtin_case_path(name: str) -> Path:
     if name not in BUILTIN_CASES:
         raise DataError(f"{name}: not a built-in case (built-in cases: {', '.join(BUILTIN_CASES)})")
     return Path(str(resources.files("symdfl.data.cases").joinpath(f"{name}.toml")))
+
+
+def case_file(case) -> Path | None:
+    """The file a case was read from: its path, the built-in case's file, or None for a case
+    parsed from text.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    """
+    src = case.source
+    if src.startswith("<built-in ") and src.endswith(">") and src[10:-1] in BUILTIN_CASES:
+        return builtin_case_path(src[10:-1])
+    p = Path(src)
+    return p if p.is_file() else None
