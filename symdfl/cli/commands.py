@@ -52,7 +52,9 @@ def cmd_powerflow(args) -> int:
                        "va_deg": float(np.degrees(np.angle(ops[0].V[k])))}
                       for k, b in enumerate(case.buses)]}))
         return 0
-    print(f"Operating points of {case.name} (delta in degrees from the infinite bus; p.u.)")
+    ref = ("from the infinite bus" if case.infinite_bus.angle == 0 else
+           f"in the network frame, the infinite bus at {np.degrees(case.infinite_bus.angle):g}")
+    print(f"Operating points of {case.name} (delta in degrees {ref}; p.u.)")
     print(f"{'point':<10s} {'machine':<8s} {'delta0':>9s} {'Eq_p0':>8s} {'Ef0':>8s} "
           f"{'Pe0':>8s} {'Qe0':>8s} {'Vt':>7s}")
     for op in ops:
