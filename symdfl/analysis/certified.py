@@ -52,6 +52,8 @@ from .cct import critical_clearing_time, with_duration
 D_START = 1e-6
 #: The narrowest and widest piece of durations the DFL method tries (s).
 PIECE_MIN_S, PIECE_MAX_S = 1e-6, 0.01
+#: The validated integrator's default step (s), both methods.
+DEFAULT_H = 1e-4
 #: The DFL method's default wall-time budget (s).
 DEFAULT_BUDGET_S = 120.0
 #: The fast estimate's window of fault durations (s) and its simulator settings (RK4 steps of
@@ -112,14 +114,20 @@ def _smib(case: Case, scenario: str, h: float, proof_path) -> dict:
             "reason": proof["claim"]["reason"], "covered_s": float(proved["durations_s"])}
 
 
-def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: float,
-         piece_s: float, h: float, structure: str, pieces: int, scheduler) -> dict:
+def _region(case: Case, scenario: str, controller: str, K, e: float = 0.0,
+            structure: str = "full"):
+    """(terminal region, fast estimate) of a DFL controller on the scenario's final network."""
     region = terminal_region(case, scenario, controller, K=K, Td0_uncertainty=e,
                              structure=structure)
+    return region, fast_estimate(case, scenario, controller, region, K=K)
+
+
+def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: float,
+         piece_s: float, h: float, structure: str, pieces: int, scheduler) -> dict:
+    region, fast = _region(case, scenario, controller, K, e, structure)
     out = {"method": "tube", "terminal": {"c": region.c, "P_eig": [float(v) for v in region.P_eig],
                                            "structure": region.structure},
-           "boxes": 0, "checked": False, "covered_s": 0.0,
-           "fast_estimate_s": fast_estimate(case, scenario, controller, region, K=K)}
+           "boxes": 0, "checked": False, "covered_s": 0.0, "fast_estimate_s": fast}
     if region.c <= 0:
         return out | {"certified_cct_s": 0.0, "proved_range_s": None,
                       "reason": f"no terminal region: {region.reason}"}
@@ -184,7 +192,7 @@ def _corner_ccts(case: Case, scenario: str, controller: str, K, e: float) -> dic
 
 
 def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust: bool = False,
-                  budget_s: float = DEFAULT_BUDGET_S, piece_s: float = 1e-4, h: float = 1e-4,
+                  budget_s: float = DEFAULT_BUDGET_S, piece_s: float = 1e-4, h: float = DEFAULT_H,
                   structure: str = "full", pieces: int = 1, scheduler: str | None = None,
                   proof_path=None) -> dict:
     """The certified CCT of one scenario and controller beside the simulated one (module
@@ -234,7 +242,7 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
     case.scenario(scenario)
     _check_arguments(structure, pieces, budget_s=budget_s, piece_s=piece_s, h=h)
     t0, e = time.perf_counter(), 0.0
-    why = smib_covered(case, scenario, controller)
+    why = smib_covered(case, controller)
     if not why:
         res = _smib(case, scenario, h, proof_path)
         if robust:
@@ -288,18 +296,17 @@ def region_row(case: Case, scenario: str, controller: str, *, K=None) -> dict:
         ``method``, ``c``, ``delta_half_width_rad`` (the region's largest half-width in an angle),
         ``fast_estimate_s``, ``reason``.
     """
-    if not smib_covered(case, scenario, controller):
-        proof = smib_proof(case, scenario)
-        cct = check_cct_data(proof, case_file(case))["certified_cct_s"]
-        return {"scenario": scenario, "controller": controller, "certified_cct_s": cct,
-                "method": "energy", "c": proof["terminal"]["W_c"], "delta_half_width_rad": None,
-                "fast_estimate_s": None, "reason": proof["claim"]["reason"]}
-    region = terminal_region(case, scenario, controller, K=K)
+    if not smib_covered(case, controller):
+        res = _smib(case, scenario, DEFAULT_H, None)
+        return {"scenario": scenario, "controller": controller,
+                "certified_cct_s": res["certified_cct_s"], "method": "energy",
+                "c": res["terminal"]["c"], "delta_half_width_rad": None, "fast_estimate_s": None,
+                "reason": res["reason"]}
+    region, fast = _region(case, scenario, controller, K)
     hw = float(np.max(region.half_widths[:case.n])) if region.c > 0 else None
     return {"scenario": scenario, "controller": controller, "certified_cct_s": None,
             "method": "tube (not run here)", "c": region.c, "delta_half_width_rad": hw,
-            "fast_estimate_s": fast_estimate(case, scenario, controller, region, K=K),
-            "reason": region.reason}
+            "fast_estimate_s": fast, "reason": region.reason}
 
 
 def certifiable(case: Case, controller: str) -> str:
@@ -319,7 +326,7 @@ def certifiable(case: Case, controller: str) -> str:
             return (f"the DFL tube needs every machine flux-decay ({', '.join(case.classical_names)} "
                     f"classical)")
         return ""
-    if controller == "none" and not smib_covered(case, case.scenarios[0].name, "none"):
+    if controller == "none" and not smib_covered(case, "none"):
         return ""
     return ("a certified CCT is proved for the DFL controllers (robust, paper) or, for one "
             "classical machine against an infinite bus, 'none'")

@@ -59,15 +59,14 @@ WIDEN = 1e-9
 SUBDIVISIONS = 512
 
 
-def covered(case: Case, scenario: str, controller: str) -> str:
-    """Why this method does not cover the question, or "" when it does.
+def covered(case: Case, controller: str) -> str:
+    """Why this method does not cover the case and controller, or "" when it does (every
+    scenario of a covered case is: the line may stay open or reclose).
 
     Parameters
     ----------
     case : Case
         The case.
-    scenario : str
-        The scenario.
     controller : str
         The controller.
     """
@@ -125,7 +124,7 @@ def _upper_bound(g, lo: float, hi: float, pieces: int = SUBDIVISIONS) -> arb:
     return out
 
 
-def _reclosing_region(Pm: float, opened: tuple, reclosed: tuple, W_o, lo_o, hi_o, c_o):
+def _reclosing_region(Pm: float, opened: tuple, reclosed: tuple, lo_o, hi_o, c_o):
     """A level c' <= c_o of the open network's energy whose region {W_o < c'} lies inside the
     reclosed network's {W_R < c_R} (module docstring), or None.
 
@@ -141,7 +140,7 @@ def _reclosing_region(Pm: float, opened: tuple, reclosed: tuple, W_o, lo_o, hi_o
             return None
         k0, k1 = inside.index(True), len(inside) - 1 - inside[::-1].index(True)
         lo, hi = grid[max(k0 - 1, 0)], grid[min(k1 + 1, len(grid) - 1)]
-        ok = all(W_o(arb(e), arb(0)) >= arb(level) for e in (lo, hi))
+        ok = all(U_o(arb(e)) >= arb(level) for e in (lo, hi))
         return (float(lo), float(hi)) if ok and lo_R <= lo and hi <= hi_R else None
 
     def fits(level):
@@ -242,7 +241,7 @@ def smib_proof(case: Case, scenario: str, *, h: float = 1e-4, t_max: float = 2.0
         The proof (format :data:`FORMAT`); its ``claim`` holds ``certified_cct_s``, ``covered_s``
         and ``reason`` (why the run of certified steps ended).
     """
-    why = covered(case, scenario, "none")
+    why = covered(case, "none")
     if why:
         raise DataError(f"{case.source}: {why}")
     if not (1e-7 <= h <= 0.01 and 0 < t_max <= 60 and 0 < r0 <= 1e-3):
@@ -260,7 +259,7 @@ def smib_proof(case: Case, scenario: str, *, h: float = 1e-4, t_max: float = 2.0
     if len(prep.stages) > 3:                  # the line recloses: a level inside the reclosed region
         reclosed = _stage_coefficients(prep.stages[3], float(x0[2]), e_inf)
         try:
-            found = _reclosing_region(Pm, opened, reclosed, W, e_lo, e_hi, W_c)
+            found = _reclosing_region(Pm, opened, reclosed, e_lo, e_hi, W_c)
         except DataError as exc:
             raise DataError(f"{case.source}: the reclosed network: {exc}") from None
         if found is None:

@@ -16,12 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.audit import AuditResult, default_points, run_audit
-from ..analysis.certified import region_row
+from ..analysis.certified import certifiable, region_row
 from ..analysis.compare import Comparison, compare
 from ..analysis.hypotheses import audit_assumptions
 from ..certification.certify import CertifyResult, certify
 from ..certification.proofcheck import Rejected, verdict_text, verify
-from ..certification.smib import covered as smib_covered
 from ..data.types import Case
 from ..control.controllers import KIND, applicable_controllers
 from ..control.robust import DesignResult, design_case, with_design_v
@@ -229,17 +228,16 @@ def stage_certified(case: Case, controllers: list[str], K_robust, cmp: Compariso
     cmp : Comparison
         The comparison (its simulated CCTs).
     """
-    ctls = [c for c in controllers if KIND.get(c) == "dfl"]
-    if not ctls and "none" in controllers and not smib_covered(case, case.scenarios[0].name, "none"):
-        ctls = ["none"]
+    ctls = [c for c in controllers if not certifiable(case, c)]
     jobs = [(sc.name, c) for sc in case.scenarios for c in ctls]
     skipped = ""
     if not ctls:
-        skipped = "No controller here is covered by a certified CCT (the DFL laws, or 'none' for one classical machine against an infinite bus)."
-    elif len(jobs) > CERTIFIED_MAX_ROWS or case.classical_names and ctls != ["none"]:
+        why = sorted({certifiable(case, c) for c in controllers if KIND.get(c) == "dfl"})
+        skipped = ("No controller here is covered by a certified CCT (the DFL laws, or 'none' for "
+                   "one classical machine against an infinite bus)" + (f": {why[0]}." if why else "."))
+    elif len(jobs) > CERTIFIED_MAX_ROWS:
         skipped = (f"Not computed by the main job for this case ({len(jobs)} scenario x controller "
-                   f"pairs{'; classical machines are not covered by the DFL proof' if case.classical_names else ''}): "
-                   f"`symdfl cct CASE --certified --all` computes them.")
+                   f"pairs): `symdfl cct CASE --certified --all` computes them.")
         jobs = []
     rows = []
     for sc, c in jobs:
