@@ -103,3 +103,31 @@ def bracket_up(ok: Callable[[float], bool], start: float, *, factor: float = 2.0
             return lo, trial
         lo, trial = trial, trial * factor
     return lo, None
+
+
+def largest_true(ok: Callable[[float], bool], *, up_tries: int = 10, down_tries: int = 20,
+                 rel_tol: float = 1e-3) -> float:
+    """The largest value near which ``ok`` turns false, searched from 1: doubled from 2 while
+    it holds (``up_tries`` times), else halved from 1 (down to 2^-down_tries), then bisected to
+    ``rel_tol``; 0.0 when no value tried holds.  ``ok`` is assumed monotone (true below the
+    boundary); alpha* of every certification form is this search.
+
+    Parameters
+    ----------
+    ok : callable
+        The predicate.
+    up_tries, down_tries : int
+        The doublings above 1 and the halvings below it.
+    rel_tol : float
+        Relative width of the final bracket.
+    """
+    if ok(1.0):
+        lo, hi = bracket_up(ok, 2.0, tries=up_tries)
+        lo = max(lo, 1.0)
+        if hi is None:
+            return lo
+    else:
+        lo, hi = bracket_down(ok, 1.0, tries=down_tries)
+        if lo is None:
+            return 0.0
+    return bisect_boundary(ok, lo, hi, tol=rel_tol, relative=True, floor=1e-12)[0]

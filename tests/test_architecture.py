@@ -182,11 +182,15 @@ def test_function_level_imports_are_heavy_third_party_with_a_reason():
     assert not bad, "\n".join(bad)
 
 
-def test_the_checker_uses_the_standard_library_only():
-    """proofs/check.py loads symdfl/certification/proofcheck.py by path with ``python -S``."""
-    tree = ast.parse(MODULES["symdfl.certification.proofcheck"].read_text())
+@pytest.mark.parametrize("mod", ["proofcheck", "certparse", "lumpedcheck"])
+def test_the_checker_uses_the_standard_library_only(mod):
+    """proofs/check.py loads the checkers and the reading they share by path with
+    ``python -S``: each imports the standard library and, by name, certparse only."""
+    tree = ast.parse(MODULES[f"symdfl.certification.{mod}"].read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
+            if node.module == "certparse" and mod != "certparse":
+                continue                        # ".certparse" in the package, "certparse" by path
             assert node.level == 0, f"relative import at line {node.lineno}"
             assert node.module.split(".")[0] in {"__future__", "fractions", "hashlib", "json",
                                                  "pathlib", "sys", "tomllib", "typing", "math"}, node.module

@@ -376,7 +376,7 @@ def test_exact_definiteness_check_by_components_agrees_with_eigenvalues():
     matrix, some blocks indefinite) it agrees with numpy's eigenvalues and names a row of a
     failing block."""
     from fractions import Fraction
-    from symdfl.certification.proofcheck import _is_positive_definite
+    from symdfl.certification.proofcheck import is_positive_definite
     rng = np.random.default_rng(5)
     for _ in range(200):
         sizes = rng.integers(1, 5, size=rng.integers(1, 5))
@@ -392,7 +392,7 @@ def test_exact_definiteness_check_by_components_agrees_with_eigenvalues():
             k += sz
         perm = rng.permutation(n)
         M = D[np.ix_(perm, perm)]
-        ok, row = _is_positive_definite([[Fraction(int(v * 2), 2) for v in r] for r in M])
+        ok, row = is_positive_definite([[Fraction(int(v * 2), 2) for v in r] for r in M])
         assert ok == (not bad_rows)
         if not ok:
             assert perm[row] in bad_rows

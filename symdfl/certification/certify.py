@@ -4,25 +4,20 @@ needs simulations: :mod:`symdfl.analysis.hypotheses`.)"""
 
 from __future__ import annotations
 
-import json
-import os
-from importlib.metadata import PackageNotFoundError, version
 from dataclasses import dataclass, field
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
-from ..data.load import builtin_case_path
 from ..data.types import Case
 from ..control.controllers import controller_gains, resolve_gains
 from ..control.robust import design_case
 from ..errors import DataError, SymdflError
-from ..outputs import check_output_file
 from ..numerics import bisect_boundary, bracket_down, bracket_up
-from .lmi import LMI_VERSION, LUMP_ABOVE, alpha_star, certification_data, solve_lmi
+from .compositional import case_lumped_data, compositional_alpha_star, solve_compositional
+from .lmi import LUMP_ABOVE, alpha_star, certification_data, solve_lmi
 from .machine import machine_inequality
-from .proofcheck import payload_digest
+from .certfile import write_certificate, write_lumped_certificate
 from .synthesis import synthesize_lmi
 
 
@@ -44,6 +39,7 @@ class CertifyResult:
     certificate: str | None = None
     lmi_form: str = "per-channel"
     not_covered: str = ""
+    coupling_rho: float | None = None
 
     def to_json(self) -> dict:
         """JSON-safe (an infinite worst ratio becomes null; its 'where' says why)."""
@@ -51,11 +47,18 @@ class CertifyResult:
         return {"gains": self.gains, "K": self.K.tolist(), "feasible": self.feasible,
                 "alpha_star": self.alpha_star, "margin": self.margin, "full_P": self.full_P,
                 "machines": self.machines, "assumptions": hyp, "certificate": self.certificate,
-                "lmi_form": self.lmi_form, "not_covered": self.not_covered or None}
+                "lmi_form": self.lmi_form, "not_covered": self.not_covered or None,
+                "coupling_rho": self.coupling_rho}
+
+
+#: The LMI forms :func:`certify` can solve (:func:`lmi_form_for`).
+LMI_FORMS = ("auto", "per-channel", "lumped", "compositional")
+#: From this many machines on ``auto`` uses the compositional test (:mod:`.compositional`).
+COMPOSE_ABOVE = 40
 
 
 def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: Path | None = None,
-            case_file: Path | None = None) -> CertifyResult:
+            case_file: Path | None = None, lmi_form: str = "auto") -> CertifyResult:
     r"""Certify the closed loop with the given gains at the case's [design] bounds.
 
     The S-procedure LMI of Theorem 3.1 (:mod:`symdfl.certification.lmi`):
@@ -67,7 +70,9 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
     with P block diagonal (V = sum_i x_i^T P_i x_i), at alpha = 1 and bisected for alpha*;
     from :data:`~symdfl.certification.lmi.LUMP_ABOVE` machines on in the lumped form (one
     flux and one speed input per machine; its certificate is a per-channel one, checked as
-    any other), ``lmi_form`` says which.
+    any other), from :data:`COMPOSE_ABOVE` on by the compositional test (one LMI per machine
+    and an M-matrix coupling test, :mod:`.compositional`; its certificate is one of the lumped
+    LMI, checked by ``lumpedcheck.py``); ``lmi_form`` says which.
 
     Parameters
     ----------
@@ -82,6 +87,8 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
         Write a certificate there (at alpha = 1 if certified, else at the largest alpha found).
     case_file : Path, optional
         The case file the certificate names (default: the case's own file).
+    lmi_form : str
+        ``auto`` or a form of :data:`LMI_FORMS` (:func:`lmi_form_for`).
 
     Returns
     -------
@@ -90,17 +97,63 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
     source, K = resolve_gains(case, gains)
     if case.classical_names:
         return _not_covered(case, source, K)
-    Acl, G, Ns, chans, A, B = certification_data(case, K)
     n = case.n
-    lumped = n >= LUMP_ABOVE              # the lumped form from 11 machines on (lmi.py)
-    res = solve_lmi(Acl, G, Ns, alpha=1.0, n=n, lumped=lumped)
-    a_star = alpha_star(Acl, G, Ns, n=n, lumped=lumped)
+    form = lmi_form_for(n, lmi_form)
+    if form == "compositional":
+        data, A, B = case_lumped_data(case, K)
+        res = solve_compositional(data, 1.0)
+        a_star = compositional_alpha_star(data)
+    else:
+        Acl, G, Ns, chans, A, B = certification_data(case, K)
+        lumped = form == "lumped"
+        res = solve_lmi(Acl, G, Ns, alpha=1.0, n=n, lumped=lumped)
+        a_star = alpha_star(Acl, G, Ns, n=n, lumped=lumped)
     full_info = {"feasible": None, "margin": None, "alpha_star": None}
     if full_P:                        # the dense 3n x 3n problem only when it is asked for
+        Acl, G, Ns, _, _, _ = certification_data(case, K)
         full = solve_lmi(Acl, G, Ns, alpha=1.0, n=n, full_P=True)
         full_info = {"feasible": full.feasible, "margin": full.margin,
                      "alpha_star": alpha_star(Acl, G, Ns, n=n, full_P=True)}
-    # per-machine strict Riccati inequalities (25)-(26) for these gains
+    margin = res.margin if res.margin is not None and np.isfinite(res.margin) else None
+    result = CertifyResult(source, K, res.feasible, margin, a_star, full_info,
+                           _machine_inequalities(case, source, A, B, K), lmi_form=form,
+                           coupling_rho=getattr(res, "rho", None))
+    if out is not None:
+        cert_alpha = 1.0 if res.feasible else None
+        if cert_alpha is None and a_star > 0:
+            cert_alpha = float(np.floor(a_star * 1000) / 1000)
+            res = (solve_compositional(data, cert_alpha) if form == "compositional" else
+                   solve_lmi(Acl, G, Ns, alpha=cert_alpha, n=n, lumped=lumped))
+        if cert_alpha is not None and res.feasible and form == "compositional":
+            result.certificate = str(write_lumped_certificate(case, source, K, res.P, res.tau,
+                                                              cert_alpha, Path(out), case_file))
+        elif cert_alpha is not None and res.feasible:
+            result.certificate = str(write_certificate(case, source, K, res.P, res.tau, chans,
+                                                       cert_alpha, Path(out), case_file))
+    return result
+
+
+def lmi_form_for(n: int, lmi_form: str = "auto") -> str:
+    """The LMI form :func:`certify` solves for n machines: ``auto`` is the per-channel LMI up to
+    10 machines, the lumped form from :data:`~symdfl.certification.lmi.LUMP_ABOVE` and the
+    compositional test from :data:`COMPOSE_ABOVE` on; any other value is that form.
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    lmi_form : str
+        One of :data:`LMI_FORMS`.
+    """
+    if lmi_form not in LMI_FORMS:
+        raise DataError(f"lmi_form: one of {', '.join(LMI_FORMS)}, got {lmi_form!r}")
+    if lmi_form != "auto":
+        return lmi_form
+    return "per-channel" if n < LUMP_ABOVE else ("lumped" if n < COMPOSE_ABOVE else "compositional")
+
+
+def _machine_inequalities(case: Case, source: str, A, B, K) -> list[dict]:
+    """The per-machine strict Riccati inequalities (25)-(26) for these gains."""
     des = design_case(case, search=False)
     machines = []
     for i, m in enumerate(des.machines):
@@ -112,17 +165,7 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
             entry["riccati_P_satisfies"] = bool(h2)
             entry["riccati_P_max_eig_normalized"] = lam2
         machines.append(entry)
-    result = CertifyResult(source, K, res.feasible, res.margin, a_star, full_info, machines,
-                           lmi_form="lumped" if lumped else "per-channel")
-    if out is not None:
-        cert_alpha = 1.0 if res.feasible else None
-        if cert_alpha is None and a_star > 0:
-            cert_alpha = float(np.floor(a_star * 1000) / 1000)
-            res = solve_lmi(Acl, G, Ns, alpha=cert_alpha, n=n, lumped=lumped)
-        if cert_alpha is not None and res.feasible:
-            result.certificate = str(write_certificate(case, source, K, res.P, res.tau, chans,
-                                                       cert_alpha, Path(out), case_file))
-    return result
+    return machines
 
 
 #: Why a case with classical machines gets no certificate.
@@ -146,89 +189,6 @@ def _not_covered(case: Case, source: str, K: np.ndarray) -> CertifyResult:
     return CertifyResult(source, K, False, None, 0.0,
                          {"feasible": None, "margin": None, "alpha_star": None}, machines,
                          lmi_form="none", not_covered=why)
-
-
-def _version() -> str:
-    try:
-        return version("symdfl")
-    except PackageNotFoundError:
-        return "unknown"
-
-
-def _q(x: float) -> str:
-    f = Fraction(float(x))
-    return str(f)
-
-
-def write_certificate(case: Case, source: str, K, P, tau, chans, alpha: float, out: Path,
-                      case_file: Path | None) -> Path:
-    """A certificate JSON: every number an exact rational string; a content digest.
-
-    Parameters
-    ----------
-    case : Case
-        The case certified.
-    source : str
-        The gains' label (:func:`symdfl.control.controllers.resolve_gains`).
-    K : ndarray
-        The gains.
-    P, tau : ndarray
-        The LMI's solution.
-    chans : list of Channel
-        The channels, in the order of tau.
-    alpha : float
-        The bound factor certified.
-    out : Path
-        The certificate file.
-    case_file : Path or None
-        The case file it names (default the case's own).
-
-    Returns
-    -------
-    Path
-    """
-    names = list(case.machine_names)
-    out = check_output_file(out, "certificate")
-    if case_file is None:
-        if case.source.startswith("<built-in "):
-            case_file = builtin_case_path(case.name)
-        else:
-            case_file = Path(case.source)
-    rel = os.path.relpath(Path(case_file).resolve(), out.parent.resolve())
-    n = case.n
-    Pq = P.copy()
-    if not np.allclose(Pq, Pq.T):
-        raise DataError("certificate: P is not symmetric")
-    Pq = (Pq + Pq.T) / 2
-    block = all(abs(Pq[r, s]) == 0 for r in range(3 * n) for s in range(3 * n) if r // 3 != s // 3)
-    if source == "paper":
-        K_out = [[repr(float(k)) for k in row] for row in K]
-    else:
-        K_out = [[_q(k) for k in row] for row in K]
-    a_str = str(Fraction(repr(alpha)))
-    cert = {
-        "format": "symdfl-certificate", "lmi_version": LMI_VERSION,
-        "claim_short": (f"V = x'Px decreases for case {case.name}, gains {Path(source).name}, "
-                        f"bounds x {alpha:g}"),
-        "claim": (f"For the uncertain interconnected model (16) of case {case.name!r} with the "
-                  f"uncertainty and interconnection bounds of its [design] section scaled by "
-                  f"alpha = {alpha:g}, and v_i = -K_i x_i, V(x) = x'Px "
-                  f"({'block diagonal: sum_i x_i P_i x_i' if block else 'full P'}) decreases "
-                  f"along every trajectory admitted by (17)-(20) and the Assumption (S-procedure "
-                  f"with the listed multipliers; M < 0 and P > 0 exactly)."),
-        "case": {"name": case.name, "file": rel, "sha256": case.sha256},
-        "gains": {"source": "paper" if source == "paper" else
-                  ("designed" if source == "designed" else Path(source).name), "K": K_out,
-                  "machines": names},
-        "alpha": a_str,
-        "structure": "block-diagonal" if block else "full",
-        "P": [[_q(Pq[r, s]) for s in range(3 * n)] for r in range(3 * n)],
-        "multipliers": [{"channel": ch.label(names), "tau": _q(t)} for ch, t in zip(chans, tau, strict=True)],
-        "symdfl_version": _version(),
-    }
-    cert["digest"] = payload_digest(cert)
-    out.write_text(json.dumps(cert, indent=1) + "\n")
-    return out
 
 
 def _synthesize_for_kappa(A, B, chans, kappa: float):

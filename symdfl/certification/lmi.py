@@ -63,7 +63,7 @@ import scipy.linalg as sla
 from ..control.bounds import case_bounds
 from ..control.controllers import check_gains
 from ..errors import DataError, SolverError
-from ..numerics import bisect_boundary, bracket_down, bracket_up
+from ..numerics import largest_true
 from ..symbolic.dfl import derive, linear_matrices
 from ..symbolic.model import machine_params
 from .lmiforms import (EIG_MARGIN, SOLVER, ChannelN, dense_N, machine_blocks,
@@ -326,16 +326,7 @@ def alpha_star(Acl, G, Ns, *, n: int, full_P: bool = False, rel_tol: float = 1e-
             if a == 1.0:
                 raise
             return False
-    if ok(1.0):                                  # double from 2 while alpha_max is not passed
-        lo, hi = bracket_up(ok, 2.0, tries=math.ceil(math.log2(alpha_max)))
-        lo = max(lo, 1.0)
-        if hi is None:
-            return lo
-    else:                                        # halve down to 1e-6
-        lo, hi = bracket_down(ok, 1.0, tries=20)
-        if lo is None:
-            return 0.0
-    return bisect_boundary(ok, lo, hi, tol=rel_tol, relative=True, floor=1e-12)[0]
+    return largest_true(ok, up_tries=math.ceil(math.log2(alpha_max)), rel_tol=rel_tol)
 
 
 def certification_data(case, K: np.ndarray):

@@ -16,55 +16,36 @@ proofs/*.json`` (or ``symdfl check-proof FILE``); exit 0 when every certificate 
 
 from __future__ import annotations
 
-import hashlib
-import json
 import sys
-import tomllib
 from fractions import Fraction
 from pathlib import Path
 
+if __package__:
+    from .certparse import (Malformed, Rejected, case_of, field, frac, gains_of, load, matrix, number,
+                            payload_digest)
+else:                                  # loaded by path (proofs/check.py): its sibling, by name
+    from certparse import (Malformed, Rejected, case_of, field, frac, gains_of, load, matrix, number,
+                           payload_digest)
+
 VERSION = "wgh97-sproc-v1"
-
-
-class Rejected(Exception):
-    """A certificate check failed (the message says which)."""
-
-
-def frac(x) -> Fraction:
-    """A rational from a certificate string "p/q", an int, or a TOML number as written.
-
-    Parameters
-    ----------
-    x : str, int or float
-        The value.
-    """
-    if isinstance(x, (str, int)) and not isinstance(x, bool):
-        return Fraction(x)
-    if isinstance(x, float):
-        return Fraction(repr(x))        # the decimal as written in the TOML file
-    raise Rejected(f"expected a number, got {x!r}")
-
-
-def payload_digest(cert: dict) -> str:
-    """sha256 of the certificate without its ``digest`` field (canonical JSON).
-
-    Parameters
-    ----------
-    cert : dict
-        The certificate.
-    """
-    body = {k: v for k, v in cert.items() if k != "digest"}
-    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+__all__ = ["Malformed", "Rejected", "VERSION", "check", "frac", "is_positive_definite", "lmi",
+           "main", "payload_digest", "rebuild", "verdict_text", "verify"]
 
 
 def _zeros(r, c):
     return [[Fraction(0)] * c for _ in range(r)]
 
 
-def _is_positive_definite(M) -> tuple[bool, int]:
+def is_positive_definite(M) -> tuple[bool, int]:
     """Exact, for M symmetric: every connected component of its nonzero pattern (a symmetric
     permutation makes M block diagonal, so M > 0 iff each block is) has all pivots of Gaussian
-    elimination without pivoting positive.  (ok, index of the first failing pivot or -1)."""
+    elimination without pivoting positive.  (ok, index of the first failing pivot or -1).
+
+    Parameters
+    ----------
+    M : list of list of Fraction
+        The symmetric matrix.
+    """
     seen = [False] * len(M)
     for root in range(len(M)):
         if seen[root]:
@@ -174,67 +155,6 @@ def lmi(Acl, G, Ns, P, tau):
     return M
 
 
-#: The longest number string a certificate may hold (a larger one is refused, not parsed).
-MAX_NUMBER_CHARS = 10_000
-
-
-class _Malformed(Exception):
-    pass
-
-
-def _field(d, key: str, kind, where: str = ""):
-    if not isinstance(d, dict):
-        raise _Malformed(f"{where or 'certificate'}: expected an object")
-    if key not in d:
-        raise _Malformed(f"field {where + '.' if where else ''}{key} is missing")
-    v = d[key]
-    if not isinstance(v, kind) or isinstance(v, bool):
-        raise _Malformed(f"field {where + '.' if where else ''}{key} has the wrong type "
-                         f"({type(v).__name__})")
-    return v
-
-
-def _number(x, where: str) -> Fraction:
-    if isinstance(x, str) and len(x) > MAX_NUMBER_CHARS:
-        raise _Malformed(f"{where}: a number of {len(x)} characters")
-    try:
-        return frac(x)
-    except Rejected as exc:
-        raise _Malformed(f"{where}: {exc}") from None
-    except (ValueError, ZeroDivisionError, TypeError, OverflowError):
-        raise _Malformed(f"{where}: not a rational number: {str(x)[:40]!r}") from None
-
-
-def _matrix(v, rows: int, cols: int, where: str) -> list[list[Fraction]]:
-    if (not isinstance(v, list) or len(v) != rows
-            or any(not isinstance(r, list) or len(r) != cols for r in v)):
-        raise _Malformed(f"{where} must be a {rows} x {cols} array")
-    return [[_number(x, f"{where}[{a}][{b}]") for b, x in enumerate(r)] for a, r in enumerate(v)]
-
-
-def _case(cert_path: Path, cert: dict, case_path):
-    """(case data, sha256 computed from its bytes, file) of the case the certificate names."""
-    case = _field(cert, "case", dict)
-    cp = Path(case_path) if case_path else (cert_path.parent / _field(case, "file", str, "case"))
-    try:
-        raw = cp.read_bytes()
-    except OSError:
-        raise Rejected(f"{cert_path}: case file {cp} not found") from None
-    sha = hashlib.sha256(raw).hexdigest()
-    if sha != _field(case, "sha256", str, "case"):
-        raise Rejected(f"{cert_path}: case check failed: sha256 of {cp} differs from the certificate's")
-    try:
-        data = tomllib.loads(raw.decode())
-        names = [m["name"] for m in data["machine"]]
-        frac(data["system"]["omega0"])
-        data["design"]["machine"]
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError, KeyError, TypeError, ValueError,
-            Rejected) as exc:
-        raise Rejected(f"{cert_path}: case file {cp} is not a case with a [design] section "
-                       f"({type(exc).__name__}: {exc})") from None
-    return data, sha, cp, names
-
-
 def verify(cert_path: str | Path, *, case_path: str | Path | None = None) -> dict:
     """Verify one certificate and return what was proved, all of it from the case file and the
     checked numbers (nothing is copied from the certificate's text).
@@ -263,76 +183,41 @@ def verify(cert_path: str | Path, *, case_path: str | Path | None = None) -> dic
         return _verify(cert_path, case_path)
     except Rejected:
         raise
-    except _Malformed as exc:
+    except Malformed as exc:
         raise Rejected(f"{cert_path}: malformed certificate: {exc}") from None
     except (KeyError, TypeError, ValueError, IndexError, AttributeError, ZeroDivisionError,
             RecursionError, OverflowError, MemoryError) as exc:
         raise Rejected(f"{cert_path}: malformed certificate ({type(exc).__name__}: {exc})") from None
 
 
-def _load(cert_path: Path) -> dict:
-    try:
-        cert = json.loads(cert_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise Rejected(f"{cert_path}: not a readable JSON certificate ({type(exc).__name__})") from None
-    if not isinstance(cert, dict):
-        raise Rejected(f"{cert_path}: malformed certificate: expected a JSON object, got "
-                       f"{type(cert).__name__}")
-    if cert.get("format") != "symdfl-certificate" or cert.get("lmi_version") != VERSION:
-        raise Rejected(f"{cert_path}: unknown format or LMI version "
-                       f"({str(cert.get('format'))[:40]!r}, {str(cert.get('lmi_version'))[:40]!r}; "
-                       f"expected {VERSION!r})")
-    if cert.get("digest") != payload_digest(cert):
-        raise Rejected(f"{cert_path}: integrity check failed: the digest does not match the "
-                       f"content (the file was edited after it was issued)")
-    return cert
-
-
-def _gains(cert_path: Path, cert: dict, data: dict, names: list[str]):
-    n = len(names)
-    K = _matrix(_field(_field(cert, "gains", dict), "K", list, "gains"), n, 3, "gains.K")
-    printed = None
-    if isinstance(data.get("paper_gains"), dict):
-        try:
-            printed = [[frac(k) for k in data["paper_gains"][nm]] for nm in names]
-        except (KeyError, TypeError, ValueError, Rejected):
-            printed = None
-    if cert["gains"].get("source") == "paper" and printed != K:
-        raise Rejected(f"{cert_path}: gains check failed: K differs from the case's "
-                       f"[paper_gains] although the certificate says 'paper'")
-    desc = ("the case's printed gains [paper_gains]" if printed == K else
-            "K = [" + "; ".join(", ".join(f"{float(k):.6g}" for k in row) for row in K) + "]")
-    return K, desc
-
-
 def _verify(cert_path: Path, case_path) -> dict:
-    cert = _load(cert_path)
-    data, sha, cp, names = _case(cert_path, cert, case_path)
+    cert = load(cert_path, VERSION)
+    data, sha, cp, names = case_of(cert_path, cert, case_path)
     N3 = 3 * len(names)
-    K, gains = _gains(cert_path, cert, data, names)
-    alpha = _number(_field(cert, "alpha", (str, int)), "alpha")
+    K, gains = gains_of(cert_path, cert, data, names)
+    alpha = number(field(cert, "alpha", (str, int)), "alpha")
     if not alpha > 0:
         raise Rejected(f"{cert_path}: alpha check failed: alpha must be > 0, got {alpha}")
     Acl, G, Ns, labels = rebuild(data, K, alpha)
-    mult = _field(cert, "multipliers", list)
+    mult = field(cert, "multipliers", list)
     if [c.get("channel") if isinstance(c, dict) else None for c in mult] != labels:
         raise Rejected(f"{cert_path}: channel check failed: the multipliers do not list exactly "
                        f"the channels of {VERSION}")
-    tau = [_number(c.get("tau"), f"multipliers[{k}].tau") for k, c in enumerate(mult)]
+    tau = [number(c.get("tau"), f"multipliers[{k}].tau") for k, c in enumerate(mult)]
     if any(t < 0 for t in tau):
         raise Rejected(f"{cert_path}: multiplier check failed: a multiplier is negative")
-    P = _matrix(_field(cert, "P", list), N3, N3, "P")
+    P = matrix(field(cert, "P", list), N3, N3, "P")
     if any(P[r][s] != P[s][r] for r in range(N3) for s in range(N3)):
         raise Rejected(f"{cert_path}: P check failed: P is not symmetric")
     block = all(P[r][s] == 0 for r in range(N3) for s in range(N3) if r // 3 != s // 3)
     if cert.get("structure") == "block-diagonal" and not block:
         raise Rejected(f"{cert_path}: P check failed: P is not block diagonal although the "
                        f"certificate says so")
-    ok, k = _is_positive_definite(P)
+    ok, k = is_positive_definite(P)
     if not ok:
         raise Rejected(f"{cert_path}: P check failed: P is not positive definite (pivot {k})")
     negM = [[-x for x in row] for row in lmi(Acl, G, Ns, P, tau)]
-    ok, k = _is_positive_definite(negM)
+    ok, k = is_positive_definite(negM)
     if not ok:
         what = "state" if k < N3 else f"channel '{labels[k - N3]}'"
         raise Rejected(f"{cert_path}: LMI check failed: M is not negative definite (pivot {k}, "

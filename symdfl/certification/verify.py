@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from ..errors import CertificateError
-from . import cctcheck
+from . import cctcheck, lumpedcheck
 from .proofcheck import Rejected, check
 
 
@@ -42,22 +42,25 @@ def check_certificate(path: str | Path, *, case_path: str | Path | None = None) 
         The certificate is rejected (the message says which check failed).
     """
     try:
-        if _format(path) == cctcheck.FORMAT:
+        fmt, version = _format(path)
+        if fmt == cctcheck.FORMAT:
             proved = cctcheck.check_cct_proof(path, case_path=case_path)
             return f"{path}: VALID: {cctcheck.verdict_text(proved)}"
+        if version == lumpedcheck.VERSION:
+            return lumpedcheck.check(path, case_path=case_path)
         return check(path, case_path=case_path)
     except (Rejected, cctcheck.CctRejected) as exc:
         raise CertificateError(f"{path}: REJECTED: {exc}") from None
 
 
-def _format(path) -> str | None:
-    """The ``format`` field of a JSON file (None when it has none or is not readable: the
-    LMI checker then names the problem)."""
+def _format(path) -> tuple:
+    """The ``format`` and ``lmi_version`` fields of a JSON file (None when it has none or is
+    not readable: the LMI checker then names the problem)."""
     try:
         d = json.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, ValueError):
-        return None
-    return d.get("format") if isinstance(d, dict) else None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return None, None
+    return (d.get("format"), d.get("lmi_version")) if isinstance(d, dict) else (None, None)
 
 
 def check_files(paths) -> int:

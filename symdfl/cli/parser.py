@@ -51,6 +51,11 @@ def _add_certify(sub, case_help: str) -> None:
                         "reading of k_Pe2) or a JSON file {\"K\": [[...]]}")
     s.add_argument("--full-P", action="store_true", dest="full_P",
                    help="also bisect alpha* with a full (not block-diagonal) P")
+    s.add_argument("--lmi-form", default="auto", dest="lmi_form",
+                   choices=("auto", "per-channel", "lumped", "compositional"),
+                   help="the LMI solved: per-channel (up to 10 machines by default), lumped (one "
+                        "flux and one speed input per machine; 11-39), or compositional (one LMI "
+                        "per machine and an M-matrix coupling test; 40 and more); default auto")
     s.add_argument("--out", metavar="FILE.json", help="write a certificate (at alpha = 1 if "
                    "certified, else at the largest certified alpha)")
     s.add_argument("--json", action="store_true", help="print one JSON object")

@@ -80,8 +80,13 @@ def certify_lines(case, res) -> list[str]:
         if "riccati_P_satisfies" in m:
             line += f"; satisfied by the Riccati P: {m['riccati_P_satisfies']}"
         out.append(line)
-    out.append(f"  whole system, block-diagonal P: {'CERTIFIED' if res.feasible else 'NOT certified'} at the "
-               f"stated bounds (alpha = 1), margin {res.margin:.3g}; alpha* = {res.alpha_star:.4g}")
+    margin = "none" if res.margin is None else f"{res.margin:.3g}"
+    out.append(f"  whole system, block-diagonal P ({res.lmi_form} LMI): "
+               f"{'CERTIFIED' if res.feasible else 'NOT certified'} at the stated bounds (alpha = 1), "
+               f"margin {margin}; alpha* = {res.alpha_star:.4g}")
+    if res.coupling_rho is not None:
+        out.append(f"  compositional: one LMI per machine; coupling matrix spectral radius "
+                   f"{res.coupling_rho:.3g} (< 1 closes the loop: M-matrix test)")
     fp = res.full_P
     if fp["feasible"] is None:
         out.append("  full P (not decentralized): not computed (symdfl certify --full-P)")
