@@ -208,3 +208,20 @@ def test_the_lumped_checker_uses_the_standard_library_only():
             assert node.module in {"__future__", "fractions", "pathlib", "certparse"}, node.module
         elif isinstance(node, ast.Import):
             raise AssertionError(f"import {node.names[0].name}")
+
+
+def test_cli_certify_no_audit_and_the_form_in_json_and_text(ring5):
+    _, f, _ = ring5
+    run = subprocess.run([sys.executable, "-m", "symdfl.cli", "certify", str(f), "--lmi-form",
+                          "compositional", "--no-audit", "--json"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    assert out["assumptions"] is None and out["lmi_form"] == "compositional"
+    assert out["feasible"] and 0 <= out["coupling_rho"] < 1 and out["alpha_star"] > 1
+    txt = subprocess.run([sys.executable, "-m", "symdfl.cli", "certify", str(f), "--lmi-form",
+                          "compositional", "--no-audit"], capture_output=True, text=True)
+    assert "compositional LMI): CERTIFIED" in txt.stdout and "not audited (--no-audit)" in txt.stdout
+    assert "spectral radius" in txt.stdout
+    bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "certify", str(f), "--lmi-form",
+                          "sparse"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "invalid choice: 'sparse'" in bad.stderr

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..concurrency import BUILD_LOCK
 from ..data.types import Case
-from ..symbolic.dfl import derive
+from ..symbolic.dfl import derive_core
 from ..symbolic.model import infinite_bus_phasor, machine_params
 from ..control.robust import case_bounds, required_loss_factor
 from ..grid.powerflow import solve_power_flow
@@ -124,7 +124,7 @@ def audit_assumptions(case: Case, K: np.ndarray, *, scenarios: list[str] | None 
     lim = (np.array([[bl[i].gamma1.get(names[j], 0.0) for j in range(n)] for i in range(n)]),
            np.array([[bl[i].gamma2[names[j]] for j in range(n)] for i in range(n)]),
            np.array([m.Pe_max for m in ds.machines]), np.array([m.loss_factor for m in ds.machines]))
-    deriv = derive(n)
+    deriv = derive_core(n)
     worst: dict[str, tuple[float, str]] = {}
     for sc in (scenarios or [s.name for s in case.scenarios]):
         prep = prepare(case, sc)

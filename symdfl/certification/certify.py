@@ -26,7 +26,7 @@ class CertifyResult:
     """The outcome of :func:`certify`: the verdict at the stated bounds (alpha = 1), alpha*,
     the full-P comparison, the per-machine inequalities (25), and the certificate file.
     ``assumptions`` holds the hypotheses' audit when a caller adds it
-    (:func:`symdfl.analysis.hypotheses.audit_assumptions`)."""
+    (:func:`symdfl.analysis.hypotheses.audit_assumptions`), None when it was skipped."""
 
     gains: str
     K: np.ndarray
@@ -35,7 +35,7 @@ class CertifyResult:
     alpha_star: float
     full_P: dict
     machines: list[dict]
-    assumptions: list[dict] = field(default_factory=list)
+    assumptions: list[dict] | None = field(default_factory=list)
     certificate: str | None = None
     lmi_form: str = "per-channel"
     not_covered: str = ""
@@ -43,7 +43,8 @@ class CertifyResult:
 
     def to_json(self) -> dict:
         """JSON-safe (an infinite worst ratio becomes null; its 'where' says why)."""
-        hyp = [dict(a, worst=a["worst"] if np.isfinite(a["worst"]) else None) for a in self.assumptions]
+        hyp = None if self.assumptions is None else [
+            dict(a, worst=a["worst"] if np.isfinite(a["worst"]) else None) for a in self.assumptions]
         return {"gains": self.gains, "K": self.K.tolist(), "feasible": self.feasible,
                 "alpha_star": self.alpha_star, "margin": self.margin, "full_P": self.full_P,
                 "machines": self.machines, "assumptions": hyp, "certificate": self.certificate,

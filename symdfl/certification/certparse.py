@@ -202,8 +202,12 @@ def gains_of(cert_path: Path, cert: dict, data: dict, names: list[str]):
     if cert["gains"].get("source") == "paper" and printed != K:
         raise Rejected(f"{cert_path}: gains check failed: K differs from the case's "
                        f"[paper_gains] although the certificate says 'paper'")
-    desc = ("the case's printed gains [paper_gains]" if printed == K else
-            "K = [" + "; ".join(", ".join(f"{float(k):.6g}" for k in row) for row in K) + "]")
+    if printed == K:
+        desc = "the case's printed gains [paper_gains]"
+    elif n <= 4:
+        desc = "K = [" + "; ".join(", ".join(f"{float(k):.6g}" for k in row) for row in K) + "]"
+    else:                                  # a long list says nothing on one line
+        desc = f"the certificate's {n} x 3 gains (largest |k| {max(abs(float(k)) for r in K for k in r):.6g})"
     return K, desc
 
 

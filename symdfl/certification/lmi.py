@@ -64,7 +64,7 @@ from ..control.bounds import case_bounds
 from ..control.controllers import check_gains
 from ..errors import DataError, SolverError
 from ..numerics import largest_true
-from ..symbolic.dfl import derive, linear_matrices
+from ..symbolic.dfl import derive_core, linear_matrices
 from ..symbolic.model import machine_params
 from .lmiforms import (EIG_MARGIN, SOLVER, ChannelN, dense_N, machine_blocks,
                        machine_channels, solve_full, solve_lumped, solve_separated)
@@ -346,7 +346,7 @@ def certification_data(case, K: np.ndarray):
     if case.design is None:
         raise DataError(f"{case.source}: design: certification needs the [design] bounds")
     K = check_gains(case, K, "gains")
-    A, B = linear_matrices(derive(case.n), machine_params(case, np.zeros(case.n), saturation=False))
+    A, B = linear_matrices(derive_core(case.n), machine_params(case, np.zeros(case.n), saturation=False))
     bl = case_bounds(case)
     chans = channels(case, bl)
     Acl, G, Ns = blocks(A, B, K, chans)

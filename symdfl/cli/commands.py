@@ -126,7 +126,7 @@ def cmd_certify(args) -> int:
     case = load_case(args.case)
     res = certify(case, args.gains, full_P=args.full_P, out=Path(args.out) if args.out else None,
                   lmi_form=args.lmi_form)
-    res.assumptions = audit_assumptions(case, res.K)
+    res.assumptions = None if args.no_audit else audit_assumptions(case, res.K)
     if args.json:
         print(json_text(res.to_json()))
     else:

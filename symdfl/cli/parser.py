@@ -56,6 +56,9 @@ def _add_certify(sub, case_help: str) -> None:
                    help="the LMI solved: per-channel (up to 10 machines by default), lumped (one "
                         "flux and one speed input per machine; 11-39), or compositional (one LMI "
                         "per machine and an M-matrix coupling test; 40 and more); default auto")
+    s.add_argument("--no-audit", action="store_true", dest="no_audit",
+                   help="skip the audit of the certificate's hypotheses against simulated signals "
+                        "(it simulates every scenario; JSON 'assumptions' is then null)")
     s.add_argument("--out", metavar="FILE.json", help="write a certificate (at alpha = 1 if "
                    "certified, else at the largest certified alpha)")
     s.add_argument("--json", action="store_true", help="print one JSON object")

@@ -93,8 +93,11 @@ def certify_lines(case, res) -> list[str]:
     else:
         out.append(f"  full P (not decentralized): {'certified' if fp['feasible'] else 'not certified'}, "
                    f"margin {fp['margin']:.3g}" + (f", alpha* = {fp['alpha_star']:.4g}" if fp["alpha_star"] else ""))
-    out.append("  hypotheses of the certificate, against the model's true signals:")
-    for a in res.assumptions:
+    if res.assumptions is None:
+        out.append("  hypotheses of the certificate: not audited (--no-audit)")
+    else:
+        out.append("  hypotheses of the certificate, against the model's true signals:")
+    for a in res.assumptions or []:
         out.append(f"    {'holds   ' if a['holds'] else 'VIOLATED'} {a['name']}: worst ratio "
                    f"{a['worst']:.3g} ({a['where']})")
     if res.certificate:

@@ -34,7 +34,7 @@ from ..errors import DataError, RiccatiError
 from ..grid.network import prefault_network
 from ..grid.powerflow import solve_power_flow
 from ..numerics import bisect_boundary, bracket_down
-from ..symbolic.dfl import derive, linear_matrices
+from ..symbolic.dfl import derive_core, linear_matrices
 from ..symbolic.model import infinite_bus_phasor, machine_params
 from .bounds import Bounds, case_bounds, required_loss_factor
 from .riccati import are_residual, gain, riccati_matrices, solve_are
@@ -310,7 +310,7 @@ def design_case(case: Case, *, reading: str | Reading = "spec", search: bool = T
     n = case.n
     spec0 = case.operating_points[0]
     op = solve_power_flow(case, spec0)
-    deriv = derive(n)
+    deriv = derive_core(n)               # the law and the compensated model suffice
     mach = machine_params(case, op.Pm0, saturation=False)
     A, B = linear_matrices(deriv, mach)
     # channel structure p_kij from the derived remainder on the intact network

@@ -46,7 +46,7 @@ from ..errors import DataError, SolverError
 from ..grid.stages import PreparedScenario, prepare
 from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout
-from ..symbolic.dfl import derive, linear_matrices
+from ..symbolic.dfl import derive_core, linear_matrices
 from ..symbolic.model import infinite_bus_phasor
 from .integrators import Integrator, RodasIntegrator, integrator, rodas_integrator
 from .rosenbrock import accepted_rows, hermite_fill
@@ -191,7 +191,7 @@ def _fastest_mode(n: int, K_bytes: bytes, K_shape, mach_bytes: bytes, mach_shape
     """|lambda_max| of the linear DFL loops, cached (a CCT bisection asks it a dozen times)."""
     K = np.frombuffer(K_bytes).reshape(K_shape)
     mach_law = np.frombuffer(mach_bytes).reshape(mach_shape)
-    A, B = linear_matrices(derive(n), mach_law)
+    A, B = linear_matrices(derive_core(n), mach_law)
     rho = max(np.abs(np.linalg.eigvals(A[i] - np.outer(B[i], K[i]))).max() for i in range(n))
     return float(rho)
 

@@ -230,12 +230,63 @@ def _linear_part(n: int) -> ca.Function:
                        ["mach"], ["A", "B"])
 
 
+@dataclass(frozen=True)
+class DFLCore:
+    """What the design, the certification, the simulation and the hypotheses' audit need of the
+    derivation: the model, the law (15) (``law_local``, ``law``), the compensated model with its
+    channels (``compensated``), the linear part (12)-(14), the law's structure; ``symbols`` holds
+    the MX symbols they were built on (for :func:`derive`, which adds the Lie derivative and the
+    exact law that only the derivation audit evaluates).  Fields as in :class:`DFLDerivation`."""
+
+    n: int
+    model: SymbolicModel
+    law_local: ca.Function
+    law: ca.Function
+    compensated: ca.Function
+    linear_part: ca.Function
+    affine_structural: bool
+    law_dependency: dict[str, np.ndarray]
+    symbols: dict
+
+
+@locked_cache(maxsize=16)
+def derive_core(n: int) -> DFLCore:
+    """Steps 3-5 of the derivation for ``n`` machines (cached): the law (15) and the compensated
+    model, without the Lie derivative of steps 1-2 and the exact lossy law, which only the
+    derivation audit evaluates (at 200 machines they are 20 of the 23 s of :func:`derive`).
+
+    Parameters
+    ----------
+    n : int
+        Machines (the infinite bus not counted).
+    """
+    model = build_model(n)
+    x, v = ca.MX.sym("x", 3 * n), ca.MX.sym("v", n)
+    mach, mach_law = (ca.MX.sym(s, n, len(MACHINE_FIELDS)) for s in ("mach", "mach_law"))
+    G, B = ca.MX.sym("G", n + 1, n + 1), ca.MX.sym("B", n + 1, n + 1)
+    e_inf = ca.MX.sym("e_inf", 2)
+    net = (G, B, e_inf)
+    law_local, flux_split, affine_structural, dep = _local_law(model, n)
+    delta, omega, Eq_p = x[:n], x[n:2 * n], x[2 * n:]
+    I_re, I_im = model.network(delta, Eq_p, *net)
+    u_x = law_local(delta, omega, Eq_p, I_re, I_im, v, mach_law)[0]
+    law = ca.Function("law", [x, v, mach_law, *net], [u_x],
+                      ["x", "v", "mach", "G", "B", "e_inf"], ["u"])
+    compensated, *channels = _compensated(model, n, x, v, mach, mach_law, net, u_x, I_re, I_im)
+    symbols = {"x": x, "v": v, "mach": mach, "mach_law": mach_law, "net": net, "I": (I_re, I_im),
+               "flux_split": flux_split, "channels": channels}
+    return DFLCore(n, model, law_local, law, compensated, _linear_part(n), affine_structural, dep,
+                   symbols)
+
+
 @locked_cache(maxsize=16)
 def derive(n: int) -> DFLDerivation:
     r"""Derive the DFL law and compensated model for ``n`` machines (cached).
 
     The law (15) solves the local part of :math:`\dot P_{ei} = L_f P_{ei}` for u_i:
     :math:`u_i = ((-(P_{ei} - P_{mi0}) + v_i)/T'_{d0i} - a_{loc,i}) / b_{loc,i}`.
+    :func:`derive_core` has the parts every other stage needs; this adds the Lie derivative
+    (steps 1-2) and the exact law for lossy networks.
 
     Parameters
     ----------
@@ -246,34 +297,25 @@ def derive(n: int) -> DFLDerivation:
     -------
     DFLDerivation
     """
-    model = build_model(n)
-    x, u, v = ca.MX.sym("x", 3 * n), ca.MX.sym("u", n), ca.MX.sym("v", n)
-    mach, mach_law = (ca.MX.sym(s, n, len(MACHINE_FIELDS)) for s in ("mach", "mach_law"))
-    G, B = ca.MX.sym("G", n + 1, n + 1), ca.MX.sym("B", n + 1, n + 1)
-    e_inf = ca.MX.sym("e_inf", 2)
-    net = (G, B, e_inf)
-    lie, input_coupling = _lie(model, x, u, mach, net)
-    law_local, flux_split, affine_structural, dep = _local_law(model, n)
-    # the law on the full state
-    delta, omega, Eq_p = x[:n], x[n:2 * n], x[2 * n:]
-    I_re, I_im = model.network(delta, Eq_p, *net)
-    u_x = law_local(delta, omega, Eq_p, I_re, I_im, v, mach_law)[0]
-    law = ca.Function("law", [x, v, mach_law, *net], [u_x],
-                      ["x", "v", "mach", "G", "B", "e_inf"], ["u"])
-    compensated, *channels = _compensated(model, n, x, v, mach, mach_law, net, u_x, I_re, I_im)
-    law_exact, exact_check = _exact_law(model, n, x, v, mach, mach_law, net, law_local, flux_split,
-                                        channels, I_re, I_im)
-    return DFLDerivation(n, model, lie, law_local, law, compensated, _linear_part(n),
-                         affine_structural, input_coupling, dep, law_exact, exact_check)
+    core = derive_core(n)
+    sy = core.symbols
+    u = ca.MX.sym("u", n)
+    lie, input_coupling = _lie(core.model, sy["x"], u, sy["mach"], sy["net"])
+    law_exact, exact_check = _exact_law(core.model, n, sy["x"], sy["v"], sy["mach"], sy["mach_law"],
+                                        sy["net"], core.law_local, sy["flux_split"], sy["channels"],
+                                        *sy["I"])
+    return DFLDerivation(n, core.model, lie, core.law_local, core.law, core.compensated,
+                         core.linear_part, core.affine_structural, input_coupling,
+                         core.law_dependency, law_exact, exact_check)
 
 
-def linear_matrices(deriv: DFLDerivation, mach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def linear_matrices(deriv: DFLCore | DFLDerivation, mach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-machine ``A_i`` (n, 3, 3) and ``B_i`` (n, 3) of (12)-(14) from the derivation.
 
     Parameters
     ----------
-    deriv : DFLDerivation
-        The derivation.
+    deriv : DFLCore or DFLDerivation
+        The derivation (:func:`derive_core` suffices).
     mach : ndarray
         Machine parameters (:data:`symdfl.symbolic.model.MACHINE_FIELDS` columns).
     """
