@@ -225,3 +225,17 @@ def test_cli_certify_no_audit_and_the_form_in_json_and_text(ring5):
     bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "certify", str(f), "--lmi-form",
                           "sparse"], capture_output=True, text=True)
     assert bad.returncode == 2 and "invalid choice: 'sparse'" in bad.stderr
+
+
+def test_threads_give_the_same_certificate(ring5):
+    """Each thread solves with its own parametrized problem: four at once equal one alone."""
+    from concurrent.futures import ThreadPoolExecutor
+    case, _, K = ring5
+    data, _, _ = comp.case_lumped_data(case, K)
+    alone = comp.solve_compositional(data, 1.3)
+    with ThreadPoolExecutor(4) as ex:
+        runs = list(ex.map(lambda a: comp.solve_compositional(data, a), [1.3] * 4))
+    for r in runs:
+        assert r.feasible == alone.feasible and r.rho == alone.rho
+        np.testing.assert_array_equal(r.P, alone.P)
+        np.testing.assert_array_equal(r.tau, alone.tau)
