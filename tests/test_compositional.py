@@ -239,3 +239,22 @@ def test_threads_give_the_same_certificate(ring5):
         assert r.feasible == alone.feasible and r.rho == alone.rho
         np.testing.assert_array_equal(r.P, alone.P)
         np.testing.assert_array_equal(r.tau, alone.tau)
+
+
+def test_the_audit_channels_expanded_equal_the_derived_graph():
+    """The hypotheses' audit evaluates Gamma_delta, Gamma_E as an SX expansion of the derived
+    MX graph (faster); both give the same numbers at random points."""
+    from symdfl.analysis.hypotheses import channel_function
+    from symdfl.symbolic.dfl import derive_core
+    n, N = 6, 5
+    comp, ch = derive_core(n).compensated, channel_function(n)
+    assert ch.is_a("SXFunction")
+    rng = np.random.default_rng(1)
+    G, B = rng.normal(size=(n + 1, n + 1)), rng.normal(size=(n + 1, n + 1))
+    kw = dict(x=rng.normal(size=(3 * n, N)), v=np.zeros((n, N)),
+              mach_plant=rng.uniform(0.5, 2, (n, comp.size2_in(2))),
+              mach_law=rng.uniform(0.5, 2, (n, comp.size2_in(3))), G=G + G.T, B=B + B.T,
+              e_inf=[1.0, 0.1])
+    a, b = comp.map(N)(**kw), ch.map(N)(**kw)
+    for k in ("Gamma_delta", "Gamma_E"):
+        np.testing.assert_allclose(np.asarray(b[k]), np.asarray(a[k]), rtol=1e-12, atol=1e-12)
