@@ -1,7 +1,7 @@
 """Generated C code for CasADi Functions, compiled once and cached.
 
 The cache lives outside the source tree (``$SYMDFL_CACHE``, default
-``~/.cache/symdfl``) and is keyed by the sha256 of ``Function.serialize()``,
+``~/.cache/symdfl``) and is keyed by the sha256 of the generated C code,
 the compiler, its flags and the CasADi version.  A library is written to a
 temporary name and moved into place with ``os.replace`` (atomic), beside a
 ``.sha256`` file with its checksum: a cached library whose bytes do not match
@@ -159,16 +159,31 @@ def compiler_id(cc: str) -> str:
     return (p.stdout.splitlines() or [cc])[0]
 
 
-def cache_key(fun: ca.Function, cc: str, flags: tuple[str, ...], extra: str = "") -> str:
-    """The cache key of a Function: sha256 of its serialization, the compiler (path and
-    version), the flags, the platform (system, machine), the CasADi version and ``extra`` (the
-    simulator's baked options): a cache shared by several machines (Dask workers on a network
-    file system) never loads a library built elsewhere.
+def generated_code(fun: ca.Function) -> str:
+    """The C code CasADi generates for ``fun`` (what is compiled, and what the cache key hashes).
 
     Parameters
     ----------
     fun : casadi.Function
         The Function.
+    """
+    gen = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
+    gen.add(fun)
+    return gen.dump()
+
+
+def cache_key(code: str, cc: str, flags: tuple[str, ...], extra: str = "") -> str:
+    """The cache key of generated code: sha256 of the C code (a deterministic rendering of the
+    expressions: hashing it instead of the Function's serialization took 0.04 s instead of
+    1.5 s and 204 MB at 100 machines), the compiler (path and version), the flags, the platform
+    (system, machine), the CasADi version and ``extra`` (the simulator's baked options): a
+    cache shared by several machines (Dask workers on a network file system) never loads a
+    library built elsewhere.
+
+    Parameters
+    ----------
+    code : str
+        The generated C code (:func:`generated_code`).
     cc : str
         The compiler's path.
     flags : tuple of str
@@ -181,9 +196,7 @@ def cache_key(fun: ca.Function, cc: str, flags: tuple[str, ...], extra: str = ""
     str
         32 hex digits.
     """
-    h = hashlib.sha256()
-    ser = fun.serialize()
-    h.update(ser.encode() if isinstance(ser, str) else ser)
+    h = hashlib.sha256(code.encode())
     h.update(("\0".join((cc, compiler_id(cc), *flags, platform.system(), platform.machine(),
                           ca.__version__, extra))).encode())
     return h.hexdigest()[:32]
@@ -216,7 +229,8 @@ def compile_function(fun: ca.Function, *, flags: tuple[str, ...] = DEFAULT_FLAGS
         _warn_once("nocc", "symdfl: no C compiler found (set CC or install gcc); running the "
                            "generated functions in CasADi's virtual machine, which is much slower")
         return Compiled(fun, "vm", None, False, 0.0, 0)
-    key = cache_key(fun, cc, flags, key_extra)
+    code = generated_code(fun)
+    key = cache_key(code, cc, flags, key_extra)
     root = cache_dir()
     lib = root / f"{fun.name()}_{key}.so"
     if _cached_library(lib):
@@ -227,11 +241,8 @@ def compile_function(fun: ca.Function, *, flags: tuple[str, ...] = DEFAULT_FLAGS
             raise CodegenError(f"cached library {lib} does not load: {exc}") from None
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=root) as tmp:
-        cfile = f"{fun.name()}.c"
-        gen = ca.CodeGenerator(cfile, {"with_header": False})
-        gen.add(fun)
-        cwd_file = gen.generate(tmp + os.sep)
-        csrc = Path(cwd_file)
+        csrc = Path(tmp) / f"{fun.name()}.c"
+        csrc.write_text(code)                       # exactly the code the key hashes
         tmp_lib = Path(tmp) / (lib.name + ".tmp")
         proc = subprocess.run([cc, *flags, str(csrc), "-o", str(tmp_lib), "-lm"],
                               capture_output=True, text=True, check=False)
