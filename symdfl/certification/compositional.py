@@ -46,7 +46,6 @@ of the per-channel LMI: α* can only shrink along that chain (BENCHMARKS.md give
 from __future__ import annotations
 
 import threading
-import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -65,12 +64,6 @@ LUMPED_VERSION = "wgh97-lumped-v1"
 
 #: The local test asks L_i ⪯ −LOCAL_MARGIN I in its balanced coordinates (room for rounding).
 LOCAL_MARGIN = 1e-7
-
-#: A local test that Clarabel ends 'optimal_inaccurate' counts as failed (near the boundary
-#: of alpha*); cvxpy's warning about it would repeat on every bisection step, so that one
-#: message from cvxpy is not shown (the status is what is judged).
-warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning,
-                        module=__name__)       # cvxpy attributes it to the caller
 
 _E3 = np.array([0.0, 0.0, 1.0])
 

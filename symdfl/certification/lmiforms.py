@@ -4,6 +4,7 @@ channel matrices N_c they share (:mod:`.lmi`'s docstring has the mathematics).""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -21,6 +22,13 @@ EIG_MARGIN = 1e-12
 #: :func:`scaling` the defaults are accurate, and a smaller static regularization made the
 #: full-P problem fail.)
 SOLVER_OPTS = {"max_iter": 1000}
+
+#: Every LMI of symdfl judges Clarabel's status itself ('optimal_inaccurate' is a failed trial
+#: of a bisection, or a candidate checked exactly), so cvxpy's warning about it, repeated at
+#: every trial, is not shown for solves called from symdfl's certification modules (cvxpy
+#: attributes the warning to its caller).
+warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning,
+                        module=r"symdfl\.certification\.")
 
 
 @dataclass(frozen=True)
