@@ -187,27 +187,45 @@ JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_
                     st.dictionaries(st.text(max_size=5), inner, max_size=4), max_leaves=8)
 
 
+@functools.cache
+def _lumped_cert() -> dict:
+    """A lumped certificate of the built-in case (the compositional test's)."""
+    import tempfile
+    from symdfl.certification.certify import certify
+    from symdfl.data.load import load_case
+    d = Path(tempfile.mkdtemp())
+    (d / CASE.name).write_bytes(CASE.read_bytes())
+    certify(load_case(d / CASE.name), "designed", out=d / "c.json", case_file=d / CASE.name,
+            lmi_form="compositional")
+    return json.loads((d / "c.json").read_text())
+
+
 @st.composite
 def mutated_certificates(draw):
-    doc = CERT
+    """(lumped?, a valid per-channel or lumped certificate with 1-3 mutations)."""
+    lumped = draw(st.booleans())
+    doc = _lumped_cert() if lumped else CERT
     for _ in range(draw(st.integers(1, 3))):
         paths = [p for p in _paths(doc) if p and p[0] != "digest"]
         path = draw(st.sampled_from(paths))
         doc = _mutate(doc, path, draw(st.sampled_from(["value", "delete", "duplicate"])),
                       draw(JSON))
-    return doc
+    return lumped, doc
 
 
 @FUZZ
-@given(doc=mutated_certificates())
-def test_mutated_certificates_are_valid_or_rejected(tmp_path_factory, doc):
+@given(case=mutated_certificates())
+def test_mutated_certificates_are_valid_or_rejected(tmp_path_factory, case):
+    """Both stand-alone checkers (per-channel, lumped) say VALID or Rejected, never raise."""
+    from symdfl.certification import lumpedcheck
+    lumped, doc = case
     if isinstance(doc.get("case"), dict) and "file" in doc["case"]:
         doc["case"]["file"] = CASE.name
     doc["digest"] = payload_digest(doc)
     p = _beside(tmp_path_factory, doc, CASE)
     try:
-        verdict = check(p)
-    except Rejected as exc:
+        verdict = (lumpedcheck.check if lumped else check)(p)
+    except Rejected as exc:              # the checkers share certparse's Rejected
         assert str(exc)
         return
     assert "VALID" in verdict            # a mutation that changed nothing checked (e.g. a claim)
@@ -249,46 +267,3 @@ def test_mutated_cct_proofs_are_valid_or_rejected(tmp_path_factory, doc):
         assert str(exc)
         return
     assert proved["durations_s"] < 0.15666
-
-
-# ------------------------------------------------------------------ lumped certificates
-
-@functools.cache
-def _lumped_cert() -> dict:
-    """A lumped certificate of the built-in case (the compositional test's)."""
-    import tempfile
-    from symdfl.certification.certify import certify
-    from symdfl.data.load import load_case
-    d = Path(tempfile.mkdtemp())
-    (d / CASE.name).write_bytes(CASE.read_bytes())
-    certify(load_case(d / CASE.name), "designed", out=d / "c.json", case_file=d / CASE.name,
-            lmi_form="compositional")
-    return json.loads((d / "c.json").read_text())
-
-
-@st.composite
-def mutated_lumped_certificates(draw):
-    doc = _lumped_cert()
-    for _ in range(draw(st.integers(1, 3))):
-        paths = [p for p in _paths(doc) if p and p[0] != "digest"]
-        path = draw(st.sampled_from(paths))
-        doc = _mutate(doc, path, draw(st.sampled_from(["value", "delete", "duplicate"])),
-                      draw(JSON))
-    return doc
-
-
-@FUZZ
-@given(doc=mutated_lumped_certificates())
-def test_mutated_lumped_certificates_are_valid_or_rejected(tmp_path_factory, doc):
-    """lumpedcheck says VALID or Rejected, never raises anything else."""
-    from symdfl.certification import lumpedcheck
-    if isinstance(doc.get("case"), dict) and "file" in doc["case"]:
-        doc["case"]["file"] = CASE.name
-    doc["digest"] = payload_digest(doc)
-    p = _beside(tmp_path_factory, doc, CASE)
-    try:
-        verdict = lumpedcheck.check(p)
-    except lumpedcheck.Rejected as exc:
-        assert str(exc)
-        return
-    assert "VALID" in verdict

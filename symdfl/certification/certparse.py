@@ -211,3 +211,39 @@ def gains_of(cert_path: Path, cert: dict, data: dict, names: list[str]):
     return K, desc
 
 
+
+
+def rejecting(cert_path: Path, verify_fn, *args):
+    """``verify_fn(*args)`` with every sign of a malformed certificate (a :class:`Malformed`
+    field, a missing key, a wrong type, a number out of range) turned into one
+    :class:`Rejected` line that names the file.
+
+    Parameters
+    ----------
+    cert_path : Path
+        The certificate, for the message.
+    verify_fn : callable
+        The checker's verification.
+    *args
+        Its arguments.
+    """
+    try:
+        return verify_fn(*args)
+    except Rejected:
+        raise
+    except Malformed as exc:
+        raise Rejected(f"{cert_path}: malformed certificate: {exc}") from None
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError, ZeroDivisionError,
+            RecursionError, OverflowError, MemoryError) as exc:
+        raise Rejected(f"{cert_path}: malformed certificate ({type(exc).__name__}: {exc})") from None
+
+
+def alpha_text(a: Fraction) -> str:
+    """A checked bound factor as the verdicts print it (exact when an integer).
+
+    Parameters
+    ----------
+    a : Fraction
+        The factor.
+    """
+    return str(a) if a.denominator == 1 else f"{float(a):.6g}"

@@ -53,11 +53,8 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..control.bounds import case_bounds
-from ..control.controllers import check_gains
-from ..errors import DataError
 from ..numerics import largest_true
-from ..symbolic.dfl import derive_core, linear_matrices
-from ..symbolic.model import machine_params
+from .lmi import linear_parts
 from .lmiforms import EIG_MARGIN, SOLVER, SOLVER_OPTS
 
 LUMPED_VERSION = "wgh97-lumped-v1"
@@ -122,10 +119,7 @@ def case_lumped_data(case, K: np.ndarray) -> tuple[LumpedData, np.ndarray, np.nd
     K : ndarray
         Gains (n x 3).
     """
-    if case.design is None:
-        raise DataError(f"{case.source}: design: certification needs the [design] bounds")
-    K = check_gains(case, K, "gains")
-    A, B = linear_matrices(derive_core(case.n), machine_params(case, np.zeros(case.n), saturation=False))
+    K, A, B = linear_parts(case, K)
     return lumped_data(A, B, K, case_bounds(case), list(case.machine_names)), A, B
 
 

@@ -329,6 +329,24 @@ def alpha_star(Acl, G, Ns, *, n: int, full_P: bool = False, rel_tol: float = 1e-
     return largest_true(ok, up_tries=math.ceil(math.log2(alpha_max)), rel_tol=rel_tol)
 
 
+def linear_parts(case, K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K checked, A, B): the gains and the linear parts (12)-(14) every LMI form starts from,
+    after checking that the case has its [design] bounds.
+
+    Parameters
+    ----------
+    case : Case
+        A case with a ``[design]`` section.
+    K : ndarray
+        Gains (n x 3).
+    """
+    if case.design is None:
+        raise DataError(f"{case.source}: design: certification needs the [design] bounds")
+    K = check_gains(case, K, "gains")
+    A, B = linear_matrices(derive_core(case.n), machine_params(case, np.zeros(case.n), saturation=False))
+    return K, A, B
+
+
 def certification_data(case, K: np.ndarray):
     """(A_cl, G, N_c, channels, A, B) for the case's design bounds and the gains K.
 
@@ -343,10 +361,7 @@ def certification_data(case, K: np.ndarray):
     -------
     tuple
     """
-    if case.design is None:
-        raise DataError(f"{case.source}: design: certification needs the [design] bounds")
-    K = check_gains(case, K, "gains")
-    A, B = linear_matrices(derive_core(case.n), machine_params(case, np.zeros(case.n), saturation=False))
+    K, A, B = linear_parts(case, K)
     bl = case_bounds(case)
     chans = channels(case, bl)
     Acl, G, Ns = blocks(A, B, K, chans)

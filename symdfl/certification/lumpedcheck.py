@@ -33,10 +33,11 @@ from fractions import Fraction
 from pathlib import Path
 
 if __package__:
-    from .certparse import (Malformed, Rejected, case_of, field, frac, gains_of, load, matrix,
-                            number)
+    from .certparse import (Malformed, Rejected, alpha_text, case_of, field, frac, gains_of, load, matrix,
+                            number, rejecting)
 else:                                  # loaded by path (proofs/check.py): its sibling, by name
-    from certparse import Malformed, Rejected, case_of, field, frac, gains_of, load, matrix, number
+    from certparse import (Malformed, Rejected, alpha_text, case_of, field, frac, gains_of, load, matrix,
+                           number, rejecting)
 
 VERSION = "wgh97-lumped-v1"
 BITS = 64
@@ -165,15 +166,7 @@ def verify(cert_path: str | Path, *, case_path: str | Path | None = None) -> dic
         Any check fails or the certificate is malformed (the message says which).
     """
     cert_path = Path(cert_path)
-    try:
-        return _verify(cert_path, case_path)
-    except Rejected:
-        raise
-    except Malformed as exc:
-        raise Rejected(f"{cert_path}: malformed certificate: {exc}") from None
-    except (KeyError, TypeError, ValueError, IndexError, AttributeError, ZeroDivisionError,
-            RecursionError, OverflowError, MemoryError) as exc:
-        raise Rejected(f"{cert_path}: malformed certificate ({type(exc).__name__}: {exc})") from None
+    return rejecting(cert_path, _verify, cert_path, case_path)
 
 
 def _blocks(cert: dict, names: list) -> tuple[list, list]:
@@ -219,8 +212,7 @@ def verdict_text(proved: dict) -> str:
     proved : dict
         What :func:`verify` returned.
     """
-    a = proved["alpha"]
-    alpha = str(a) if a.denominator == 1 else f"{float(a):.6g}"
+    alpha = alpha_text(proved["alpha"])
     return (f"V = sum x_i'P_i x_i decreases for the model (16) of case {proved['case']} (case "
             f"file sha256 {proved['sha256'][:12]}), {proved['gains']}, every bound x {alpha} "
             f"(each machine's flux and speed channels lumped)")
