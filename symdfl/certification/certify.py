@@ -40,6 +40,7 @@ class CertifyResult:
     lmi_form: str = "per-channel"
     not_covered: str = ""
     coupling_rho: float | None = None
+    lmi_status: str = ""            # the solver's or the compositional test's last word (text only)
 
     def to_json(self) -> dict:
         """JSON-safe (an infinite worst ratio becomes null; its 'where' says why)."""
@@ -118,7 +119,7 @@ def certify(case: Case, gains: str = "designed", *, full_P: bool = False, out: P
     margin = res.margin if res.margin is not None and np.isfinite(res.margin) else None
     result = CertifyResult(source, K, res.feasible, margin, a_star, full_info,
                            _machine_inequalities(case, source, A, B, K), lmi_form=form,
-                           coupling_rho=getattr(res, "rho", None))
+                           coupling_rho=getattr(res, "rho", None), lmi_status=res.status)
     if out is not None:
         cert_alpha = 1.0 if res.feasible else None
         if cert_alpha is None and a_star > 0:

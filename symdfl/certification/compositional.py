@@ -200,13 +200,15 @@ def _solve_local(data: LumpedData, i: int, alpha: float):
     pr.cost.value = np.array([2.0 / s[1], (1 - data.varpi[i, i]) / s[2]])
     status = "solver failed"
     for extra in ({}, {"equilibrate_enable": False}, {"static_regularization_constant": 1e-6}):
-        try:                      # Clarabel can fail outright near infeasibility: retry
+        try:                      # Clarabel can fail outright, or end inaccurate: retry
             pr.prob.solve(solver=SOLVER, **SOLVER_OPTS, **extra)
         except cp.error.SolverError:
             continue
         status = pr.prob.status
-        break
-    if status != "optimal" or pr.P.value is None:
+        if status in ("optimal", "infeasible"):
+            break
+    # an inaccurate candidate is only a candidate: the whole-system check judges it
+    if status not in ("optimal", "optimal_inaccurate") or pr.P.value is None or pr.tau.value is None:
         return status
     Pz = (pr.P.value + pr.P.value.T) / 2
     return Pz / D[:, None] / D[None, :], np.maximum(pr.tau.value, 0) / s

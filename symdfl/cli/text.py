@@ -87,6 +87,8 @@ def certify_lines(case, res) -> list[str]:
     if res.coupling_rho is not None:
         out.append(f"  compositional: one LMI per machine; coupling matrix spectral radius "
                    f"{res.coupling_rho:.3g} (< 1 closes the loop: M-matrix test)")
+    if res.lmi_form == "compositional" and not res.feasible:
+        out.append(f"  compositional: failed at the {res.lmi_status}")
     fp = res.full_P
     if fp["feasible"] is None:
         out.append("  full P (not decentralized): not computed (symdfl certify --full-P)")
