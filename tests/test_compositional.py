@@ -258,3 +258,23 @@ def test_the_audit_channels_expanded_equal_the_derived_graph():
     a, b = comp.map(N)(**kw), ch.map(N)(**kw)
     for k in ("Gamma_delta", "Gamma_E"):
         np.testing.assert_allclose(np.asarray(b[k]), np.asarray(a[k]), rtol=1e-12, atol=1e-12)
+
+
+def test_a_certificate_of_a_built_in_case_is_checked_wherever_it_is_moved(tmp_path):
+    """The certificate names its case file by a relative path; moved without it, a built-in
+    case is found by name (its sha256 still compared), a missing one is named."""
+    (tmp_path / "a").mkdir()
+    r = certify(load_case("wscc9"), "designed", out=tmp_path / "a" / "c.json", lmi_form="compositional")
+    moved = tmp_path / "elsewhere"
+    moved.mkdir()
+    shutil.copy(r.certificate, moved / "c.json")
+    assert "VALID" in check(moved / "c.json")
+    shutil.copy(ROOT / "proofs" / "wang1997_paper.json", moved / "p.json")
+    from symdfl.certification.proofcheck import check as check_per_channel
+    assert "VALID" in check_per_channel(moved / "p.json")
+    cert = json.loads((moved / "c.json").read_text())
+    cert["case"]["file"] = "../nowhere/mine.toml"
+    cert["digest"] = payload_digest(cert)
+    (moved / "d.json").write_text(json.dumps(cert))
+    with pytest.raises(Rejected, match="case file .*mine.toml not found"):
+        check(moved / "d.json")

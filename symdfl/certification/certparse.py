@@ -11,6 +11,9 @@ import tomllib
 from fractions import Fraction
 from pathlib import Path
 
+#: The built-in case files (a certificate of one is checked wherever it is moved; the sha256 is
+#: still compared).
+BUILTIN_DIR = Path(__file__).resolve().parent.parent / "data" / "cases"
 
 class Rejected(Exception):
     """A certificate check failed (the message says which)."""
@@ -130,6 +133,9 @@ def case_of(cert_path: Path, cert: dict, case_path):
     """
     case = field(cert, "case", dict)
     cp = Path(case_path) if case_path else (cert_path.parent / field(case, "file", str, "case"))
+    builtin = BUILTIN_DIR / Path(str(case.get("file", ""))).name
+    if not case_path and not cp.exists() and builtin.suffix == ".toml" and builtin.is_file():
+        cp = builtin                     # a built-in case, wherever the certificate was moved
     try:
         raw = cp.read_bytes()
     except OSError:
