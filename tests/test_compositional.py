@@ -68,6 +68,12 @@ def test_its_certificate_is_one_of_the_per_channel_lmi(ring5):
     assert np.linalg.eigvalsh(d[:, None] * M * d[None, :]).max() < -1e-9
 
 
+def test_a_failed_local_test_names_the_machine():
+    case = load_case("wang1997")
+    r = certify(case, "paper", lmi_form="compositional")
+    assert not r.feasible and r.lmi_status == "local test of machine G1: infeasible"
+
+
 def test_the_coupling_test_is_what_closes_the_loop(ring5, monkeypatch):
     """Where the coupling matrix's spectral radius is not below 1 the verdict is 'not
     certified' by the coupling test, even if every local test holds."""

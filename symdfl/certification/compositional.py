@@ -76,6 +76,7 @@ class LumpedData:
     g: np.ndarray
     pi: np.ndarray
     varpi: np.ndarray
+    names: tuple = ()             # machine names, for messages
 
     @property
     def n(self) -> int:
@@ -106,7 +107,7 @@ def lumped_data(A: np.ndarray, B: np.ndarray, K: np.ndarray, bounds_list, names)
         pi = np.where(Tf[:, None] > 0, g1 / Tf[:, None], 0.0)
         varpi = np.where(Ts[:, None] > 0, g2 / Ts[:, None], 0.0)
     g = np.column_stack([[b.mu for b in bounds_list], Tf, Ts])
-    return LumpedData(Acl, C, g, pi, varpi)
+    return LumpedData(Acl, C, g, pi, varpi, tuple(names))
 
 
 def case_lumped_data(case, K: np.ndarray) -> tuple[LumpedData, np.ndarray, np.ndarray]:
@@ -303,8 +304,9 @@ def solve_compositional(data: LumpedData, alpha: float) -> LumpedCertificate:
     for i in range(n):
         sol = _solve_local(data, i, alpha)
         if isinstance(sol, str):
+            name = data.names[i] if data.names else str(i + 1)
             return LumpedCertificate(P, tau, alpha, False, -np.inf, None,
-                                     f"local test of machine {i + 1}: {sol}")
+                                     f"local test of machine {name}: {sol}")
         P[i], tau[i] = sol
     Cm = np.maximum(2 * tau[:, 1:2] * data.pi, tau[:, 2:3] * data.varpi)
     np.fill_diagonal(Cm, 0.0)
