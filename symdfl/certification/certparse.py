@@ -1,6 +1,7 @@
-"""Reading symdfl certificates, for the stand-alone checkers (``proofcheck.py``,
-``lumpedcheck.py``): exact rationals, fields checked by type, the case file found and
-compared by sha256, the content digest.  The standard library only, like the checkers.
+"""What the stand-alone checkers (``proofcheck.py``, ``lumpedcheck.py``) share: reading symdfl
+certificates (exact rationals, fields checked by type, the case file found and compared by
+sha256, the content digest) and the exact definiteness test by Gaussian elimination.  The
+standard library only, like the checkers.
 """
 
 from __future__ import annotations
@@ -253,3 +254,37 @@ def alpha_text(a: Fraction) -> str:
         The factor.
     """
     return str(a) if a.denominator == 1 else f"{float(a):.6g}"
+
+
+def is_positive_definite(M) -> tuple[bool, int]:
+    """Exact, for M symmetric: every connected component of its nonzero pattern (a symmetric
+    permutation makes M block diagonal, so M > 0 iff each block is) has all pivots of Gaussian
+    elimination without pivoting positive.  (ok, index of the first failing pivot or -1).
+
+    Parameters
+    ----------
+    M : list of list of Fraction
+        The symmetric matrix.
+    """
+    seen = [False] * len(M)
+    for root in range(len(M)):
+        if seen[root]:
+            continue
+        comp, stack, seen[root] = [], [root], True
+        while stack:
+            comp.append(stack.pop())
+            new = [s for s, v in enumerate(M[comp[-1]]) if v and not seen[s]]
+            for s in new:
+                seen[s] = True
+            stack += new
+        comp.sort()
+        A = [[M[r][s] for s in comp] for r in comp]
+        for k in range(len(A)):
+            piv = A[k][k]
+            if piv <= 0:
+                return False, comp[k]
+            for i in range(k + 1, len(A)):
+                f = A[i][k] / piv
+                if f:
+                    A[i][k:] = [a - f * b for a, b in zip(A[i][k:], A[k][k:])]
+    return True, -1

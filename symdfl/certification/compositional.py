@@ -54,7 +54,7 @@ import scipy.linalg as sla
 
 from ..control.bounds import case_bounds
 from ..numerics import largest_true
-from .lmi import linear_parts
+from .lmi import linear_parts, pow2
 from .lmiforms import EIG_MARGIN, SOLVER, SOLVER_OPTS
 
 LUMPED_VERSION = "wgh97-lumped-v1"
@@ -146,10 +146,6 @@ def per_channel_tau(data: LumpedData, tau: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def _pow2(x: np.ndarray) -> np.ndarray:
-    return np.exp2(np.round(np.log2(np.maximum(np.abs(x), 1e-300))))
-
-
 class _LocalProblem:
     """Machine i's local test as one parametrized cvxpy problem (DPP: built once per thread,
     re-solved with each machine's numbers), in balanced coordinates x = D z."""
@@ -187,10 +183,10 @@ def _solve_local(data: LumpedData, i: int, alpha: float):
     found none ('solver failed' when Clarabel failed with three settings)."""
     A, C, g = data.Acl[i], data.C[i], data.g[i]
     _, (dsc, _) = sla.matrix_balance(A, permute=False, separate=True)
-    D = _pow2(dsc)
+    D = pow2(dsc)
     Az = A * D[None, :] / D[:, None]
     Nu = D[:, None] * (C.T @ C) * D[None, :]
-    s = _pow2(np.sqrt(np.array([np.abs(Nu).max(), 2 * D[0] ** 2, max(data.varpi[i, i], 1e-300) * D[1] ** 2])))
+    s = pow2(np.sqrt(np.array([np.abs(Nu).max(), 2 * D[0] ** 2, max(data.varpi[i, i], 1e-300) * D[1] ** 2])))
     s = s ** 2                                      # 4^k: N / s and G sqrt(s) stay exact
     pr = _local_problem()
     pr.Az.value = Az

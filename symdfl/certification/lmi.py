@@ -189,8 +189,15 @@ class LMIResult:
     status: str
 
 
-def _pow2(x: np.ndarray) -> np.ndarray:
-    return np.exp2(np.round(np.log2(np.maximum(x, 1e-300))))
+def pow2(x: np.ndarray) -> np.ndarray:
+    """The nearest powers of 2 of |x| (scalings that keep a congruence exact).
+
+    Parameters
+    ----------
+    x : ndarray
+        Positive scales.
+    """
+    return np.exp2(np.round(np.log2(np.maximum(np.abs(x), 1e-300))))
 
 
 def scaling(Acl: np.ndarray, Ns: list[np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -213,7 +220,7 @@ def scaling(Acl: np.ndarray, Ns: list[np.ndarray], n: int) -> tuple[np.ndarray, 
         blk = Acl[3 * i:3 * i + 3, 3 * i:3 * i + 3]
         _, (sc, _) = sla.matrix_balance(blk, permute=False, separate=True)
         d[3 * i:3 * i + 3] = sc
-    d = _pow2(d)
+    d = pow2(d)
 
     def peak(N) -> float:
         if isinstance(N, ChannelN):

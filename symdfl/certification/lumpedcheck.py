@@ -33,11 +33,11 @@ from fractions import Fraction
 from pathlib import Path
 
 if __package__:
-    from .certparse import (Malformed, Rejected, alpha_text, case_of, field, frac, gains_of, load, matrix,
-                            number, rejecting)
+    from .certparse import (Malformed, Rejected, alpha_text, case_of, field, frac, gains_of,
+                            is_positive_definite, load, matrix, number, rejecting)
 else:                                  # loaded by path (proofs/check.py): its sibling, by name
-    from certparse import (Malformed, Rejected, alpha_text, case_of, field, frac, gains_of, load, matrix,
-                           number, rejecting)
+    from certparse import (Malformed, Rejected, alpha_text, case_of, field, frac, gains_of,
+                           is_positive_definite, load, matrix, number, rejecting)
 
 VERSION = "wgh97-lumped-v1"
 BITS = 64
@@ -110,23 +110,11 @@ def _shares(g: list) -> tuple[list, Fraction]:
     return [round_up(v / T_lo) for v in hi], T_hi
 
 
-def _pivots_negative(M) -> bool:
-    """Whether the symmetric 3 x 3 M is negative definite (exact elimination of −M)."""
-    A = [[-x for x in row] for row in M]
-    for k in range(3):
-        if A[k][k] <= 0:
-            return False
-        for i in range(k + 1, 3):
-            f = A[i][k] / A[k][k]
-            A[i] = [a - f * b for a, b in zip(A[i], A[k])]
-    return True
-
-
 def _check_machine(j: int, md: dict, P, tau, s_d, s_w, w_jj, Tf2, Ts2, alpha) -> str:
     """'' when machine j's block holds, else what fails."""
     if any(P[r][s] != P[s][r] for r in range(3) for s in range(3)):
         return "P is not symmetric"
-    if not _pivots_negative([[-x for x in row] for row in P]):
+    if not is_positive_definite(P)[0]:
         return "P is not positive definite"
     weights = (md["mu"] ** 2, Tf2, Ts2)
     if any(t < 0 or (t == 0 and w != 0) for t, w in zip(tau, weights)):
@@ -140,7 +128,8 @@ def _check_machine(j: int, md: dict, P, tau, s_d, s_w, w_jj, Tf2, Ts2, alpha) ->
     gain = alpha ** 2 * sum(w / t for w, t in zip(weights, tau) if w != 0)
     p = [P[r][2] for r in range(3)]
     S = [[Q[r][s] + gain * p[r] * p[s] for s in range(3)] for r in range(3)]
-    return "" if _pivots_negative(S) else "its block of the LMI is not negative definite"
+    negS = [[-x for x in row] for row in S]
+    return "" if is_positive_definite(negS)[0] else "its block of the LMI is not negative definite"
 
 
 def verify(cert_path: str | Path, *, case_path: str | Path | None = None) -> dict:

@@ -22,10 +22,11 @@ from pathlib import Path
 
 if __package__:
     from .certparse import (Malformed, Rejected, alpha_text, case_of, field, frac, gains_of,
-                            load, matrix, number, payload_digest, rejecting)
+                            is_positive_definite, load, matrix, number, payload_digest,
+                            rejecting)
 else:                                  # loaded by path (proofs/check.py): its sibling, by name
     from certparse import (Malformed, Rejected, alpha_text, case_of, field, frac, gains_of, load,
-                           matrix, number, payload_digest, rejecting)
+                           is_positive_definite, matrix, number, payload_digest, rejecting)
 
 VERSION = "wgh97-sproc-v1"
 __all__ = ["Malformed", "Rejected", "VERSION", "check", "frac", "is_positive_definite", "lmi",
@@ -34,40 +35,6 @@ __all__ = ["Malformed", "Rejected", "VERSION", "check", "frac", "is_positive_def
 
 def _zeros(r, c):
     return [[Fraction(0)] * c for _ in range(r)]
-
-
-def is_positive_definite(M) -> tuple[bool, int]:
-    """Exact, for M symmetric: every connected component of its nonzero pattern (a symmetric
-    permutation makes M block diagonal, so M > 0 iff each block is) has all pivots of Gaussian
-    elimination without pivoting positive.  (ok, index of the first failing pivot or -1).
-
-    Parameters
-    ----------
-    M : list of list of Fraction
-        The symmetric matrix.
-    """
-    seen = [False] * len(M)
-    for root in range(len(M)):
-        if seen[root]:
-            continue
-        comp, stack, seen[root] = [], [root], True
-        while stack:
-            comp.append(stack.pop())
-            new = [s for s, v in enumerate(M[comp[-1]]) if v and not seen[s]]
-            for s in new:
-                seen[s] = True
-            stack += new
-        comp.sort()
-        A = [[M[r][s] for s in comp] for r in comp]
-        for k in range(len(A)):
-            piv = A[k][k]
-            if piv <= 0:
-                return False, comp[k]
-            for i in range(k + 1, len(A)):
-                f = A[i][k] / piv
-                if f:
-                    A[i][k:] = [a - f * b for a, b in zip(A[i][k:], A[k][k:])]
-    return True, -1
 
 
 def rebuild(case_data: dict, K: list[list[Fraction]], alpha: Fraction):
