@@ -31,7 +31,7 @@ def main():
     ap.add_argument("--scenario", default="case1")
     ap.add_argument("--controller", default="paper")
     ap.add_argument("--no-vm", dest="vm", action="store_false", help="skip CasADi's VM (slow at large n)")
-    ap.add_argument("--integrator", default="auto", choices=("auto", "rk4", "rodas4"))
+    ap.add_argument("--integrator", default="auto", choices=("auto", "rk4", "rodas4", "dopri5"))
     args = ap.parse_args()
     from symdfl.data.load import load_case
     from symdfl.sim.reference import reference_run

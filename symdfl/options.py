@@ -34,14 +34,19 @@ class SimOptions:
         this (s): the robust designs.
     rodas_tol : float
         Rodas4's rtol = atol: delta error <= 1.1e-7 rad against Radau (tests/test_rosenbrock.py).
+    dopri_tol : float
+        Dormand-Prince 5(4)'s rtol = atol (``method="dopri5"``): delta error <= 5.3e-7 rad
+        against Radau with the DFL, LQR and AVR + PSS controllers on every built-in scenario
+        (9.7e-6 with the plain AVR; tests/test_dopri.py, measured 2026-12-18).
     rodas_h_max, rodas_h0, rodas_h_min : float
-        Rodas4's largest step, first step of a stage, and the step below which it gives up (s).
+        For both adaptive methods (Rodas4, Dormand-Prince): the largest step, the first step
+        of a stage, and the step below which the run gives up (s).
     rodas_dt_out : float
-        Output spacing of Rodas4 runs (s): longer steps get cubic Hermite samples in between.
+        Output spacing of adaptive runs (s): longer steps get cubic Hermite samples in between.
     rodas_roll : int
-        Rodas4 attempts per compiled roll-out (baked into generated code).
+        Adaptive step attempts per compiled roll-out (baked into generated code).
     rodas_max_attempts : int
-        Rodas4 gives up (SolverError) after this many attempts in one run.
+        An adaptive run gives up (SolverError) after this many attempts in one run.
     rodas_max_n : int
         ``method="auto"`` uses Rodas4 (where RK4 is stiff) up to this many machines; its dense
         QR grows like n^3 (per output sample 1.9 ms at n = 39, 91 ms at n = 100, where RK4 took
@@ -75,6 +80,7 @@ class SimOptions:
     rk4_stab: float = 0.4
     stiff_h: float = 1.0e-3
     rodas_tol: float = 1.0e-7
+    dopri_tol: float = 1.0e-7
     rodas_h_max: float = 0.1
     rodas_dt_out: float = 0.02
     rodas_h0: float = 1.0e-4

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from symdfl.sim import adaptive as AD
 from symdfl.sim import rosenbrock as R
 from symdfl.errors import SolverError
 from symdfl.sim.reference import reference_run
@@ -95,7 +96,7 @@ def test_zero_pivot_is_rejected_and_recovered():
     s, c = np.r_[x0, 0.0, 1.0, 0.0, 0.0], [1.5, 1e-8, 1e-8, 1.0]
     S, Y = att(s, 0.0, c)
     assert float(Y[-3]) == 0.0                       # the first attempt is rejected
-    S, Y = R.roll(att, 1000)(s, 0.0, c)
+    S, Y = AD.roll(att, 1000)(s, 0.0, c)
     S = np.asarray(S)
     assert S[2, -1] == 1.5
     np.testing.assert_allclose(S[:2, -1], expm(J * 1.5) @ x0, rtol=1e-6)
@@ -108,12 +109,12 @@ def test_kink_is_straddled_by_at_most_h_kink():
     hair past the crossing undetected)."""
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])          # x = (cos t, -sin t)
     att = _linear_attempt(A, sw_row=[1.0, 0.0])
-    S, Y = R.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5])
+    S, Y = AD.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5])
     S, Y = np.asarray(S), np.asarray(Y)
     ok = Y[-3] > 0.5
     t0, h = Y[-2, ok], Y[-1, ok]
     over = (t0 < np.pi / 2) & (t0 + h > np.pi / 2)
-    assert over.sum() == 1 and (t0 + h)[over][0] - np.pi / 2 <= R.H_KINK
+    assert over.sum() == 1 and (t0 + h)[over][0] - np.pi / 2 <= AD.H_KINK
     assert (~ok & (Y[-1] > 0)).sum() >= 1               # at least one retry
 
 
@@ -121,17 +122,17 @@ def test_collapsing_step_is_reported():
     """A right-hand side that turns NaN (every later step fails) ends in a SolverError naming
     the time, not in a silent stop or a NaN trajectory.  x2' = -1 + sqrt(x2 - 0.5) from
     x2 = 1 reaches 0.5 at t = 2 (ln(1 / (1 - u)) - u), u = sqrt(0.5): 1.04168 s."""
-    from symdfl.sim.integrators import RodasIntegrator
-    from symdfl.sim.simulate import _run_rodas4
+    from symdfl.sim.integrators import AdaptiveIntegrator
+    from symdfl.sim.simulate import _run_adaptive
     from symdfl.symbolic.codegen import Compiled
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
     xdot = ca.vertcat(0, 0, -1 + ca.sqrt(x[2] - 0.5))             # NaN once x2 < 0.5
     f = ca.Function("nanf", [x, p], [xdot, x[0], ca.SX(1)])
-    roll = R.roll(R.rodas4_attempt(f), 64)
-    integ = RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
+    roll = AD.roll(R.rodas4_attempt(f), 64)
+    integ = AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
                             Compiled(f, "vm", None, False, 0.0, 0))
     with pytest.raises(SolverError, match=r"Rodas4: step size .* at t = 1\.04\d+ s \(stage 1 of 1\)"):
-        _run_rodas4(integ, np.array([0.0, 0.0, 1.0]), [0.0, 2.0], [np.zeros(1)], 1,
+        _run_adaptive(integ, np.array([0.0, 0.0, 1.0]), [0.0, 2.0], [np.zeros(1)], 1,
                     np.array([1.0, 0.0]), DEFAULT_OPTIONS)
     u = np.sqrt(0.5)
     assert 2 * (np.log(1 / (1 - u)) - u) == pytest.approx(1.04168, abs=1e-5)
@@ -200,7 +201,7 @@ def test_hermite_fill_is_exact_for_cubics():
     t = np.array([0.0, 0.01, 0.1, 0.13, 0.5])
     x = lambda t: 1 + t - 2 * t ** 2 + 3 * t ** 3           # noqa: E731
     dx = lambda t: 1 - 4 * t + 9 * t ** 2                    # noqa: E731
-    tt, X, Y, real = R.hermite_fill(t, x(t)[None], dx(t)[None], (2 * t)[None], 0.02)
+    tt, X, Y, real = AD.hermite_fill(t, x(t)[None], dx(t)[None], (2 * t)[None], 0.02)
     assert np.all(np.diff(tt) > 0) and np.diff(tt).max() <= 0.02 + 1e-15
     np.testing.assert_allclose(X[0], x(tt), atol=1e-14)
     np.testing.assert_allclose(Y[0], 2 * tt, atol=1e-14)

@@ -114,7 +114,7 @@ def test_bad_controller_and_scenario(case):
         simulate(case, "nope", "paper")
     with pytest.raises(DataError, match=r"t_end: must be in \(0, 600\] s, got -1.0"):
         simulate(case, "case1", "paper", t_end=-1)
-    with pytest.raises(DataError, match=r"integrator: unknown integrator 'rk45' \(choose from auto, rk4, rodas4\)"):
+    with pytest.raises(DataError, match=r"integrator: unknown integrator 'rk45' \(choose from auto, rk4, rodas4, dopri5\)"):
         simulate(case, "case1", "paper", method="rk45")
 
 

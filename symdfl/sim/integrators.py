@@ -1,4 +1,5 @@
-"""The compiled integrators of the closed loop: RK4 roll-outs and Rodas4 roll-outs.
+"""The compiled integrators of the closed loop: RK4 roll-outs, and roll-outs of adaptive step
+attempts (Rodas4, Dormand-Prince 5(4)).
 
 Each factory builds the symbolic step once per (n, kind, options, backend), generates C,
 compiles it (or loads it from the cache: :mod:`symdfl.symbolic.codegen`) and returns
@@ -17,6 +18,8 @@ from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout, closed_loop, closed_loop_jacobian
 from ..symbolic.codegen import Compiled, compile_function, numpy_call
 from . import rosenbrock
+from .adaptive import roll as attempt_roll
+from .dopri import dopri5_attempt
 from .steps import rk4_step, switched_step
 
 #: Kinds whose E_f can reach its limits (their steps locate limiter switches).
@@ -101,8 +104,8 @@ def integrator(n: int, kind: str, *, backend: str = "c",
     return _integrator(n, kind, options, backend)
 
 
-def _rodas_rhs(n: int, kind: str, options: SimOptions) -> ca.Function:
-    """The closed loop as Rodas4 needs it: f(x, p) -> (xdot, [Pe; Vt; Ef; guard], sw), with
+def _switched_rhs(n: int, kind: str, options: SimOptions) -> ca.Function:
+    """The closed loop as the adaptive methods need it: f(x, p) -> (xdot, [Pe; Vt; Ef; guard], sw), with
     the physical (clipped) limiter and its switching functions sw = [Ef_raw - Ef_min;
     Ef_raw - Ef_max]."""
     small = n <= options.sx_max_n
@@ -130,8 +133,9 @@ def _rodas_jacobian(n: int, kind: str, options: SimOptions) -> ca.Function | Non
 
 
 @dataclass(frozen=True)
-class RodasIntegrator:
-    """The compiled Rodas4 roll-out and the closed loop's outputs (for the last sample)."""
+class AdaptiveIntegrator:
+    """A compiled roll-out of adaptive step attempts and the closed loop's outputs (for the
+    last sample)."""
 
     roll: Compiled
     f: Compiled
@@ -139,6 +143,12 @@ class RodasIntegrator:
     @property
     def backend(self) -> str:
         return self.roll.backend
+
+    @cached_property
+    def ndense(self) -> int:
+        """Length of the dense-output coefficients in the roll-out's outputs (0: none)."""
+        return self.roll.function.size1_out(1) - self.f.function.size1_out(1) - \
+            self.f.function.size1_in(0) - 3
 
     @cached_property
     def call(self):
@@ -151,20 +161,20 @@ class RodasIntegrator:
 
 
 @locked_cache(maxsize=32)
-def _rodas_integrator(n: int, kind: str, options: SimOptions, backend: str) -> RodasIntegrator:
-    f = _rodas_rhs(n, kind, options)
+def _rodas_integrator(n: int, kind: str, options: SimOptions, backend: str) -> AdaptiveIntegrator:
+    f = _switched_rhs(n, kind, options)
     att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "qr",
                                     jac=_rodas_jacobian(n, kind, options))
-    roll = rosenbrock.roll(att, options.rodas_roll)
+    roll = attempt_roll(att, options.rodas_roll)
     if backend == "vm":
-        return RodasIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
+        return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
                                Compiled(f, "vm", None, False, 0.0, 0))
     key = options.codegen_key()
-    return RodasIntegrator(compile_function(roll, key_extra=key), compile_function(f, key_extra=key))
+    return AdaptiveIntegrator(compile_function(roll, key_extra=key), compile_function(f, key_extra=key))
 
 
 def rodas_integrator(n: int, kind: str, *, backend: str = "c",
-                     options: SimOptions = DEFAULT_OPTIONS) -> RodasIntegrator:
+                     options: SimOptions = DEFAULT_OPTIONS) -> AdaptiveIntegrator:
     """Rodas4 attempts for ``n`` machines and a compiled kind, rolled out
     ``options.rodas_roll`` at a time.
 
@@ -181,12 +191,47 @@ def rodas_integrator(n: int, kind: str, *, backend: str = "c",
 
     Returns
     -------
-    RodasIntegrator
+    AdaptiveIntegrator
     """
     return _rodas_integrator(n, kind, options, backend)
+
+
+@locked_cache(maxsize=32)
+def _dopri_integrator(n: int, kind: str, options: SimOptions, backend: str) -> AdaptiveIntegrator:
+    f = _switched_rhs(n, kind, options)
+    roll = attempt_roll(dopri5_attempt(f), options.rodas_roll)
+    if backend == "vm":
+        return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
+                                  Compiled(f, "vm", None, False, 0.0, 0))
+    key = options.codegen_key()
+    return AdaptiveIntegrator(compile_function(roll, key_extra=key), compile_function(f, key_extra=key))
+
+
+def dopri_integrator(n: int, kind: str, *, backend: str = "c",
+                     options: SimOptions = DEFAULT_OPTIONS) -> AdaptiveIntegrator:
+    """Dormand-Prince 5(4) attempts for ``n`` machines and a compiled kind, rolled out
+    ``options.rodas_roll`` at a time.
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    kind : str
+        The compiled kind.
+    backend : {"c", "vm"}
+        Generated C or CasADi's virtual machine.
+    options : SimOptions
+        The baked tunables.
+
+    Returns
+    -------
+    AdaptiveIntegrator
+    """
+    return _dopri_integrator(n, kind, options, backend)
 
 
 def clear_cache() -> None:
     """Forget the integrators built in this process (the compiled libraries stay on disk)."""
     _integrator.cache_clear()
     _rodas_integrator.cache_clear()
+    _dopri_integrator.cache_clear()

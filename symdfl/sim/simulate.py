@@ -48,12 +48,15 @@ from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout
 from ..symbolic.dfl import derive_core, linear_matrices
 from ..symbolic.model import infinite_bus_phasor
-from .integrators import Integrator, RodasIntegrator, integrator, rodas_integrator
-from .rosenbrock import accepted_rows, hermite_fill
+from .integrators import (AdaptiveIntegrator, Integrator, dopri_integrator, integrator,
+                          rodas_integrator)
+from .adaptive import accepted_rows, hermite_fill, polynomial_fill
 from .trajectory import Trajectory
 
+#: The adaptive integrators: the name in messages and the SimOptions field of their tolerance.
+ADAPTIVE = {"rodas4": ("Rodas4", "rodas_tol"), "dopri5": ("Dormand-Prince", "dopri_tol")}
 #: The integrators ``simulate`` knows.
-METHODS = ("auto", "rk4", "rodas4")
+METHODS = ("auto", "rk4", "rodas4", "dopri5")
 
 
 def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None = None,
@@ -87,7 +90,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
         The plant's T'd0 scaled by this (the law keeps the nominal T'd0).
     saturation : bool
         Saturation in the plant (the law ignores it).
-    method : {"auto", "rk4", "rodas4"}
+    method : {"auto", "rk4", "rodas4", "dopri5"}
         The integrator (module docstring).
     options : SimOptions
         Tolerances, guards and step bounds.
@@ -114,13 +117,13 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     if method == "rk4":
         _check_output_size(bounds, h_max, x0.size + 3 * n + 1, opt)
     packed = [lay.pack(G=st.G, B=st.B, v0=v0, **common) for st in stages[:len(bounds) - 1]]
-    integ = (rodas_integrator(n, kind, backend=backend, options=opt) if method == "rodas4"
-             else integrator(n, kind, backend=backend, options=opt))  # compiled (or loaded) untimed
+    factory = {"rodas4": rodas_integrator, "dopri5": dopri_integrator}.get(method, integrator)
+    integ = factory(n, kind, backend=backend, options=opt)       # compiled (or loaded) untimed
     t0 = time.perf_counter()
-    if method == "rodas4":
-        run = _run_rodas4(integ, x0, bounds, packed, n, e_inf, opt)
-    else:
+    if method == "rk4":
         run = _run_rk4(integ, x0, bounds, packed, n, e_inf, h_max, opt)
+    else:
+        run = _run_adaptive(integ, x0, bounds, packed, n, e_inf, opt, *ADAPTIVE[method])
     ts, xs, ys, stable, reason, guard = run
     wall = time.perf_counter() - t0
     t = np.concatenate(ts)
@@ -234,11 +237,14 @@ def _run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float,
     return ts, xs, ys, stable, reason, guard
 
 
-def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf, opt: SimOptions):
-    """Adaptive Rodas4 over the stages: (t, x, y chunks, stable, reason, guard events).
+def _run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, opt: SimOptions,
+                  name: str = "Rodas4", tol_field: str = "rodas_tol"):
+    """Adaptive steps (Rodas4 or Dormand-Prince) over the stages: (t, x, y chunks, stable,
+    reason, guard events).
 
-    The samples are the accepted steps' starts, with cubic Hermite points added where a step
-    is longer than ``opt.rodas_dt_out`` (the last sample of a stage closes its last step).
+    The samples are the accepted steps' starts, with points added where a step is longer than
+    ``opt.rodas_dt_out`` (the method's dense output, or cubic Hermite; the last sample of a
+    stage closes its last step).
     Raises SolverError if the step size collapses (below ``opt.rodas_h_min``) or the run does
     not end."""
     nx = x0.size
@@ -248,16 +254,17 @@ def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf, opt: 
     for k, p in enumerate(packed):
         ta, tb = bounds[k], bounds[k + 1]
         s = np.r_[x, ta, min(h, opt.rodas_h0), 0.0, 0.0]
-        c = np.array([tb, opt.rodas_tol, opt.rodas_tol, opt.rodas_h_max])
-        T, X, Yo, F = [], [], [], []
+        tol = getattr(opt, tol_field)
+        c = np.array([tb, tol, tol, opt.rodas_h_max])
+        T, X, Yo, F, Q = [], [], [], [], []
         while s[nx] < tb:
             attempts += opt.rodas_roll
             if attempts > opt.rodas_max_attempts:
-                raise SolverError(f"Rodas4: no end after {opt.rodas_max_attempts:,} step attempts, at "
+                raise SolverError(f"{name}: no end after {opt.rodas_max_attempts:,} step attempts, at "
                                   f"t = {s[nx]:.6f} s with h = {s[nx + 1]:.3g} s (stage {k + 1} of "
                                   f"{len(packed)})")
             S, Y = integ.call(s, p, c)
-            for lst, v in zip((T, X, Yo, F), accepted_rows(S, Y, s, nx), strict=True):
+            for lst, v in zip((T, X, Yo, F, Q), accepted_rows(S, Y, s, nx, integ.ndense), strict=True):
                 lst.append(v)
             guard += int(Yo[-1][-1].sum())
             s = S[:, -1]
@@ -266,14 +273,19 @@ def _run_rodas4(integ: RodasIntegrator, x0, bounds, packed, n: int, e_inf, opt: 
                 stable, reason = False, bad
                 break
             if not s[nx + 1] >= opt.rodas_h_min:
-                raise SolverError(f"Rodas4: step size {s[nx + 1]:.3g} s below {opt.rodas_h_min:g} s at "
+                raise SolverError(f"{name}: step size {s[nx + 1]:.3g} s below {opt.rodas_h_min:g} s at "
                                   f"t = {s[nx]:.6f} s (stage {k + 1} of {len(packed)}): the error "
                                   f"test keeps failing there")
         x, h = s[:nx], s[nx + 1]
         f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p))
-        t, Xs, Ys, real = hermite_fill(np.r_[np.concatenate(T), s[nx]],
-                                       np.column_stack([*X, x]), np.column_stack([*F, f_end]),
-                                       np.column_stack([*Yo, y_end]), opt.rodas_dt_out)
+        t_pts = np.r_[np.concatenate(T), s[nx]]
+        X_pts, Y_pts = np.column_stack([*X, x]), np.column_stack([*Yo, y_end])
+        if integ.ndense:
+            t, Xs, Ys, real = polynomial_fill(t_pts, X_pts, np.column_stack(Q), Y_pts,
+                                              opt.rodas_dt_out)
+        else:
+            t, Xs, Ys, real = hermite_fill(t_pts, X_pts, np.column_stack([*F, f_end]), Y_pts,
+                                           opt.rodas_dt_out)
         Ys[-1][~real] = 0.0                         # the guard flag: only at real steps
         last = not stable or k == len(packed) - 1   # a stage's end is the next one's start
         ts.append(t if last else t[:-1])

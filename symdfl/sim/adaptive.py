@@ -1,0 +1,258 @@
+"""Adaptive step attempts generated to C: step-size control and the limiter's kinks, shared by
+the compiled Rodas4 (:mod:`.rosenbrock`) and Dormand-Prince 5(4) (:mod:`.dopri`) integrators.
+
+A method supplies its *core*, ``(x, p, h) -> [x_new; error estimate; switching functions at
+its stage points, in time order; bad; y_x; f0]`` (``bad`` = 1 rejects the step whatever its
+error, e.g. an unpivoted LU that failed).  :func:`attempt` wraps it into one step attempt on
+the carried state ``s = [x; t; h; h_mem; rejected]``, so a roll-out of attempts is a
+``mapaccum``; an attempt at the end of the stage (t = t_b) does nothing.
+
+Step control (as in KPP / Hairer's RODAS and DOPRI5): h_new = h min(FAC_MAX, max(FAC_MIN,
+SAFETY err^(-1/q))) with q the local order of the error estimate, h_new <= h after a rejection
+and after the step that follows one, h <= h_max, and the last step of a stage shortened to land
+on t_b.
+
+Kinks: the right-hand side is non-smooth where a switching function (the excitation
+limiter's) changes sign, and a step across a kink loses the method's order without the error
+estimate noticing.  The switching functions are evaluated at the stage points (which
+approximate x at t + alpha_i h) in time order; if one changes sign more than ``H_KINK``
+before the step's end (piecewise-linear interpolation between stage points, so a sign change
+in and out again inside the step is seen too), the step is rejected and retried to just past
+the crossing, and the step the error control wanted is remembered and restored after the
+kink (no regrowth from a tiny step).  The stage points are accurate to the tolerance, so a
+step can end a hair past a crossing undetected.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+SAFETY, FAC_MIN, FAC_MAX = 0.9, 0.2, 6.0
+#: How far a step may reach past a kink (s).  A straddle of eps costs an error of about
+#: |d(Ef_raw)/dt| eps^2 / (2 T'd0) in E'_q: ~5e-9 at 1e-5 s for the 39-bus loops (~1000 p.u./s);
+#: measured on the 39-bus run with Rodas4 (delta error, attempts): 1e-5 -> 1.7e-7, 451;
+#: 3e-6 -> 1.5e-7, 467.
+H_KINK = 3e-6
+#: A retry after a kink ends this many H_KINK past the interpolated crossing (always
+#: shorter than the rejected step: a retry of the same length was rejected again, forever,
+#: on the 39-bus case).
+KINK_PAST = 0.25
+
+
+def _kink(sw, alpha, h_use, nsw: int):
+    """(kink, tau): whether a switching function changes sign more than H_KINK before the
+    step's end, and the first interpolated crossing time (h_use if none)."""
+    crossed, tau = ca.SX.zeros(nsw), h_use * ca.SX.ones(nsw)
+    for j in range(len(sw) - 1):
+        a0, a1 = alpha[j], alpha[j + 1]
+        here = (sw[j] * sw[j + 1] < 0) * (1 - crossed)
+        t_j = h_use * (a0 + (a1 - a0) * sw[j] / (sw[j] - sw[j + 1] + 1e-300))
+        tau = ca.if_else(here, t_j, tau)
+        crossed = crossed + here
+    tau = ca.mmin(tau)
+    return ca.mmax(crossed) * (h_use - tau > H_KINK), tau
+
+
+def attempt(core: ca.Function, *, nx: int, ny: int, nsw: int, alpha, order: float,
+            name: str, ndense: int = 0) -> ca.Function:
+    """(s, p, c) -> (s_next, y): one step attempt of a method given by its core.
+
+    ``s = [x; t; h; h_mem; rejected]`` (h_mem: the step the error control wanted before a kink
+    shortened it, 0 if none; rejected: 1 after an attempt that failed the error test);
+    ``c = [t_b, rtol, atol, h_max]``.  ``y = [y_x; xdot; dense; accepted; t; h_used]`` at the
+    attempt's start (accepted = 1 if the step was taken, 0 if it was rejected; all zero once
+    the stage is done, t = t_b; dense: the method's dense-output coefficients, if any).
+
+    Parameters
+    ----------
+    core : casadi.Function
+        ``(x, p, h) -> [x_new; err; sw at the stage points; bad; y_x; f0; dense]`` (module
+        docstring).
+    nx, ny, nsw : int
+        Sizes of the state, of y_x and of the switching functions.
+    alpha : sequence of float
+        The times, as fractions of the step, of the stage points whose switching functions
+        the core returns (increasing).
+    order : float
+        The local order of the error estimate (the step-size exponent is -1/order).
+    name : str
+        The Function's name.
+    ndense : int
+        Length of the dense-output coefficients the core returns last (0: none).
+    """
+    n_out = core.size1_out(0)
+    p = ca.MX.sym("p", core.size1_in(1))
+    s, c = ca.MX.sym("s", nx + 4), ca.MX.sym("c", 4)
+    h_use = ca.fmin(s[nx + 1], c[0] - s[nx])
+    # nothing is evaluated once the stage is done (short-circuited)
+    out = ca.if_else(h_use > 1e-13, core(s[:nx], p, h_use), ca.MX.zeros(n_out), True)
+    # the step control in one flat SX function (as MX operations it cost about 0.6 us per
+    # attempt on the three-machine example, half a step's work)
+    ctl = _control(nx=nx, ny=ny, nsw=nsw, alpha=alpha, order=order, name=f"{name}_ctl",
+                   ndense=ndense, n_out=n_out)
+    s_next, y = ctl(s, c, out)
+    return ca.Function(name, [s, p, c], [s_next, y], ["s", "p", "c"], ["s_next", "y"])
+
+
+def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, ndense: int,
+             n_out: int) -> ca.Function:
+    """(s, c, core output) -> (s_next, y): the error test, the kink test and the next step."""
+    s, c, out = ca.SX.sym("s", nx + 4), ca.SX.sym("c", 4), ca.SX.sym("out", n_out)
+    x, t, h, h_mem, rejected = s[:nx], s[nx], s[nx + 1], s[nx + 2], s[nx + 3]
+    t_b, rtol, atol, h_max = c[0], c[1], c[2], c[3]
+    h_use = ca.fmin(h, t_b - t)
+    live = h_use > 1e-13
+    m = len(alpha)
+    k = np.cumsum([0, nx, nx, m * nsw, 1, ny, nx, ndense])
+    x_new, err_v, sw_all, bad, y_x, f0, dense = (out[k[i]:k[i + 1]] for i in range(7))
+    scale = atol + rtol * ca.fmax(ca.fabs(x), ca.fabs(x_new))
+    err = ca.sqrt(ca.sumsqr(err_v / scale) / nx)
+    fac = ca.fmin(FAC_MAX, ca.fmax(FAC_MIN, SAFETY * err ** (-1 / order)))
+    kink, tau = _kink([sw_all[j * nsw:(j + 1) * nsw] for j in range(m)], alpha, h_use, nsw)
+    bad = 1 - (bad < 0.5)                      # NaN counts as bad
+    ok = live * (err <= 1) * (1 - kink) * (1 - bad)
+    # the error control's next step; no growth right after an error rejection (Hairer's
+    # RODAS: otherwise a step that failed is retried, passes small and grows back into the
+    # failing size, over and over)
+    h_err = h_use * ca.if_else(ok * (1 - rejected), fac, ca.fmin(fac, 1.0))
+    # after a kink: aim just past the interpolated crossing (strictly shorter than the
+    # rejected step, so retries progress), and remember the step the error control wanted
+    h_next = ca.if_else(kink, ca.fmax(H_KINK, ca.fmin(h_err, tau + KINK_PAST * H_KINK)), h_err)
+    h_next = ca.if_else(ok * (h_mem > 0), ca.fmax(h_next, h_mem), h_next)
+    mem_next = ca.if_else(kink, ca.fmax(h_mem, ca.fmin(h_use * fac, h_max)), ca.if_else(ok, 0, h_mem))
+    h_next = ca.if_else(bad, h_use * FAC_MIN, h_next)
+    h_next = ca.if_else(live, ca.fmin(h_next, h_max), h)
+    t_next = ca.if_else(ok, ca.if_else(h_use >= t_b - t, t_b, t + h_use), t)
+    err_rejected = ca.if_else(live, (1 - ok) * (1 - kink), rejected)
+    s_next = ca.vertcat(ca.if_else(ok, x_new, x), t_next, h_next, ca.if_else(live, mem_next, h_mem),
+                        err_rejected)
+    return ca.Function(name, [s, c, out], [s_next, ca.vertcat(y_x, f0, dense, ok, t, h_use * live)])
+
+
+def roll(attempt: ca.Function, count: int) -> ca.Function:
+    """``count`` attempts (mapaccum), p and c shared: (s0, p, c) -> (S, Y).
+
+    Parameters
+    ----------
+    attempt : casadi.Function
+        One attempt (:func:`attempt`).
+    count : int
+        Attempts per roll-out.
+    """
+    acc = attempt.mapaccum(f"{attempt.name()}_acc{count}", count)
+    s0 = ca.MX.sym("s0", attempt.size1_in(0))
+    p, c = ca.MX.sym("p", attempt.size1_in(1)), ca.MX.sym("c", 4)
+    S, Y = acc(s0, ca.repmat(p, 1, count), ca.repmat(c, 1, count))
+    return ca.Function(f"{attempt.name()}_roll{count}", [s0, p, c], [S, Y],
+                       ["s0", "p", "c"], ["s", "y"])
+
+
+def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int, ndense: int = 0):
+    """Of a roll-out's columns, the accepted attempts: (t, x, y_x, xdot, dense) at each one's
+    start.
+
+    Parameters
+    ----------
+    S, Y : ndarray
+        The roll-out's states and outputs (columns).
+    s_start : ndarray
+        The state before the roll-out.
+    nx : int
+        The closed loop's state dimension.
+    ndense : int
+        Length of the dense-output coefficients in Y.
+    """
+    ok = Y[-3] > 0.5
+    starts = np.column_stack([s_start, S[:, :-1]])[:, ok]
+    d0 = Y.shape[0] - 3 - ndense
+    return Y[-2, ok], starts[:nx], Y[:d0 - nx, ok], Y[d0 - nx:d0, ok], Y[d0:d0 + ndense, ok]
+
+
+def hermite_basis(s):
+    """The cubic Hermite basis (h00, h10, h01, h11) at s in [0, 1] (numpy or CasADi):
+    x(s) = h00 x0 + h10 h f0 + h01 x1 + h11 h f1 on a step of length h.
+
+    Parameters
+    ----------
+    s : float, ndarray or casadi expression
+        The position in the step, in [0, 1].
+    """
+    return (2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s,
+            -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2)
+
+
+def hermite_fill(t, X, F, Yo, dt_out: float):
+    """Samples at most ``dt_out`` apart: between consecutive points (t, X, F = dX/dt, Yo)
+    (columns), the states by cubic Hermite interpolation, the outputs Yo linearly.
+    Returns (t, X, Yo, real) with ``real`` marking the original points.
+
+    Parameters
+    ----------
+    t : ndarray
+        Times of the points.
+    X, F : ndarray
+        States and their derivatives (columns).
+    Yo : ndarray
+        Outputs (columns).
+    dt_out : float
+        The largest spacing of the samples (s).
+    """
+    def states(i, s, h):
+        h00, h10, h01, h11 = hermite_basis(s)
+        return X[:, i] * h00 + F[:, i] * (h10 * h) + X[:, i + 1] * h01 + F[:, i + 1] * (h11 * h)
+    return _fill(t, X, Yo, dt_out, states)
+
+
+def polynomial_fill(t, X, Q, Yo, dt_out: float):
+    """As :func:`hermite_fill`, the states from each step's own dense output
+    x(t_i + s h_i) = x_i + sum_m Q_m,i s^m (m = 1 .. Q.shape[0] / nx).
+
+    Parameters
+    ----------
+    t : ndarray
+        Times of the points.
+    X : ndarray
+        States (columns).
+    Q : ndarray
+        Per step (column; one fewer than the points), the stacked coefficients Q_1 .. Q_M.
+    Yo : ndarray
+        Outputs (columns).
+    dt_out : float
+        The largest spacing of the samples (s).
+    """
+    nx = X.shape[0]
+
+    def states(i, s, h):
+        Xa, pw = X[:, i].copy(), np.ones_like(s)
+        for m in range(Q.shape[0] // nx):
+            pw = pw * s
+            Xa += Q[m * nx:(m + 1) * nx, i] * pw
+        return Xa
+    return _fill(t, X, Yo, dt_out, states)
+
+
+def _fill(t, X, Yo, dt_out: float, states):
+    """The sample grid of the fills: ``states(i, s, h)`` gives the added points' states (i: the
+    interval, s: the position in it, h: its length)."""
+    gaps = np.diff(t)
+    m = np.maximum(np.ceil(gaps / dt_out - 1e-9).astype(int) - 1, 0)
+    if not m.any():
+        return t, X, Yo, np.ones(t.size, bool)
+    i = np.repeat(np.arange(gaps.size), m)                 # interval of each added point
+    j = np.arange(i.size) - np.repeat(np.cumsum(m) - m, m)  # its index inside the interval
+    s = (j + 1) / (m[i] + 1)
+    h = gaps[i]
+    Xa = states(i, s, h)
+    Ya = Yo[:, i] * (1 - s) + Yo[:, i + 1] * s
+    # original point k goes after the points added in the intervals before it
+    pos_orig = np.arange(t.size) + np.r_[0, np.cumsum(m)]
+    N = t.size + i.size
+    is_add = np.ones(N, bool)
+    is_add[pos_orig] = False
+    pos_add = np.flatnonzero(is_add)
+    tt, real = np.empty(N), np.zeros(N, bool)
+    XX, YY = np.empty((X.shape[0], N)), np.empty((Yo.shape[0], N))
+    tt[pos_orig], XX[:, pos_orig], YY[:, pos_orig], real[pos_orig] = t, X, Yo, True
+    tt[pos_add], XX[:, pos_add], YY[:, pos_add] = t[i] + h * s, Xa, Ya
+    return tt, XX, YY, real

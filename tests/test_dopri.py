@@ -1,0 +1,111 @@
+"""The compiled Dormand-Prince 5(4) integrator (symdfl.sim.dopri): its order, its dense
+output (against scipy's table and the exact solution), its kink rule, and closed-loop runs
+against the independent numpy + Radau reference."""
+
+import json
+import subprocess
+import sys
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from symdfl.sim import adaptive as AD
+from symdfl.sim import dopri as D
+from symdfl.control.controllers import controller_gains
+from symdfl.grid.stages import prepare
+from symdfl.sim.reference import reference_run
+from symdfl.sim.simulate import simulate
+
+
+def _linear_attempt(M: np.ndarray, sw_row=None):
+    """An attempt for x' = M x (outputs: x[0]; switching function: sw_row . x, or none)."""
+    nx = M.shape[0]
+    x, p = ca.SX.sym("x", nx), ca.SX.sym("p", 1)
+    sw = ca.dot(ca.DM(sw_row), x) if sw_row is not None else ca.SX(1)
+    return D.dopri5_attempt(ca.Function("lin", [x, p], [ca.mtimes(ca.DM(M), x), x[0], sw]))
+
+
+def _one_step(att, x0, h):
+    S, Y = att(np.r_[x0, 0.0, h, 0.0, 0.0], 0.0, [h, 1e3, 1e3, 1.0])   # always accepted
+    Y = np.asarray(Y).ravel()
+    assert Y[-3] == 1.0
+    return np.asarray(S).ravel()[:x0.size], Y
+
+
+def test_local_error_is_sixth_order():
+    """Order 5: the one-step error against expm falls like h^6 (log2 ratio 6 per halving)."""
+    M = np.array([[-0.5, 3.0], [-3.0, -0.5]])
+    att, x0 = _linear_attempt(M), np.array([1.0, 0.5])
+    errs = [np.abs(_one_step(att, x0, h)[0] - expm(M * h) @ x0).max() for h in (0.2, 0.1, 0.05)]
+    slopes = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((slopes > 5.5) & (slopes < 6.5)), (errs, slopes)
+
+
+def test_tableau_and_dense_output_match_scipy():
+    """The coefficients against scipy's RK45 (an independent copy of the same pair): the
+    solution weights, the error weights (up to sign) and the dense-output table P."""
+    from scipy.integrate._ivp.rk import RK45
+    np.testing.assert_allclose(D.B5[:6], RK45.B, rtol=1e-15)
+    np.testing.assert_allclose(np.abs(D.E), np.abs(RK45.E), rtol=1e-14)
+    np.testing.assert_allclose(np.array(D.P), RK45.P, rtol=1e-14)
+    for i, row in enumerate(D.A[1:], start=1):
+        np.testing.assert_allclose(row, RK45.A[i, :i] if i < 6 else RK45.B, rtol=1e-15)
+
+
+def test_dense_output_is_accurate_inside_the_step():
+    """polynomial_fill from one step's coefficients: exact at both ends, and inside the step
+    within the order-4 interpolant's error against expm (h = 0.1: measured 4e-7; asserted
+    1e-5, and ten times better than the cubic Hermite interpolant between the same points)."""
+    M = np.array([[-0.5, 3.0], [-3.0, -0.5]])
+    att, x0, h = _linear_attempt(M), np.array([1.0, 0.5]), 0.1
+    x1, Y = _one_step(att, x0, h)
+    nx = 2
+    Q = Y[1 + nx:1 + nx + 4 * nx]                # y = [y_x; f0; Q; ok; t; h]
+    t, X, _, real = AD.polynomial_fill(np.array([0.0, h]), np.column_stack([x0, x1]), Q[:, None],
+                                       np.zeros((1, 2)), h / 10)
+    exact = np.column_stack([expm(M * tt) @ x0 for tt in t])
+    err = np.abs(X - exact)[:, ~real].max()
+    np.testing.assert_allclose(X[:, real], np.column_stack([x0, x1]))
+    _, Xh, _, _ = AD.hermite_fill(np.array([0.0, h]), np.column_stack([x0, x1]),
+                                  np.column_stack([M @ x0, M @ x1]), np.zeros((1, 2)), h / 10)
+    assert err < 1e-5 and err * 10 < np.abs(Xh - exact)[:, ~real].max(), err
+
+
+def test_kink_is_straddled_by_at_most_h_kink():
+    """As for Rodas4: the accepted step over the crossing of x1 = 0 (x1 = cos t) reaches at
+    most H_KINK past it, after at least one retry."""
+    M = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    att = _linear_attempt(M, sw_row=[1.0, 0.0])
+    S, Y = AD.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5])
+    Y = np.asarray(Y)
+    ok = Y[-3] > 0.5
+    t0, h = Y[-2, ok], Y[-1, ok]
+    over = (t0 < np.pi / 2) & (t0 + h > np.pi / 2)
+    assert over.sum() == 1 and (t0 + h)[over][0] - np.pi / 2 <= AD.H_KINK
+    assert (~ok & (Y[-1] > 0)).sum() >= 1
+
+
+@pytest.mark.parametrize("scenario,controller", [("case1", "paper"), ("case3_l005", "avr_pss"),
+                                                 ("case4", "lqr")])
+def test_closed_loop_matches_reference(case, scenario, controller):
+    """Dormand-Prince at its default tolerance (1e-7) against the numpy + Radau reference at
+    every sample (dense-output ones included): within 1e-6 rad (measured 1.7e-7, 3.9e-7,
+    5.3e-7); it takes fewer samples than RK4's 5 ms grid needs steps."""
+    prep = prepare(case, scenario)
+    tr = simulate(case, scenario, controller, prepared=prep, method="dopri5")
+    assert tr.method == "dopri5" and tr.stable
+    X = reference_run(case, prep, controller, controller_gains(case, controller), tr.v0, tr.t)
+    assert np.abs(X[:, :case.n] - tr.delta).max() < 1e-6
+    assert tr.t.size < simulate(case, scenario, controller, prepared=prep, method="rk4").t.size
+
+
+def test_cli_integrator_dopri5():
+    """`symdfl simulate --integrator dopri5` runs it and says so."""
+    p = subprocess.run([sys.executable, "-m", "symdfl.cli", "simulate", "--scenario", "case1",
+                        "--controller", "paper", "--t-end", "1", "--integrator", "dopri5", "--json"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["integrator"] == "dopri5" and out["stable"]
