@@ -115,6 +115,18 @@ class SimOptions:
         d = asdict(self)
         return ";".join(f"{k}={d[k]!r}" for k in self.CODEGEN_FIELDS)
 
+    def chunks_for(self, n: int) -> tuple[int, ...]:
+        """RK4 roll-out sizes for ``n`` machines: all of ``chunks`` up to ``sx_max_n``
+        machines; above, only the smallest (CasADi built the 400-step roll-out of 100 machines
+        in 2.5 s, against 0.17 s for 40 steps, and there one step costs far more than a call).
+
+        Parameters
+        ----------
+        n : int
+            Machines.
+        """
+        return self.chunks if n <= self.sx_max_n else (min(self.chunks),)
+
     def switch_depth_for(self, n: int) -> int:
         """Limiter switches located per RK4 step for ``n`` machines.
 

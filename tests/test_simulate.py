@@ -67,7 +67,9 @@ def test_second_run_compiles_nothing(case, tmp_path, monkeypatch):
     integrators.clear_cache()
     again = integrators.integrator(case.n, "const")
     assert not again.compiled_now and again.libraries == first.libraries
-    assert len(list(tmp_path.glob("*.so"))) == 1 + len(DEFAULT_OPTIONS.chunks)
+    # one library holds the step and its roll-outs (their shared code compiled once)
+    assert len(list(tmp_path.glob("*.so"))) == 1
+    assert set(first.libraries) == {first.step.library}
     integrators.clear_cache()
 
 

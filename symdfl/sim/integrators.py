@@ -16,7 +16,7 @@ import casadi as ca
 from ..concurrency import locked_cache
 from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout, closed_loop, closed_loop_jacobian
-from ..symbolic.codegen import Compiled, compile_function, numpy_call
+from ..symbolic.codegen import Compiled, compile_functions, numpy_call
 from . import rosenbrock
 from .adaptive import roll as attempt_roll
 from .dopri import dopri5_attempt
@@ -28,7 +28,8 @@ SWITCHED = ("dfl", "lin", "avr", "pss")
 
 @dataclass(frozen=True)
 class Integrator:
-    """Compiled RK4 roll-outs (one per size in ``SimOptions.chunks``) and the single step."""
+    """Compiled RK4 roll-outs (one per size in ``SimOptions.chunks_for(n)``) and the single
+    step."""
 
     rolls: dict[int, Compiled]
     step: Compiled
@@ -73,13 +74,13 @@ def _integrator(n: int, kind: str, options: SimOptions, backend: str) -> Integra
         rhs = rhs.expand()
     step = (switched_step(rhs, n, depth=options.switch_depth_for(n), iters=options.switch_iter)
             if kind in SWITCHED else rk4_step(rhs, n))
-    rolls = {c: _roll(step, c, n) for c in options.chunks}
+    rolls = {c: _roll(step, c, n) for c in options.chunks_for(n)}
     if backend == "vm":
         return Integrator({c: Compiled(r, "vm", None, False, 0.0, 0) for c, r in rolls.items()},
                           Compiled(step, "vm", None, False, 0.0, 0))
     key = options.codegen_key()
-    return Integrator({c: compile_function(r, key_extra=key) for c, r in rolls.items()},
-                      compile_function(step, key_extra=key))
+    *compiled, step_c = compile_functions([*rolls.values(), step], key_extra=key)
+    return Integrator(dict(zip(rolls, compiled, strict=True)), step_c)
 
 
 def integrator(n: int, kind: str, *, backend: str = "c",
@@ -170,7 +171,7 @@ def _rodas_integrator(n: int, kind: str, options: SimOptions, backend: str) -> A
         return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
                                Compiled(f, "vm", None, False, 0.0, 0))
     key = options.codegen_key()
-    return AdaptiveIntegrator(compile_function(roll, key_extra=key), compile_function(f, key_extra=key))
+    return AdaptiveIntegrator(*compile_functions([roll, f], key_extra=key))
 
 
 def rodas_integrator(n: int, kind: str, *, backend: str = "c",
@@ -204,7 +205,7 @@ def _dopri_integrator(n: int, kind: str, options: SimOptions, backend: str) -> A
         return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
                                   Compiled(f, "vm", None, False, 0.0, 0))
     key = options.codegen_key()
-    return AdaptiveIntegrator(compile_function(roll, key_extra=key), compile_function(f, key_extra=key))
+    return AdaptiveIntegrator(*compile_functions([roll, f], key_extra=key))
 
 
 def dopri_integrator(n: int, kind: str, *, backend: str = "c",

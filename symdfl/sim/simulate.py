@@ -12,7 +12,7 @@ Integration, per stage (every event lands on a stage boundary), by one of:
 
 - ``rk4``: classical Runge-Kutta 4 with a fixed step, the stage length divided into
   whole steps, limiter switches located inside a step (:mod:`.steps`).  The step and
-  roll-outs of ``options.chunks`` steps (``mapaccum``) are generated to C and compiled once.
+  roll-outs of ``options.chunks_for(n)`` steps (``mapaccum``) are generated to C and compiled once.
   Padding steps have h = 0 and leave the state unchanged.
 - ``rodas4``: the stiff, adaptive Rodas4 of :mod:`.rosenbrock` (rtol = atol =
   ``options.rodas_tol``, steps of at most ``options.rodas_h_max``), also generated to C.
@@ -203,6 +203,7 @@ def _run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float,
              opt: SimOptions):
     """Fixed-step RK4 over the stages: (t, x, y chunks, stable, reason, guard events)."""
     calls = integ.calls
+    big, small = max(calls), min(calls)
     ts, xs, ys = [], [], []
     x = x0.copy()
     stable, reason, guard = True, "stable to t_end", 0
@@ -212,7 +213,7 @@ def _run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float,
         h = (tb - ta) / N
         done = 0
         while done < N:
-            size = opt.chunks[0] if N - done >= opt.chunks[0] else opt.chunks[-1]
+            size = big if N - done >= big else small
             m = min(size, N - done)
             hv = np.zeros((1, size))
             hv[0, :m] = h

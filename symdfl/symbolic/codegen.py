@@ -159,16 +159,19 @@ def compiler_id(cc: str) -> str:
     return (p.stdout.splitlines() or [cc])[0]
 
 
-def generated_code(fun: ca.Function) -> str:
+def generated_code(fun: ca.Function | list) -> str:
     """The C code CasADi generates for ``fun`` (what is compiled, and what the cache key hashes).
 
     Parameters
     ----------
-    fun : casadi.Function
-        The Function.
+    fun : casadi.Function or list of casadi.Function
+        The Function, or several generated into one file (a Function they share, such as the
+        step inside several roll-outs, is generated once).
     """
-    gen = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
-    gen.add(fun)
+    funs = fun if isinstance(fun, list) else [fun]
+    gen = ca.CodeGenerator(f"{funs[0].name()}.c", {"with_header": False})
+    for f in funs:
+        gen.add(f)
     return gen.dump()
 
 
@@ -224,30 +227,56 @@ def compile_function(fun: ca.Function, *, flags: tuple[str, ...] = DEFAULT_FLAGS
     CodegenError
         The compiler failed (its output is in the message) or the library does not load.
     """
+    return compile_functions([fun], flags=flags, key_extra=key_extra)[0]
+
+
+def compile_functions(funs: list, *, flags: tuple[str, ...] = DEFAULT_FLAGS,
+                      key_extra: str = "") -> list:
+    """Generate C for several Functions into one file, compile it once (or reuse the cache) and
+    load each.  Roll-outs of one step share its code: an RK4 integrator of 100 machines (two
+    roll-outs and the step) took 11.5 s as three libraries.
+
+    Parameters
+    ----------
+    funs : list of casadi.Function
+        The Functions (distinct names).
+    flags : tuple of str
+        Compiler flags (part of the cache key).
+    key_extra : str
+        More text for the cache key (the simulator's baked options).
+
+    Returns
+    -------
+    list of Compiled
+        In the order of ``funs``.
+
+    Raises
+    ------
+    CodegenError
+        The compiler failed (its output is in the message) or the library does not load.
+    """
     cc = compiler()
     if cc is None:
         _warn_once("nocc", "symdfl: no C compiler found (set CC or install gcc); running the "
                            "generated functions in CasADi's virtual machine, which is much slower")
-        return Compiled(fun, "vm", None, False, 0.0, 0)
-    code = generated_code(fun)
+        return [Compiled(f, "vm", None, False, 0.0, 0) for f in funs]
+    name = funs[0].name()
+    code = generated_code(list(funs))
     key = cache_key(code, cc, flags, key_extra)
     root = cache_dir()
-    lib = root / f"{fun.name()}_{key}.so"
+    lib = root / f"{name}_{key}.so"
     if _cached_library(lib):
         log.debug("codegen cache hit %s", lib)
-        try:
-            return Compiled(ca.external(fun.name(), str(lib)), "c", lib, False, 0.0, 0, fun)
-        except RuntimeError as exc:
-            raise CodegenError(f"cached library {lib} does not load: {exc}") from None
+        return [Compiled(_load(f, lib, "cached library"), "c", lib, False, 0.0, 0, f) for f in funs]
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=root) as tmp:
-        csrc = Path(tmp) / f"{fun.name()}.c"
+        csrc = Path(tmp) / f"{name}.c"
         csrc.write_text(code)                       # exactly the code the key hashes
         tmp_lib = Path(tmp) / (lib.name + ".tmp")
         proc = subprocess.run([cc, *flags, str(csrc), "-o", str(tmp_lib), "-lm"],
                               capture_output=True, text=True, check=False)
         if proc.returncode != 0:
-            raise CodegenError(f"compiling {fun.name()} with {cc} {' '.join(flags)} failed:\n"
+            raise CodegenError(f"compiling {name} with {cc} {' '.join(flags)} failed:\n"
                                f"{proc.stderr.strip()[:2000]}")
         size = csrc.stat().st_size
         tmp_sig = Path(tmp) / (lib.name + ".sha256")
@@ -255,12 +284,15 @@ def compile_function(fun: ca.Function, *, flags: tuple[str, ...] = DEFAULT_FLAGS
         os.replace(tmp_lib, lib)
         os.replace(tmp_sig, lib.with_name(lib.name + ".sha256"))
     dt = time.perf_counter() - t0
-    log.info("compiled %s in %.2f s (%d bytes of C)", fun.name(), dt, size)
+    log.info("compiled %s in %.2f s (%d bytes of C)", name, dt, size)
+    return [Compiled(_load(f, lib, "generated library"), "c", lib, True, dt, size, f) for f in funs]
+
+
+def _load(fun: ca.Function, lib: Path, what: str) -> ca.Function:
     try:
-        loaded = ca.external(fun.name(), str(lib))
+        return ca.external(fun.name(), str(lib))
     except RuntimeError as exc:
-        raise CodegenError(f"generated library {lib} does not load: {exc}") from None
-    return Compiled(loaded, "c", lib, True, dt, size, fun)
+        raise CodegenError(f"{what} {lib} does not load: {exc}") from None
 
 
 class NativeCall:
