@@ -49,8 +49,8 @@ class SimOptions:
         An adaptive run gives up (SolverError) after this many attempts in one run.
     rodas_max_n : int
         ``method="auto"`` uses Rodas4 (where RK4 is stiff) up to this many machines; its dense
-        QR grows like n^3 (per output sample 1.9 ms at n = 39, 91 ms at n = 100, where RK4 took
-        13 s for the 5 s run and Rodas4 61 s: benchmarks/bench_sim_scale.py).
+        2n x 2n part grows like n^3 (per output sample 1.0 ms at n = 39, 14 ms at n = 100,
+        where RK4 took 8.9 s for the 5 s run and Rodas4 9.6 s: benchmarks/bench_sim_scale.py).
     rk4_auto_max_steps : int
         Above ``rodas_max_n`` machines ``auto`` still uses Rodas4 where RK4 would need more steps
         than this (the 45-machine NPCC grid's 10 s run: 655,000).

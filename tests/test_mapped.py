@@ -47,8 +47,35 @@ def test_chain_rule_jacobian_is_casadis(kind):
             assert np.abs(A - B).max() <= 1e-12 * np.abs(A).max()
 
 
+@pytest.mark.parametrize("kind", KINDS)
+def test_network_solve_is_the_dense_solve(kind):
+    """The Woodbury solve of W = c I - J through J's factors (symdfl.sim.netsolve) against
+    numpy on the assembled J, at random points, limiter modes and shifts c from 1e1 to 1e5:
+    residual |W z - b| <= 1e-9 |W| |z| (measured 1e-16 relative), and W z by the factors."""
+    from symdfl.sim.netsolve import network_solver
+    from symdfl.symbolic.closedloop import closed_loop_jacobian_factors
+    rng = np.random.default_rng(7)
+    n = 5
+    nx = n_states(n, kind)
+    x, p, m = ca.MX.sym("x", nx), ca.MX.sym("p", Layout(n).size), ca.MX.sym("m", n)
+    c, b = ca.MX.sym("c"), ca.MX.sym("b", nx)
+    solve, apply = network_solver(*closed_loop_jacobian_factors(n, kind)(x, p, m), c)
+    F = ca.Function("F", [x, p, m, c, b], [solve(b), apply(b), closed_loop_jacobian(n, kind)(x, p, m)])
+    for _ in range(2):
+        xv, pv, modes = _points(n, kind, rng)
+        for mv in modes:
+            bv = rng.normal(0, 1, nx)
+            for cv in (1e1, 1e3, 1e5):
+                z, Wb, J = (np.asarray(v) for v in F(xv, pv, mv, cv, bv))
+                W = cv * np.eye(nx) - J
+                scale = np.abs(W).max() * np.abs(z).max()
+                assert np.abs(W @ z.ravel() - bv).max() <= 1e-9 * scale
+                assert np.abs(Wb.ravel() - W @ bv).max() <= 1e-12 * np.abs(W).max() * np.abs(bv).max()
+
+
 def test_rodas4_above_the_sx_limit_agrees_with_rk4():
-    """13 machines (one above options.sx_max_n: the mapped loop, the chain-rule Jacobian, QR):
+    """13 machines (one above options.sx_max_n: the mapped loop, the chain-rule Jacobian's
+    factors, the network-structured solve):
     the robust design's 5 s fault run by Rodas4 within 2e-6 rad of RK4 at 10,000+ steps (RK4 at
     its stability-limited step is accurate to ~1e-8 here; measured 8.8e-7), and `auto` picks
     Rodas4."""

@@ -15,7 +15,7 @@ import casadi as ca
 
 from ..concurrency import locked_cache
 from ..options import DEFAULT_OPTIONS, SimOptions
-from ..symbolic.closedloop import Layout, closed_loop, closed_loop_jacobian
+from ..symbolic.closedloop import Layout, closed_loop, closed_loop_jacobian_factors
 from ..symbolic.codegen import Compiled, compile_functions, numpy_call
 from . import rosenbrock
 from .adaptive import roll as attempt_roll
@@ -122,15 +122,16 @@ def _switched_rhs(n: int, kind: str, options: SimOptions) -> ca.Function:
 
 
 def _rodas_jacobian(n: int, kind: str, options: SimOptions) -> ca.Function | None:
-    """Above ``options.sx_max_n`` machines, J(x, p) assembled by the chain rule
-    (:func:`symdfl.symbolic.closedloop.closed_loop_jacobian`; CasADi's Jacobian of the whole MX
-    loop generated 4.3 MB of C at n = 45, which gcc did not compile in 12 min and 15 GB); None
-    (CasADi's Jacobian of the SX loop) below."""
+    """Above ``options.sx_max_n`` machines, J's factors (x, p) -> (Jx, JI, De, G, B) by the
+    chain rule (:func:`symdfl.symbolic.closedloop.closed_loop_jacobian_factors`; CasADi's
+    Jacobian of the whole MX loop generated 4.3 MB of C at n = 45, which gcc did not compile in
+    12 min and 15 GB), for the network-structured solve; None (CasADi's Jacobian of the SX
+    loop) below."""
     if n <= options.sx_max_n:
         return None
-    jf = closed_loop_jacobian(n, kind, iq_guard=options.iq_guard)
+    jf = closed_loop_jacobian_factors(n, kind, iq_guard=options.iq_guard)
     x, p = ca.MX.sym("x", jf.size1_in(0)), ca.MX.sym("p", jf.size1_in(1))
-    return ca.Function(f"jx_{kind}_{n}", [x, p], [jf(x, p, ca.DM.ones(n) * 2)])
+    return ca.Function(f"jf_{kind}_{n}", [x, p], jf(x, p, ca.DM.ones(n) * 2))
 
 
 @dataclass(frozen=True)
@@ -164,7 +165,7 @@ class AdaptiveIntegrator:
 @locked_cache(maxsize=32)
 def _rodas_integrator(n: int, kind: str, options: SimOptions, backend: str) -> AdaptiveIntegrator:
     f = _switched_rhs(n, kind, options)
-    att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "qr",
+    att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "network",
                                     jac=_rodas_jacobian(n, kind, options))
     roll = attempt_roll(att, options.rodas_roll)
     if backend == "vm":

@@ -17,8 +17,10 @@ Factorization: for small systems (``lu="sx"``) an LU without pivoting written ou
 the sparsity of W (27 x 27 with 360 entries on the 39-bus case: 5263 instructions, each solve
 1539); it is checked by the residual of the first stage's solve, and a step whose residual
 exceeds ``LU_RESIDUAL`` (or is NaN: a zero pivot) is rejected and shortened (as h -> 0,
-W -> I/(h gamma), for which no pivoting is needed).  For large systems (``lu="qr"``)
-CasADi's sparse QR (generates code; slower, no pivoting issue).
+W -> I/(h gamma), for which no pivoting is needed).  For large systems (``lu="network"``)
+W's structure, block-diagonal machines plus the network, reduces the dense part to 2n x 2n,
+inverted once per attempt by CasADi's QR (:mod:`.netsolve`; checked by the same residual);
+``lu="qr"`` (CasADi's QR of the whole W at every stage) is kept as its reference.
 
 Step control and the limiter's kinks: :mod:`.adaptive` (shared with the explicit Dormand-Prince
 integrator).
@@ -30,6 +32,7 @@ import casadi as ca
 
 from ..errors import DataError
 from .adaptive import attempt
+from .netsolve import network_solver
 
 #: Rodas4: stage weights A (row-wise strictly lower), C, solution M, error E, gamma.
 GAMMA = 0.25
@@ -103,15 +106,17 @@ def lu_functions(sp: ca.Sparsity, name: str) -> tuple[ca.Function, ca.Function]:
     return factor, solve
 
 
-def _start_and_stage(f: ca.Function, jac: ca.Function | None = None) -> tuple[ca.Function, ca.Function]:
+def _start_and_stage(f: ca.Function, jac: ca.Function | None = None, *,
+                     with_jacobian: bool = True) -> tuple[ca.Function, ca.Function]:
     """From f(x, p) -> (xdot, y_x, sw): the start of a step, (x, p) -> (xdot, y_x, sw, J) with
     J = d xdot / dx (``jac(x, p)`` if given, else CasADi's Jacobian of f, sharing f's
-    subexpressions), and a stage, (x, p) -> (xdot, sw) (y_x is not needed there)."""
+    subexpressions; without J if not ``with_jacobian``), and a stage, (x, p) -> (xdot, sw)
+    (y_x is not needed there)."""
     sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
     x, p = sym("x", f.size1_in(0)), sym("p", f.size1_in(1))
     xdot, y_x, sw = f(x, p)
-    J = ca.jacobian(xdot, x) if jac is None else jac(x, p)
-    start = ca.Function(f"{f.name()}_start", [x, p], [xdot, y_x, sw, J])
+    J = [ca.jacobian(xdot, x) if jac is None else jac(x, p)] if with_jacobian else []
+    start = ca.Function(f"{f.name()}_start", [x, p], [xdot, y_x, sw, *J])
     stage = ca.Function(f"{f.name()}_stage", [x, p], [xdot, sw])
     return start, stage
 
@@ -120,19 +125,25 @@ def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None) -> ca.
     """(x, p, h) -> [x_new; error estimate; switching functions at the stage points; bad (the
     LU's residual too large); y_x; f0]: the six stages of one Rodas4 step with W = I/(h gamma) - J."""
     nx, n_p = f.size1_in(0), f.size1_in(1)
-    start, stage = _start_and_stage(f, jac)
     x, p, h = ca.MX.sym("x", nx), ca.MX.sym("p", n_p), ca.MX.sym("h")
-    f0, y_x, sw0, J = start(x, p)
-    sp = J.sparsity() + ca.Sparsity.diag(nx)
-    W = ca.MX.eye(nx) / (h * GAMMA) - J
-    if lu == "sx":
-        factor, lsolve = lu_functions(sp, f"{f.name()}_w")
-        F = factor(ca.project(W, sp))
-        solve = lambda b: lsolve(F, b)          # noqa: E731
-    elif lu == "qr":
-        solve = lambda b: ca.solve(W, b, "qr")  # noqa: E731
+    if lu not in ("sx", "qr", "network"):
+        raise DataError(f"lu: 'sx', 'qr' or 'network', got {lu!r}")
+    if lu == "network":                         # jac gives J's factors (module netsolve)
+        start, stage = _start_and_stage(f, None, with_jacobian=False)
+        f0, y_x, sw0 = start(x, p)
+        solve, apply = network_solver(*jac(x, p), 1 / (h * GAMMA))
     else:
-        raise DataError(f"lu: 'sx' or 'qr', got {lu!r}")
+        start, stage = _start_and_stage(f, jac)
+        f0, y_x, sw0, J = start(x, p)
+        W = ca.MX.eye(nx) / (h * GAMMA) - J
+        apply = lambda z: ca.mtimes(W, z)       # noqa: E731
+        if lu == "sx":
+            sp = J.sparsity() + ca.Sparsity.diag(nx)
+            factor, lsolve = lu_functions(sp, f"{f.name()}_w")
+            F = factor(ca.project(W, sp))
+            solve = lambda b: lsolve(F, b)      # noqa: E731
+        else:
+            solve = lambda b: ca.solve(W, b, "qr")  # noqa: E731
     K, sw_st = [], {0: sw0}
     for i in range(STAGES):
         if i == 0:
@@ -142,7 +153,7 @@ def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None) -> ca.
             fi, sw_st[i] = stage(xi, p)
             rhs = fi + sum(_lower(_C, i, j) / h * K[j] for j in range(i))
         K.append(solve(rhs))
-    res = ca.norm_inf(ca.mtimes(W, K[0]) - f0) / (ca.norm_inf(f0) + 1e-300)
+    res = ca.norm_inf(apply(K[0]) - f0) / (ca.norm_inf(f0) + 1e-300)
     bad = 1 - (res <= LU_RESIDUAL)             # NaN (a zero pivot) counts as bad
     x_new = x + sum(m * k for m, k in zip(_M, K, strict=True) if m != 0.0)
     err_v = sum(e * k for e, k in zip(_E, K, strict=True) if e != 0.0)
@@ -158,10 +169,12 @@ def rodas4_attempt(f: ca.Function, *, lu: str = "sx", jac: ca.Function | None = 
     f : casadi.Function
         The closed loop ``f(x, p) -> (xdot, y_x, sw)``: its outputs at x and its switching
         functions (its Jacobian in x is CasADi's unless ``jac`` is given).
-    lu : {"sx", "qr"}
-        The linear solve: LU written out in SX, or CasADi's sparse QR.
+    lu : {"sx", "qr", "network"}
+        The linear solve: LU written out in SX, CasADi's sparse QR, or through the network's
+        structure (:mod:`.netsolve`; then ``jac`` gives J's factors).
     jac : casadi.Function, optional
-        J(x, p) = d xdot / dx (default CasADi's Jacobian of f).
+        J(x, p) = d xdot / dx (default CasADi's Jacobian of f), or with ``lu="network"``
+        (x, p) -> (Jx, JI, De, G, B).
     """
     return attempt(_rodas4_core(f, lu, jac), nx=f.size1_in(0), ny=f.size1_out(1),
                    nsw=f.size1_out(2), alpha=[_ALPHA[i] for i in _SW_STAGES], order=ORDER_EST,

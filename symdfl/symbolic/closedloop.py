@@ -153,6 +153,42 @@ def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3,
                        ["x", "p", "m"], ["xdot", "Pe", "Vt", "Ef", "guard", "Ef_raw"])
 
 
+def closed_loop_jacobian_factors(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Function:
+    r"""The factors of :func:`closed_loop_jacobian`: (x, p, m) -> (Jx, JI, De, G, B), with
+    J = blockdiag(Jx_i) + diag(JI_i) [[G, -B], [B, G]] diag(De_i) (in machine coordinates).
+
+    Parameters
+    ----------
+    n : int
+        Machines.
+    controller : str
+        The compiled kind.
+    iq_guard : float
+        The guard of the law's singularity (p.u.).
+
+    Columns are machines: ``Jx`` (k^2 x n) is vec(df_i/dx_i) (k x k, column-major; k states per
+    machine), ``JI`` (2k x n) vec(df_i/d(I_re, I_im)), ``De`` (4 x n) vec(de_i/d(delta, E'_q))
+    with e_i = E'_qi e^{j delta_i} (:func:`symdfl.symbolic.model.emf`); ``G``, ``B`` (n x n)
+    the machines' block of the network.  CasADi's derivatives of one machine (SX), mapped.
+    """
+    lay, k = Layout(n), 3 + EXTRA_STATES[controller]
+    one = _machine_loop_function(controller, iq_guard)
+    xi, Ii, qi, mi = (ca.SX.sym(nm, *one.sparsity_in(j).shape) for j, nm in enumerate("xIqm"))
+    fi = one(xi, Ii, qi, mi)[0]
+    d, E = ca.SX.sym("delta"), ca.SX.sym("Eq_p")
+    de = ca.jacobian(ca.vertcat(*emf(d, E)), ca.vertcat(d, E))
+    parts = ca.Function("machine_jac", [xi, Ii, qi, mi, d, E],
+                        [ca.vec(ca.jacobian(fi, xi)), ca.vec(ca.jacobian(fi, Ii)), ca.vec(de)]).map(n)
+    x, p, m = ca.MX.sym("x", n_states(n, controller)), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
+    P = lay.unpack(p)
+    delta, Eq_p = x[:n], x[2 * n:3 * n]
+    I_re, I_im = build_model(n).network(delta, Eq_p, P["G"], P["B"], P["e_inf"])
+    Jx, JI, De = parts(*_per_machine_columns(x, P, I_re, I_im, m, n, k), delta.T, Eq_p.T)
+    return ca.Function(f"jacf_{controller}_{n}", [x, p, m],
+                       [Jx, JI, De, P["G"][:n, :n], P["B"][:n, :n]], ["x", "p", "m"],
+                       ["Jx", "JI", "De", "G", "B"])
+
+
 def closed_loop_jacobian(n: int, controller: str, *, iq_guard: float = 1e-3) -> ca.Function:
     """J(x, p, m) = d xdot / dx of :func:`closed_loop`, assembled by the chain rule from CasADi's
     derivatives of one machine, so that its size grows like the n x n network and not like n
@@ -170,24 +206,12 @@ def closed_loop_jacobian(n: int, controller: str, *, iq_guard: float = 1e-3) -> 
     Machine i's right-hand side is f_i(x_i, I_i) (its own states and its own network current,
     :func:`closed_loop`), and I = Y e(delta, E'_q) with the linear network Y = G + jB and the
     EMFs e_j = E'_qj e^{j delta_j} (:func:`symdfl.symbolic.model.emf`), so
-    J = blockdiag(df_i/dx_i) + diag(df/dI) Y diag(de/d(delta, E'_q)); the three derivatives are
-    CasADi's (one machine, SX, mapped over n), Y is the network's matrix.
+    J = blockdiag(df_i/dx_i) + diag(df/dI) Y diag(de/d(delta, E'_q)); the factors are
+    :func:`closed_loop_jacobian_factors`.
     """
-    lay, k = Layout(n), 3 + EXTRA_STATES[controller]
-    one = _machine_loop_function(controller, iq_guard)
-    xi, Ii, qi, mi = (ca.SX.sym(nm, *one.sparsity_in(j).shape) for j, nm in enumerate("xIqm"))
-    fi = one(xi, Ii, qi, mi)[0]
-    d, E = ca.SX.sym("delta"), ca.SX.sym("Eq_p")
-    de = ca.jacobian(ca.vertcat(*emf(d, E)), ca.vertcat(d, E))
-    parts = ca.Function("machine_jac", [xi, Ii, qi, mi, d, E],
-                        [ca.vec(ca.jacobian(fi, xi)), ca.vec(ca.jacobian(fi, Ii)), ca.vec(de)]).map(n)
-    x, p, m = ca.MX.sym("x", n_states(n, controller)), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
-    P = lay.unpack(p)
-    model = build_model(n)
-    delta, Eq_p = x[:n], x[2 * n:3 * n]
-    I_re, I_im = model.network(delta, Eq_p, P["G"], P["B"], P["e_inf"])
-    Jx, JI, De = parts(*_per_machine_columns(x, P, I_re, I_im, m, n, k), delta.T, Eq_p.T)
-    G, B = P["G"][:n, :n], P["B"][:n, :n]
+    k = 3 + EXTRA_STATES[controller]
+    x, p, m = ca.MX.sym("x", n_states(n, controller)), ca.MX.sym("p", Layout(n).size), ca.MX.sym("m", n)
+    Jx, JI, De, G, B = closed_loop_jacobian_factors(n, controller, iq_guard=iq_guard)(x, p, m)
     row = lambda v: ca.repmat(v, n, 1)             # noqa: E731  (scales column j by v_j)
     # dI/d(delta, E'_q): columns of Y scaled by de_j (De rows: d e_re/d delta, d e_im/d delta,
     # d e_re/dE, d e_im/dE, column-major 2 x 2)
