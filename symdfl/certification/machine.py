@@ -2,6 +2,8 @@ r"""The per-machine strict Riccati inequality (25)-(26) of the proof of Theorem 
 
 from __future__ import annotations
 
+import threading
+
 import cvxpy as cp
 import numpy as np
 
@@ -55,18 +57,43 @@ def machine_inequality(A: np.ndarray, B: np.ndarray, K: np.ndarray, *, v: float,
     Az = Acl * d[None, :] / d[:, None]
     bz = d[:, None] * base * d[None, :]
     lz = l_bar / d
-    X = cp.Variable((3, 3), symmetric=True)
-    t = cp.Variable()
-    col = cp.reshape(X @ lz, (3, 1), order="F")
-    M = cp.bmat([[Az.T @ X + X @ Az + bz, col], [col.T, -np.ones((1, 1))]])
-    prob = cp.Problem(cp.Maximize(t), [(M + M.T) / 2 << -t * np.eye(4), X >> t * np.eye(3),
-                                       cp.trace(X) <= 1e6, t <= 1])
-    prob.solve(solver=SOLVER, **SOLVER_OPTS)
-    if prob.status == "infeasible" or (prob.status == "optimal" and t.value <= 0):
+    pr = _search_problem()
+    pr.Az.value, pr.bz.value, pr.lz.value = Az, (bz + bz.T) / 2, lz
+    pr.prob.solve(solver=SOLVER, **SOLVER_OPTS)
+    status, X, t = pr.prob.status, pr.X.value, pr.t.value
+    if status == "infeasible" or (status == "optimal" and t <= 0):
         return False, float("nan"), None
-    if prob.status == "optimal_inaccurate" and X.value is not None:
+    if status == "optimal_inaccurate" and X is not None:
         pass              # the candidate is judged by the check below, as an accurate one
-    elif prob.status != "optimal":
-        raise SolverError(f"LMI: {SOLVER} returned status {prob.status!r} for a machine inequality")
-    P = np.asarray(X.value) / d[:, None] / d[None, :]
+    elif status != "optimal":
+        raise SolverError(f"LMI: {SOLVER} returned status {status!r} for a machine inequality")
+    P = np.asarray(X) / d[:, None] / d[None, :]
     return machine_inequality(A, B, K, v=v, Bbar33=Bbar33, W=W, P=(P + P.T) / 2)
+
+
+class _SearchProblem:
+    """The search for P as one parametrized cvxpy problem (DPP: built once per thread and
+    re-solved with each machine's numbers; building it per machine was 3.3 of the 8.3 s that
+    `certify` took on 100 machines)."""
+
+    def __init__(self):
+        self.Az = cp.Parameter((3, 3))
+        self.bz = cp.Parameter((3, 3), symmetric=True)
+        self.lz = cp.Parameter(3)
+        self.X = cp.Variable((3, 3), symmetric=True)
+        self.t = cp.Variable()
+        col = cp.reshape(self.X @ self.lz, (3, 1), order="F")
+        M = cp.bmat([[self.Az.T @ self.X + self.X @ self.Az + self.bz, col],
+                     [col.T, -np.ones((1, 1))]])
+        self.prob = cp.Problem(cp.Maximize(self.t),
+                               [(M + M.T) / 2 << -self.t * np.eye(4), self.X >> self.t * np.eye(3),
+                                cp.trace(self.X) <= 1e6, self.t <= 1])
+
+
+_SEARCH = threading.local()           # cvxpy problems are mutable: one per thread
+
+
+def _search_problem() -> _SearchProblem:
+    if not hasattr(_SEARCH, "problem"):
+        _SEARCH.problem = _SearchProblem()
+    return _SEARCH.problem

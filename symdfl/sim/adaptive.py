@@ -29,6 +29,8 @@ import casadi as ca
 import numpy as np
 
 SAFETY, FAC_MIN, FAC_MAX = 0.9, 0.2, 6.0
+#: Up to this many states the step control is one flat SX function.
+FLAT_MAX_STATES = 100
 #: How far a step may reach past a kink (s).  A straddle of eps costs an error of about
 #: |d(Ef_raw)/dt| eps^2 / (2 T'd0) in E'_q: ~5e-9 at 1e-5 s for the 39-bus loops (~1000 p.u./s);
 #: measured on the 39-bus run with Rodas4 (delta error, attempts): 1e-5 -> 1.7e-7, 451;
@@ -43,7 +45,8 @@ KINK_PAST = 0.25
 def _kink(sw, alpha, h_use, nsw: int):
     """(kink, tau): whether a switching function changes sign more than H_KINK before the
     step's end, and the first interpolated crossing time (h_use if none)."""
-    crossed, tau = ca.SX.zeros(nsw), h_use * ca.SX.ones(nsw)
+    T = type(h_use)
+    crossed, tau = T.zeros(nsw), h_use * T.ones(nsw)
     for j in range(len(sw) - 1):
         a0, a1 = alpha[j], alpha[j + 1]
         here = (sw[j] * sw[j + 1] < 0) * (1 - crossed)
@@ -87,18 +90,20 @@ def attempt(core: ca.Function, *, nx: int, ny: int, nsw: int, alpha, order: floa
     h_use = ca.fmin(s[nx + 1], c[0] - s[nx])
     # nothing is evaluated once the stage is done (short-circuited)
     out = ca.if_else(h_use > 1e-13, core(s[:nx], p, h_use), ca.MX.zeros(n_out), True)
-    # the step control in one flat SX function (as MX operations it cost about 0.6 us per
-    # attempt on the three-machine example, half a step's work)
+    # the step control: one flat SX function for small systems (as MX operations it cost about
+    # 0.6 us per attempt on the three-machine example, half a step's work), MX operations on
+    # vectors for large ones (flat, 100 machines gave an 18,000-line C function that doubled
+    # gcc's time)
     ctl = _control(nx=nx, ny=ny, nsw=nsw, alpha=alpha, order=order, name=f"{name}_ctl",
-                   ndense=ndense, n_out=n_out)
+                   ndense=ndense, n_out=n_out, sym=ca.SX.sym if nx <= FLAT_MAX_STATES else ca.MX.sym)
     s_next, y = ctl(s, c, out)
     return ca.Function(name, [s, p, c], [s_next, y], ["s", "p", "c"], ["s_next", "y"])
 
 
 def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, ndense: int,
-             n_out: int) -> ca.Function:
+             n_out: int, sym) -> ca.Function:
     """(s, c, core output) -> (s_next, y): the error test, the kink test and the next step."""
-    s, c, out = ca.SX.sym("s", nx + 4), ca.SX.sym("c", 4), ca.SX.sym("out", n_out)
+    s, c, out = sym("s", nx + 4), sym("c", 4), sym("out", n_out)
     x, t, h, h_mem, rejected = s[:nx], s[nx], s[nx + 1], s[nx + 2], s[nx + 3]
     t_b, rtol, atol, h_max = c[0], c[1], c[2], c[3]
     h_use = ca.fmin(h, t_b - t)
