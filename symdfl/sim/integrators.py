@@ -163,16 +163,19 @@ class AdaptiveIntegrator:
 
 
 @locked_cache(maxsize=32)
-def _rodas_integrator(n: int, kind: str, options: SimOptions, backend: str) -> AdaptiveIntegrator:
+def _adaptive_integrator(method: str, n: int, kind: str, options: SimOptions,
+                         backend: str) -> AdaptiveIntegrator:
     f = _switched_rhs(n, kind, options)
-    att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "network",
-                                    jac=_rodas_jacobian(n, kind, options))
+    if method == "rodas4":
+        att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "network",
+                                        jac=_rodas_jacobian(n, kind, options))
+    else:
+        att = dopri5_attempt(f)
     roll = attempt_roll(att, options.rodas_roll)
     if backend == "vm":
         return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
-                               Compiled(f, "vm", None, False, 0.0, 0))
-    key = options.codegen_key()
-    return AdaptiveIntegrator(*compile_functions([roll, f], key_extra=key))
+                                  Compiled(f, "vm", None, False, 0.0, 0))
+    return AdaptiveIntegrator(*compile_functions([roll, f], key_extra=options.codegen_key()))
 
 
 def rodas_integrator(n: int, kind: str, *, backend: str = "c",
@@ -195,18 +198,7 @@ def rodas_integrator(n: int, kind: str, *, backend: str = "c",
     -------
     AdaptiveIntegrator
     """
-    return _rodas_integrator(n, kind, options, backend)
-
-
-@locked_cache(maxsize=32)
-def _dopri_integrator(n: int, kind: str, options: SimOptions, backend: str) -> AdaptiveIntegrator:
-    f = _switched_rhs(n, kind, options)
-    roll = attempt_roll(dopri5_attempt(f), options.rodas_roll)
-    if backend == "vm":
-        return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
-                                  Compiled(f, "vm", None, False, 0.0, 0))
-    key = options.codegen_key()
-    return AdaptiveIntegrator(*compile_functions([roll, f], key_extra=key))
+    return _adaptive_integrator("rodas4", n, kind, options, backend)
 
 
 def dopri_integrator(n: int, kind: str, *, backend: str = "c",
@@ -229,11 +221,10 @@ def dopri_integrator(n: int, kind: str, *, backend: str = "c",
     -------
     AdaptiveIntegrator
     """
-    return _dopri_integrator(n, kind, options, backend)
+    return _adaptive_integrator("dopri5", n, kind, options, backend)
 
 
 def clear_cache() -> None:
     """Forget the integrators built in this process (the compiled libraries stay on disk)."""
     _integrator.cache_clear()
-    _rodas_integrator.cache_clear()
-    _dopri_integrator.cache_clear()
+    _adaptive_integrator.cache_clear()
