@@ -16,9 +16,9 @@ import tempfile
 CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
-from symdfl.symbolic.dfl import derive_core
+from symdfl.symbolic.dfl import derive_law
 n, kind = int(sys.argv[1]), sys.argv[2]
-derive_core(n)
+derive_law(n)
 t1 = time.perf_counter()
 from symdfl.sim.integrators import integrator
 I = integrator(n, kind)

@@ -64,7 +64,7 @@ from ..control.bounds import case_bounds
 from ..control.controllers import check_gains
 from ..errors import DataError, SolverError
 from ..numerics import largest_true
-from ..symbolic.dfl import derive_core, linear_matrices
+from ..symbolic.dfl import derive_law, linear_matrices
 from ..symbolic.model import machine_params
 from .lmiforms import (EIG_MARGIN, SOLVER, ChannelN, dense_N, machine_blocks,
                        machine_channels, solve_full, solve_lumped, solve_separated)
@@ -350,7 +350,7 @@ def linear_parts(case, K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     if case.design is None:
         raise DataError(f"{case.source}: design: certification needs the [design] bounds")
     K = check_gains(case, K, "gains")
-    A, B = linear_matrices(derive_core(case.n), machine_params(case, np.zeros(case.n), saturation=False))
+    A, B = linear_matrices(derive_law(case.n), machine_params(case, np.zeros(case.n), saturation=False))
     return K, A, B
 
 

@@ -46,7 +46,7 @@ from ..errors import DataError, SolverError
 from ..grid.stages import PreparedScenario, prepare
 from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout
-from ..symbolic.dfl import derive_core, linear_matrices
+from ..symbolic.dfl import derive_law, linear_matrices
 from ..symbolic.model import infinite_bus_phasor
 from .integrators import (AdaptiveIntegrator, Integrator, dopri_integrator, integrator,
                           rodas_integrator)
@@ -111,7 +111,8 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     Kc, common, x0, v0 = closed_loop_parameters(case, op, stages[0], controller, K=K,
                                                 saturation=saturation, Td0_scale=Td0_scale,
                                                 sx_max_n=opt.sx_max_n)
-    method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt, t_end)
+    method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt, t_end,
+                          per_sample=x0.size + 3 * n + 1)
     e_inf = infinite_bus_phasor(case)
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
     if method == "rk4":
@@ -138,10 +139,13 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
                       case.infinite_bus.angle, tuple(bounds[1:-1]), method)
 
 
-def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOptions, t_end: float):
+def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOptions, t_end: float,
+          per_sample: int = 0):
     """(integrator, RK4 step bound): Rodas4 for ``auto`` where RK4's stability-limited step
     would be below ``opt.stiff_h``, up to ``opt.rodas_max_n`` machines or where RK4 would take
-    more than ``opt.rk4_auto_max_steps`` steps; the RK4 step bounded by the loop's fastest mode."""
+    more than ``opt.rk4_auto_max_steps`` steps, and wherever RK4's samples (``per_sample``
+    numbers each) would exceed ``opt.max_output_values``, which a fixed-step run is refused for;
+    the RK4 step bounded by the loop's fastest mode."""
     kind = KIND[controller]
     h_stab = math.inf
     if kind == "dfl":
@@ -151,8 +155,9 @@ def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOption
     h = min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
     if method == "auto":
         stiff = h_stab < opt.stiff_h
-        method = "rodas4" if stiff and (case.n <= opt.rodas_max_n or
-                                        t_end / h > opt.rk4_auto_max_steps) else "rk4"
+        too_big = math.ceil(t_end / h) * per_sample > opt.max_output_values
+        method = "rodas4" if too_big or stiff and (case.n <= opt.rodas_max_n or
+                                                   t_end / h > opt.rk4_auto_max_steps) else "rk4"
     return method, h
 
 
@@ -194,7 +199,7 @@ def _fastest_mode(n: int, K_bytes: bytes, K_shape, mach_bytes: bytes, mach_shape
     """|lambda_max| of the linear DFL loops, cached (a CCT bisection asks it a dozen times)."""
     K = np.frombuffer(K_bytes).reshape(K_shape)
     mach_law = np.frombuffer(mach_bytes).reshape(mach_shape)
-    A, B = linear_matrices(derive_core(n), mach_law)
+    A, B = linear_matrices(derive_law(n), mach_law)
     rho = max(np.abs(np.linalg.eigvals(A[i] - np.outer(B[i], K[i]))).max() for i in range(n))
     return float(rho)
 

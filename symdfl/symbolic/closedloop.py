@@ -21,7 +21,7 @@ from ..concurrency import locked_cache
 from ..data.types import Case
 from ..errors import DataError
 from .codegen import compile_function, numpy_call
-from .dfl import derive_core
+from .dfl import derive_law
 from .model import MACHINE_FIELDS, build_model, emf, infinite_bus_phasor
 
 #: The compiled kinds of controller.
@@ -264,7 +264,7 @@ def _machine_loop(n: int, controller: str, iq_guard: float, X: list, I_re, I_im,
     """The machine-level closed loop on n-vectors (every operation elementwise): states X (one
     n-vector per state kind), network currents, parameter blocks P, modes m ->
     (xdot, Pe, Vt, Ef, guard per machine, Ef_raw)."""
-    model, deriv = build_model(n), derive_core(n)
+    model, deriv = build_model(n), derive_law(n)
     delta, omega, Eq_p, xc = X[0], X[1], X[2], X[3:]
     kc = P["mach"][:, MACHINE_FIELDS.index("kc")]
     guard = ca.DM.zeros(n)
@@ -317,7 +317,7 @@ def _machine_loop(n: int, controller: str, iq_guard: float, X: list, I_re, I_im,
 def _law_call(n: int, sx_max_n: int):
     """The derived law, expanded to SX and compiled (a VM call through CasADi's DM types cost
     about 0.35 ms; it is evaluated twice per run for v0)."""
-    law = derive_core(n).law.expand() if n <= sx_max_n else derive_core(n).law
+    law = derive_law(n).law.expand() if n <= sx_max_n else derive_law(n).law
     return compile_function(law).native() or numpy_call(law)
 
 

@@ -231,12 +231,30 @@ def _linear_part(n: int) -> ca.Function:
 
 
 @dataclass(frozen=True)
+class DFLLaw:
+    """What the simulation and the linear design need of the derivation: the model, the law (15)
+    (``law_local``, ``law``), the linear part (12)-(14) and the law's structure, without the
+    compensated model (CasADi's directional derivative of the dense network current: 40 s of
+    graph building at 500 machines).  ``symbols`` holds the MX symbols they were built on.
+    Fields as in :class:`DFLDerivation`."""
+
+    n: int
+    model: SymbolicModel
+    law_local: ca.Function
+    law: ca.Function
+    linear_part: ca.Function
+    affine_structural: bool
+    law_dependency: dict[str, np.ndarray]
+    symbols: dict
+
+
+@dataclass(frozen=True)
 class DFLCore:
-    """What the design, the certification, the simulation and the hypotheses' audit need of the
-    derivation: the model, the law (15) (``law_local``, ``law``), the compensated model with its
-    channels (``compensated``), the linear part (12)-(14), the law's structure; ``symbols`` holds
-    the MX symbols they were built on (for :func:`derive`, which adds the Lie derivative and the
-    exact law that only the derivation audit evaluates).  Fields as in :class:`DFLDerivation`."""
+    """What the design, the certification and the hypotheses' audit need of the derivation:
+    :class:`DFLLaw`'s parts and the compensated model with its channels (``compensated``);
+    ``symbols`` holds the MX symbols they were built on (for :func:`derive`, which adds the Lie
+    derivative and the exact law that only the derivation audit evaluates).  Fields as in
+    :class:`DFLDerivation`."""
 
     n: int
     model: SymbolicModel
@@ -250,10 +268,8 @@ class DFLCore:
 
 
 @locked_cache(maxsize=16)
-def derive_core(n: int) -> DFLCore:
-    """Steps 3-5 of the derivation for ``n`` machines (cached): the law (15) and the compensated
-    model, without the Lie derivative of steps 1-2 and the exact lossy law, which only the
-    derivation audit evaluates (at 200 machines they are 20 of the 23 s of :func:`derive`).
+def derive_law(n: int) -> DFLLaw:
+    """Steps 3-4 of the derivation for ``n`` machines (cached): the law (15) and the linear part.
 
     Parameters
     ----------
@@ -272,11 +288,29 @@ def derive_core(n: int) -> DFLCore:
     u_x = law_local(delta, omega, Eq_p, I_re, I_im, v, mach_law)[0]
     law = ca.Function("law", [x, v, mach_law, *net], [u_x],
                       ["x", "v", "mach", "G", "B", "e_inf"], ["u"])
-    compensated, *channels = _compensated(model, n, x, v, mach, mach_law, net, u_x, I_re, I_im)
     symbols = {"x": x, "v": v, "mach": mach, "mach_law": mach_law, "net": net, "I": (I_re, I_im),
-               "flux_split": flux_split, "channels": channels}
-    return DFLCore(n, model, law_local, law, compensated, _linear_part(n), affine_structural, dep,
-                   symbols)
+               "flux_split": flux_split, "u_x": u_x}
+    return DFLLaw(n, model, law_local, law, _linear_part(n), affine_structural, dep, symbols)
+
+
+@locked_cache(maxsize=16)
+def derive_core(n: int) -> DFLCore:
+    """Steps 3-5 of the derivation for ``n`` machines (cached): :func:`derive_law` and the
+    compensated model, without the Lie derivative of steps 1-2 and the exact lossy law, which
+    only the derivation audit evaluates (at 200 machines they are 20 of the 23 s of
+    :func:`derive`).
+
+    Parameters
+    ----------
+    n : int
+        Machines (the infinite bus not counted).
+    """
+    lw = derive_law(n)
+    sy = lw.symbols
+    compensated, *channels = _compensated(lw.model, n, sy["x"], sy["v"], sy["mach"], sy["mach_law"],
+                                          sy["net"], sy["u_x"], *sy["I"])
+    return DFLCore(n, lw.model, lw.law_local, lw.law, compensated, lw.linear_part,
+                   lw.affine_structural, lw.law_dependency, {**sy, "channels": channels})
 
 
 @locked_cache(maxsize=16)
@@ -309,13 +343,14 @@ def derive(n: int) -> DFLDerivation:
                          core.law_dependency, law_exact, exact_check)
 
 
-def linear_matrices(deriv: DFLCore | DFLDerivation, mach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def linear_matrices(deriv: DFLLaw | DFLCore | DFLDerivation,
+                    mach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-machine ``A_i`` (n, 3, 3) and ``B_i`` (n, 3) of (12)-(14) from the derivation.
 
     Parameters
     ----------
-    deriv : DFLCore or DFLDerivation
-        The derivation (:func:`derive_core` suffices).
+    deriv : DFLLaw, DFLCore or DFLDerivation
+        The derivation (:func:`derive_law` suffices).
     mach : ndarray
         Machine parameters (:data:`symdfl.symbolic.model.MACHINE_FIELDS` columns).
     """
