@@ -226,7 +226,7 @@ def test_cli_certify_no_audit_and_the_form_in_json_and_text(ring5):
     assert out["feasible"] and 0 <= out["coupling_rho"] < 1 and out["alpha_star"] > 1
     txt = subprocess.run([sys.executable, "-m", "symdfl.cli", "certify", str(f), "--lmi-form",
                           "compositional", "--no-audit"], capture_output=True, text=True)
-    assert "compositional LMI): CERTIFIED" in txt.stdout and "not audited (--no-audit)" in txt.stdout
+    assert "compositional LMI): CERTIFIED" in txt.stdout and "not audited (--no-audit" in txt.stdout
     assert "spectral radius" in txt.stdout
     bad = subprocess.run([sys.executable, "-m", "symdfl.cli", "certify", str(f), "--lmi-form",
                           "sparse"], capture_output=True, text=True)
@@ -284,3 +284,20 @@ def test_a_certificate_of_a_built_in_case_is_checked_wherever_it_is_moved(tmp_pa
     (moved / "d.json").write_text(json.dumps(cert))
     with pytest.raises(Rejected, match="case file .*mine.toml not found"):
         check(moved / "d.json")
+
+
+def test_large_cases_skip_the_audit_unless_asked(ring5, monkeypatch, capsys):
+    """Above AUDIT_MAX_N machines `certify` skips the hypotheses' audit (it simulates every
+    scenario) and says so on stderr; --audit runs it (here with the limit lowered to 2 machines,
+    so the 5-machine ring is "large")."""
+    from symdfl.cli import main
+    from symdfl.cli import commands
+    _, f, _ = ring5
+    monkeypatch.setattr(commands, "AUDIT_MAX_N", 2)
+    assert main(["certify", str(f), "--json"]) == 0
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["assumptions"] is None
+    assert "hypotheses' audit is skipped: 5 machines > 2" in cap.err
+    assert main(["certify", str(f), "--json", "--audit"]) == 0
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["assumptions"] and "skipped" not in cap.err

@@ -117,6 +117,10 @@ def _stage_ratios(case, deriv, tr, op, st, sel, mach, lim, worst, where) -> None
     _track(worst, ASSUMPTION_G1, ra, where)
 
 
+#: Above this many machines ``symdfl certify`` skips the audit unless asked (it simulates every
+#: scenario with the stiff robust loop: at 500 machines RK4 needs ~48,000 steps of ~8 ms and
+#: Rodas4 a dense 1000 x 1000 inverse per attempt; at 100 machines it took 1 min).
+AUDIT_MAX_N = 150
 #: The Assumption on the flux channel.
 ASSUMPTION_G1 = "Assumption: |g_1ij| <= |Ddelta_i| + |Ddelta_j|"
 

@@ -6,13 +6,14 @@ rejected, 2 bad input, 3 design without solution, 4 not certified, 5 solver fail
 
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..analysis.audit import run_audit
-from ..analysis.hypotheses import audit_assumptions
+from ..analysis.hypotheses import AUDIT_MAX_N, audit_assumptions
 from ..analysis.modes import modes
 from ..certification.certify import certify, synthesize
 from ..certification.verify import check_files
@@ -126,7 +127,12 @@ def cmd_certify(args) -> int:
     case = load_case(args.case)
     res = certify(case, args.gains, full_P=args.full_P, out=Path(args.out) if args.out else None,
                   lmi_form=args.lmi_form)
-    res.assumptions = None if args.no_audit else audit_assumptions(case, res.K)
+    skip = args.no_audit or (case.n > AUDIT_MAX_N and not args.audit)
+    if skip and not args.no_audit:
+        print(f"symdfl: the hypotheses' audit is skipped: {case.n} machines > {AUDIT_MAX_N} (it "
+              f"simulates every scenario of the stiff robust loop; --audit runs it anyway)",
+              file=sys.stderr)
+    res.assumptions = None if skip else audit_assumptions(case, res.K)
     if args.json:
         print(json_text(res.to_json()))
     else:

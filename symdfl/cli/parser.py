@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..analysis.certified import DEFAULT_BUDGET_S
+from ..analysis.hypotheses import AUDIT_MAX_N
 from ..data.load import BUILTIN_CASES
 from ..control.controllers import CONTROLLERS
 from ..control.robust import READINGS
@@ -56,9 +57,13 @@ def _add_certify(sub, case_help: str) -> None:
                    help="the LMI solved: per-channel (up to 10 machines by default), lumped (one "
                         "flux and one speed input per machine; 11-39), or compositional (one LMI "
                         "per machine and an M-matrix coupling test; 40 and more); default auto")
-    s.add_argument("--no-audit", action="store_true", dest="no_audit",
-                   help="skip the audit of the certificate's hypotheses against simulated signals "
-                        "(it simulates every scenario; JSON 'assumptions' is then null)")
+    audit = s.add_mutually_exclusive_group()
+    audit.add_argument("--no-audit", action="store_true", dest="no_audit",
+                       help="skip the audit of the certificate's hypotheses against simulated "
+                            "signals (it simulates every scenario; JSON 'assumptions' is then "
+                            f"null); skipped by default above {AUDIT_MAX_N} machines")
+    audit.add_argument("--audit", action="store_true",
+                       help=f"run the audit also above {AUDIT_MAX_N} machines")
     s.add_argument("--out", metavar="FILE.json", help="write a certificate (at alpha = 1 if "
                    "certified, else at the largest certified alpha)")
     s.add_argument("--json", action="store_true", help="print one JSON object")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..analysis.hypotheses import AUDIT_MAX_N
+
 
 def _pair(a: str, b: str) -> str:
     """Channel subscript as the paper prints it (",12") for names G1..G9, else "[a,b]"."""
@@ -96,7 +98,8 @@ def certify_lines(case, res) -> list[str]:
         out.append(f"  full P (not decentralized): {'certified' if fp['feasible'] else 'not certified'}, "
                    f"margin {fp['margin']:.3g}" + (f", alpha* = {fp['alpha_star']:.4g}" if fp["alpha_star"] else ""))
     if res.assumptions is None:
-        out.append("  hypotheses of the certificate: not audited (--no-audit)")
+        out.append("  hypotheses of the certificate: not audited (--no-audit, or above "
+                   f"{AUDIT_MAX_N} machines without --audit)")
     else:
         out.append("  hypotheses of the certificate, against the model's true signals:")
     for a in res.assumptions or []:
