@@ -137,3 +137,33 @@ def test_lossy_case_audit(case):
     assert "exact law: remainder = remote channels only (lossy)" in names
     worst = max(v for e in r.lossy for v in e["paper_law_error_max"].values())
     assert worst > 1e-3
+
+
+def test_channels_by_the_chain_rule_are_casadis_jacobian():
+    """Gamma_delta and Gamma_E (the remote channels of the compensated model, built by the chain
+    rule through the EMFs) against J_I times CasADi's own Jacobian of the network current, at
+    random points of a 4-machine system: to rounding."""
+    import casadi as ca
+    from symdfl.symbolic.dfl import derive_core
+    from symdfl.symbolic.model import MACHINE_FIELDS
+    n = 4
+    core = derive_core(n)
+    sy = core.symbols
+    x, (I_re, I_im) = sy["x"], sy["I"]
+    delta, omega, Eq_p = x[:n], x[n:2 * n], x[2 * n:]
+    Ir, Ii = ca.MX.sym("Ir", n), ca.MX.sym("Ii", n)
+    Pe = core.model.machine(delta, omega, Eq_p, Ir, Ii, ca.MX.zeros(n), sy["mach_law"])[3]
+    J_I = ca.substitute(ca.jacobian(Pe, ca.vertcat(Ir, Ii)), ca.vertcat(Ir, Ii), ca.vertcat(I_re, I_im))
+    J_Ix = ca.jacobian(ca.vertcat(I_re, I_im), x)
+    ref = ca.Function("ref", [x, sy["mach_law"], *sy["net"]],
+                      [ca.mtimes(J_I, J_Ix[:, :n]), ca.mtimes(J_I, J_Ix[:, 2 * n:])])
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        xv = np.r_[rng.uniform(-1, 1, n), rng.normal(0, 0.1, n), rng.uniform(0.8, 1.2, n)]
+        ml = rng.uniform(0.2, 2.0, (n, len(MACHINE_FIELDS)))
+        G, B, e = rng.normal(size=(n + 1, n + 1)), rng.normal(size=(n + 1, n + 1)), rng.normal(size=2)
+        got = core.compensated(x=xv, v=np.zeros(n), mach_plant=ml, mach_law=ml, G=G, B=B, e_inf=e)
+        want = ref(xv, ml, G, B, e)
+        for k, w in zip(("Gamma_delta", "Gamma_E"), want, strict=True):
+            g, w = np.asarray(got[k]), np.asarray(w)
+            assert np.all(np.isfinite(w)) and np.abs(g - w).max() <= 1e-12 * np.abs(w).max(), k
