@@ -2,8 +2,9 @@
 the compiled Rodas4 (:mod:`.rosenbrock`) and Dormand-Prince 5(4) (:mod:`.dopri`) integrators.
 
 A method supplies its *core*, ``(x, p, h) -> [x_new; error estimate; switching functions at
-its stage points, in time order; bad; y_x; f0]`` (``bad`` = 1 rejects the step whatever its
-error, e.g. an unpivoted LU that failed).  :func:`attempt` wraps it into one step attempt on
+its stage points, in time order; bad; y_x; f0; dense]`` (``bad`` = 1 rejects the step whatever
+its error, e.g. an unpivoted LU that failed; ``dense``: the coefficients of the method's own
+dense output, if it has one, for :func:`polynomial_fill`).  :func:`attempt` wraps it into one step attempt on
 the carried state ``s = [x; t; h; h_mem; rejected]``, so a roll-out of attempts is a
 ``mapaccum``; an attempt at the end of the stage (t = t_b) does nothing.
 
