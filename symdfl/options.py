@@ -127,6 +127,18 @@ class SimOptions:
         """
         return self.chunks if n <= self.sx_max_n else (min(self.chunks),)
 
+    def rodas_roll_for(self, n: int) -> int:
+        """Adaptive step attempts per roll-out for ``n`` machines: ``rodas_roll`` up to
+        ``sx_max_n`` machines, at most 16 above (the roll-out repeats the parameter vector, which
+        holds the n x n network, once per attempt; one attempt there costs far more than a call).
+
+        Parameters
+        ----------
+        n : int
+            Machines.
+        """
+        return self.rodas_roll if n <= self.sx_max_n else min(self.rodas_roll, 16)
+
     def switch_depth_for(self, n: int) -> int:
         """Limiter switches located per RK4 step for ``n`` machines.
 

@@ -171,7 +171,7 @@ def _adaptive_integrator(method: str, n: int, kind: str, options: SimOptions,
                                         jac=_rodas_jacobian(n, kind, options))
     else:
         att = dopri5_attempt(f)
-    roll = attempt_roll(att, options.rodas_roll)
+    roll = attempt_roll(att, options.rodas_roll_for(n))
     if backend == "vm":
         return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
                                   Compiled(f, "vm", None, False, 0.0, 0))
@@ -181,7 +181,7 @@ def _adaptive_integrator(method: str, n: int, kind: str, options: SimOptions,
 def rodas_integrator(n: int, kind: str, *, backend: str = "c",
                      options: SimOptions = DEFAULT_OPTIONS) -> AdaptiveIntegrator:
     """Rodas4 attempts for ``n`` machines and a compiled kind, rolled out
-    ``options.rodas_roll`` at a time.
+    ``options.rodas_roll_for(n)`` at a time.
 
     Parameters
     ----------
@@ -204,7 +204,7 @@ def rodas_integrator(n: int, kind: str, *, backend: str = "c",
 def dopri_integrator(n: int, kind: str, *, backend: str = "c",
                      options: SimOptions = DEFAULT_OPTIONS) -> AdaptiveIntegrator:
     """Dormand-Prince 5(4) attempts for ``n`` machines and a compiled kind, rolled out
-    ``options.rodas_roll`` at a time.
+    ``options.rodas_roll_for(n)`` at a time.
 
     Parameters
     ----------

@@ -253,7 +253,7 @@ def _run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, 
     stage closes its last step).
     Raises SolverError if the step size collapses (below ``opt.rodas_h_min``) or the run does
     not end."""
-    nx = x0.size
+    nx, roll_size = x0.size, integ.roll.function.size2_out(0)
     ts, xs, ys = [], [], []
     x, h = x0.copy(), opt.rodas_h0
     stable, reason, guard, attempts = True, "stable to t_end", 0, 0
@@ -264,7 +264,7 @@ def _run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, 
         c = np.array([tb, tol, tol, opt.rodas_h_max])
         T, X, Yo, F, Q = [], [], [], [], []
         while s[nx] < tb:
-            attempts += opt.rodas_roll
+            attempts += roll_size
             if attempts > opt.rodas_max_attempts:
                 raise SolverError(f"{name}: no end after {opt.rodas_max_attempts:,} step attempts, at "
                                   f"t = {s[nx]:.6f} s with h = {s[nx + 1]:.3g} s (stage {k + 1} of "
