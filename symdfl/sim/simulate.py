@@ -111,12 +111,15 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     Kc, common, x0, v0 = closed_loop_parameters(case, op, stages[0], controller, K=K,
                                                 saturation=saturation, Td0_scale=Td0_scale,
                                                 sx_max_n=opt.sx_max_n)
-    method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt, t_end,
-                          per_sample=x0.size + 3 * n + 1)
+    asked = method
+    method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt, t_end)
     e_inf = infinite_bus_phasor(case)
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
+    per_sample = x0.size + 3 * n + 1
+    if method == "rk4" and asked == "auto" and _rk4_samples(bounds, h_max) * per_sample > opt.max_output_values:
+        method = "rodas4"         # auto never picks a fixed-step run that would be refused
     if method == "rk4":
-        _check_output_size(bounds, h_max, x0.size + 3 * n + 1, opt)
+        _check_output_size(bounds, h_max, per_sample, opt)
     packed = [lay.pack(G=st.G, B=st.B, v0=v0, **common) for st in stages[:len(bounds) - 1]]
     factory = {"rodas4": rodas_integrator, "dopri5": dopri_integrator}.get(method, integrator)
     integ = factory(n, kind, backend=backend, options=opt)       # compiled (or loaded) untimed
@@ -139,13 +142,11 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
                       case.infinite_bus.angle, tuple(bounds[1:-1]), method)
 
 
-def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOptions, t_end: float,
-          per_sample: int = 0):
+def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOptions, t_end: float):
     """(integrator, RK4 step bound): Rodas4 for ``auto`` where RK4's stability-limited step
     would be below ``opt.stiff_h``, up to ``opt.rodas_max_n`` machines or where RK4 would take
-    more than ``opt.rk4_auto_max_steps`` steps, and wherever RK4's samples (``per_sample``
-    numbers each) would exceed ``opt.max_output_values``, which a fixed-step run is refused for;
-    the RK4 step bounded by the loop's fastest mode."""
+    more than ``opt.rk4_auto_max_steps`` steps (and, in :func:`simulate`, where RK4's samples
+    would exceed ``opt.max_output_values``); the RK4 step bounded by the loop's fastest mode."""
     kind = KIND[controller]
     h_stab = math.inf
     if kind == "dfl":
@@ -155,15 +156,19 @@ def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOption
     h = min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
     if method == "auto":
         stiff = h_stab < opt.stiff_h
-        too_big = math.ceil(t_end / h) * per_sample > opt.max_output_values
-        method = "rodas4" if too_big or stiff and (case.n <= opt.rodas_max_n or
-                                                   t_end / h > opt.rk4_auto_max_steps) else "rk4"
+        method = "rodas4" if stiff and (case.n <= opt.rodas_max_n or
+                                        t_end / h > opt.rk4_auto_max_steps) else "rk4"
     return method, h
+
+
+def _rk4_samples(bounds, h_max: float) -> int:
+    """RK4's steps over the stages (each stage divided into whole steps of at most h_max)."""
+    return sum(math.ceil((b - a) / h_max - 1e-9) for a, b in zip(bounds[:-1], bounds[1:]))
 
 
 def _check_output_size(bounds, h_max: float, per_sample: int, opt: SimOptions) -> None:
     """Refuse a fixed-step run whose samples would exceed ``opt.max_output_values`` numbers."""
-    steps = sum(math.ceil((b - a) / h_max - 1e-9) for a, b in zip(bounds[:-1], bounds[1:]))
+    steps = _rk4_samples(bounds, h_max)
     if steps * per_sample > opt.max_output_values:
         raise DataError(f"t_end: {bounds[-1]:g} s at RK4 steps of {h_max:.3g} s is {steps:,} samples "
                         f"({steps * per_sample:,} numbers), above the limit of "
