@@ -115,11 +115,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt, t_end)
     e_inf = infinite_bus_phasor(case)
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
-    per_sample = x0.size + 3 * n + 1
-    if method == "rk4" and asked == "auto" and _rk4_samples(bounds, h_max) * per_sample > opt.max_output_values:
-        method = "rodas4"         # auto never picks a fixed-step run that would be refused
-    if method == "rk4":
-        _check_output_size(bounds, h_max, per_sample, opt)
+    method = _sized(method, asked, bounds, h_max, x0.size + 3 * n + 1, opt)
     packed = [lay.pack(G=st.G, B=st.B, v0=v0, **common) for st in stages[:len(bounds) - 1]]
     factory = {"rodas4": rodas_integrator, "dopri5": dopri_integrator}.get(method, integrator)
     integ = factory(n, kind, backend=backend, options=opt)       # compiled (or loaded) untimed
@@ -159,6 +155,18 @@ def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOption
         method = "rodas4" if stiff and (case.n <= opt.rodas_max_n or
                                         t_end / h > opt.rk4_auto_max_steps) else "rk4"
     return method, h
+
+
+def _sized(method: str, asked: str, bounds, h_max: float, per_sample: int, opt: SimOptions) -> str:
+    """The integrator, with ``auto``'s RK4 replaced by Rodas4 where RK4's samples would exceed
+    ``opt.max_output_values`` (auto never picks a run that is then refused); a fixed-step run
+    asked for so is refused (:func:`_check_output_size`)."""
+    if method == "rk4" and asked == "auto" and \
+            _rk4_samples(bounds, h_max) * per_sample > opt.max_output_values:
+        return "rodas4"
+    if method == "rk4":
+        _check_output_size(bounds, h_max, per_sample, opt)
+    return method
 
 
 def _rk4_samples(bounds, h_max: float) -> int:
