@@ -341,23 +341,26 @@ class NativeCall:
             n_arg, n_res, n_iw, n_w = self.sizes
             with _LOCK:
                 mem = int(self._checkout()) if self._checkout is not None else 0
-            b = (np.zeros(max(n_iw, 1), dtype=np.int64), np.zeros(max(n_w, 1)),
-                 (ctypes.c_void_p * max(n_arg, 1))(), (ctypes.c_void_p * max(n_res, 1))(), mem)
+            iw, w = np.zeros(max(n_iw, 1), dtype=np.int64), np.zeros(max(n_w, 1))
+            b = (iw, w, (ctypes.c_void_p * max(n_arg, 1))(), (ctypes.c_void_p * max(n_res, 1))(),
+                 ctypes.c_int(mem), ctypes.c_void_p(iw.ctypes.data), ctypes.c_void_p(w.ctypes.data))
             self._local.b = b
         return b
 
     def __call__(self, *inputs):
-        iw, w, arg, res, mem = self._buffers()
+        _, _, arg, res, mem, iw_p, w_p = self._buffers()
         keep = []
         for i, (a, shp) in enumerate(zip(inputs, self.shape_in, strict=True)):
-            arr = np.asfortranarray(np.broadcast_to(np.asarray(a, dtype=float).reshape(shp, order="F"), shp))
-            keep.append(arr)
-            arg[i] = arr.ctypes.data
+            if not (type(a) is np.ndarray and a.dtype == np.float64 and a.flags.f_contiguous
+                    and a.size == shp[0] * shp[1]):
+                # anything else: as a column-major array of this shape (a wrong size raises)
+                a = np.asfortranarray(np.asarray(a, dtype=float).reshape(shp, order="F"))
+                keep.append(a)
+            arg[i] = a.ctypes.data
         outs = [np.empty(shp, order="F") for shp in self.shape_out]
         for i, o in enumerate(outs):
             res[i] = o.ctypes.data
-        rc = self.f(arg, res, iw.ctypes.data_as(ctypes.c_void_p),
-                    w.ctypes.data_as(ctypes.c_void_p), ctypes.c_int(mem))
+        rc = self.f(arg, res, iw_p, w_p, mem)
         if rc != 0:
             raise CodegenError(f"{self.name}: generated code returned {rc}")
         return outs
