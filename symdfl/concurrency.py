@@ -63,3 +63,22 @@ def locked_cache(maxsize: int | None = 128):
         wrapper.cache_info = cached.cache_info
         return wrapper
     return deco
+
+
+def per_thread(factory):
+    """A function returning the calling thread's own ``factory()``, made on its first call there
+    (for mutable objects reused across calls, such as a parametrized cvxpy problem).
+
+    Parameters
+    ----------
+    factory : callable
+        Makes the object (no arguments).
+    """
+    local = threading.local()
+
+    def get():
+        obj = getattr(local, "obj", None)
+        if obj is None:
+            obj = local.obj = factory()
+        return obj
+    return get

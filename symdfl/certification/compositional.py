@@ -45,13 +45,13 @@ of the per-channel LMI: α* can only shrink along that chain (BENCHMARKS.md give
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
 import scipy.linalg as sla
 
+from ..concurrency import per_thread
 from ..control.bounds import case_bounds
 from ..numerics import largest_true
 from .lmi import linear_parts, pow2
@@ -169,13 +169,7 @@ class _LocalProblem:
         self.prob = cp.Problem(cp.Minimize(self.cost @ self.tau[1:]), cons)
 
 
-_LOCAL = threading.local()            # one parametrized problem per thread: cvxpy's are mutable
-
-
-def _local_problem() -> _LocalProblem:
-    if not hasattr(_LOCAL, "problem"):
-        _LOCAL.problem = _LocalProblem()
-    return _LOCAL.problem
+_local_problem = per_thread(_LocalProblem)   # cvxpy problems are mutable: one per thread
 
 
 def _solve_local(data: LumpedData, i: int, alpha: float):

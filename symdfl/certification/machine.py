@@ -2,11 +2,10 @@ r"""The per-machine strict Riccati inequality (25)-(26) of the proof of Theorem 
 
 from __future__ import annotations
 
-import threading
-
 import cvxpy as cp
 import numpy as np
 
+from ..concurrency import per_thread
 from ..errors import SolverError
 from .lmi import scaling
 from .lmiforms import SOLVER, SOLVER_OPTS
@@ -90,10 +89,4 @@ class _SearchProblem:
                                 cp.trace(self.X) <= 1e6, self.t <= 1])
 
 
-_SEARCH = threading.local()           # cvxpy problems are mutable: one per thread
-
-
-def _search_problem() -> _SearchProblem:
-    if not hasattr(_SEARCH, "problem"):
-        _SEARCH.problem = _SearchProblem()
-    return _SEARCH.problem
+_search_problem = per_thread(_SearchProblem)   # cvxpy problems are mutable: one per thread

@@ -43,6 +43,31 @@ H_KINK = 3e-6
 KINK_PAST = 0.25
 
 
+def start_and_stage(f: ca.Function, jac: ca.Function | None = None, *,
+                     with_jacobian: bool = True) -> tuple[ca.Function, ca.Function]:
+    """From f(x, p) -> (xdot, y_x, sw): the start of a step, (x, p) -> (xdot, y_x, sw, J) with
+    J = d xdot / dx (``jac(x, p)`` if given, else CasADi's Jacobian of f, sharing f's
+    subexpressions; without J if not ``with_jacobian``), and a stage, (x, p) -> (xdot, sw)
+    (y_x is not needed there).  Shared by the methods' cores (:mod:`.rosenbrock`, :mod:`.dopri`).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        The closed loop ``f(x, p) -> (xdot, y_x, sw)``.
+    jac : casadi.Function, optional
+        J(x, p) (default CasADi's Jacobian of f).
+    with_jacobian : bool
+        Whether the start returns J.
+    """
+    sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
+    x, p = sym("x", f.size1_in(0)), sym("p", f.size1_in(1))
+    xdot, y_x, sw = f(x, p)
+    J = [ca.jacobian(xdot, x) if jac is None else jac(x, p)] if with_jacobian else []
+    start = ca.Function(f"{f.name()}_start", [x, p], [xdot, y_x, sw, *J])
+    stage = ca.Function(f"{f.name()}_stage", [x, p], [xdot, sw])
+    return start, stage
+
+
 def _kink(sw, alpha, h_use, nsw: int):
     """(kink, tau): whether a switching function changes sign more than H_KINK before the
     step's end, and the first interpolated crossing time (h_use if none)."""

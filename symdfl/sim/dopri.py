@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .adaptive import attempt
+from .adaptive import attempt, start_and_stage
 
 #: Stage times c and the row-wise coefficients a of the Butcher tableau.
 C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
@@ -52,11 +52,7 @@ def _core(f: ca.Function) -> ca.Function:
     """(x, p, h) -> [x_new; error estimate; switching functions at the stage points; 0; y_x;
     f0; Q_1 .. Q_4]: the seven stages of one step and its dense output's coefficients."""
     nx, n_p = f.size1_in(0), f.size1_in(1)
-    sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
-    xs, ps = sym("x", nx), sym("p", n_p)
-    xdot, y_x, sw = f(xs, ps)
-    start = ca.Function(f"{f.name()}_dp_start", [xs, ps], [xdot, y_x, sw])
-    stage = ca.Function(f"{f.name()}_dp_stage", [xs, ps], [xdot, sw])
+    start, stage = start_and_stage(f, with_jacobian=False)
     x, p, h = ca.MX.sym("x", nx), ca.MX.sym("p", n_p), ca.MX.sym("h")
     f0, y0, sw0 = start(x, p)
     K, sws = [f0], {0: sw0}

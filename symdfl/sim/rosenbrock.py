@@ -31,7 +31,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..errors import DataError
-from .adaptive import attempt
+from .adaptive import attempt, start_and_stage
 from .netsolve import network_solver
 
 #: Rodas4: stage weights A (row-wise strictly lower), C, solution M, error E, gamma.
@@ -106,21 +106,6 @@ def lu_functions(sp: ca.Sparsity, name: str) -> tuple[ca.Function, ca.Function]:
     return factor, solve
 
 
-def _start_and_stage(f: ca.Function, jac: ca.Function | None = None, *,
-                     with_jacobian: bool = True) -> tuple[ca.Function, ca.Function]:
-    """From f(x, p) -> (xdot, y_x, sw): the start of a step, (x, p) -> (xdot, y_x, sw, J) with
-    J = d xdot / dx (``jac(x, p)`` if given, else CasADi's Jacobian of f, sharing f's
-    subexpressions; without J if not ``with_jacobian``), and a stage, (x, p) -> (xdot, sw)
-    (y_x is not needed there)."""
-    sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
-    x, p = sym("x", f.size1_in(0)), sym("p", f.size1_in(1))
-    xdot, y_x, sw = f(x, p)
-    J = [ca.jacobian(xdot, x) if jac is None else jac(x, p)] if with_jacobian else []
-    start = ca.Function(f"{f.name()}_start", [x, p], [xdot, y_x, sw, *J])
-    stage = ca.Function(f"{f.name()}_stage", [x, p], [xdot, sw])
-    return start, stage
-
-
 def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None) -> ca.Function:
     """(x, p, h) -> [x_new; error estimate; switching functions at the stage points; bad (the
     LU's residual too large); y_x; f0]: the six stages of one Rodas4 step with W = I/(h gamma) - J."""
@@ -129,11 +114,11 @@ def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None) -> ca.
     if lu not in ("sx", "qr", "network"):
         raise DataError(f"lu: 'sx', 'qr' or 'network', got {lu!r}")
     if lu == "network":                         # jac gives J's factors (module netsolve)
-        start, stage = _start_and_stage(f, None, with_jacobian=False)
+        start, stage = start_and_stage(f, with_jacobian=False)
         f0, y_x, sw0 = start(x, p)
         solve, apply = network_solver(*jac(x, p), 1 / (h * GAMMA))
     else:
-        start, stage = _start_and_stage(f, jac)
+        start, stage = start_and_stage(f, jac)
         f0, y_x, sw0, J = start(x, p)
         W = ca.MX.eye(nx) / (h * GAMMA) - J
         apply = lambda z: ca.mtimes(W, z)       # noqa: E731

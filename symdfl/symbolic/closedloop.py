@@ -22,7 +22,7 @@ from ..data.types import Case
 from ..errors import DataError
 from .codegen import compile_function, numpy_call
 from .dfl import derive_law
-from .model import MACHINE_FIELDS, build_model, emf, infinite_bus_phasor
+from .model import MACHINE_FIELDS, build_model, emf_jacobian, infinite_bus_phasor, network_jacobian
 
 #: The compiled kinds of controller.
 KINDS = ("dfl", "lin", "const", "avr", "pss")
@@ -175,15 +175,14 @@ def closed_loop_jacobian_factors(n: int, controller: str, *, iq_guard: float = 1
     one = _machine_loop_function(controller, iq_guard)
     xi, Ii, qi, mi = (ca.SX.sym(nm, *one.sparsity_in(j).shape) for j, nm in enumerate("xIqm"))
     fi = one(xi, Ii, qi, mi)[0]
-    d, E = ca.SX.sym("delta"), ca.SX.sym("Eq_p")
-    de = ca.jacobian(ca.vertcat(*emf(d, E)), ca.vertcat(d, E))
-    parts = ca.Function("machine_jac", [xi, Ii, qi, mi, d, E],
-                        [ca.vec(ca.jacobian(fi, xi)), ca.vec(ca.jacobian(fi, Ii)), ca.vec(de)]).map(n)
+    parts = ca.Function("machine_jac", [xi, Ii, qi, mi],
+                        [ca.vec(ca.jacobian(fi, xi)), ca.vec(ca.jacobian(fi, Ii))]).map(n)
     x, p, m = ca.MX.sym("x", n_states(n, controller)), ca.MX.sym("p", lay.size), ca.MX.sym("m", n)
     P = lay.unpack(p)
     delta, Eq_p = x[:n], x[2 * n:3 * n]
     I_re, I_im = build_model(n).network(delta, Eq_p, P["G"], P["B"], P["e_inf"])
-    Jx, JI, De = parts(*_per_machine_columns(x, P, I_re, I_im, m, n, k), delta.T, Eq_p.T)
+    Jx, JI = parts(*_per_machine_columns(x, P, I_re, I_im, m, n, k))
+    De = emf_jacobian(delta, Eq_p)
     return ca.Function(f"jacf_{controller}_{n}", [x, p, m],
                        [Jx, JI, De, P["G"][:n, :n], P["B"][:n, :n]], ["x", "p", "m"],
                        ["Jx", "JI", "De", "G", "B"])
@@ -212,11 +211,8 @@ def closed_loop_jacobian(n: int, controller: str, *, iq_guard: float = 1e-3) -> 
     k = 3 + EXTRA_STATES[controller]
     x, p, m = ca.MX.sym("x", n_states(n, controller)), ca.MX.sym("p", Layout(n).size), ca.MX.sym("m", n)
     Jx, JI, De, G, B = closed_loop_jacobian_factors(n, controller, iq_guard=iq_guard)(x, p, m)
-    row = lambda v: ca.repmat(v, n, 1)             # noqa: E731  (scales column j by v_j)
-    # dI/d(delta, E'_q): columns of Y scaled by de_j (De rows: d e_re/d delta, d e_im/d delta,
-    # d e_re/dE, d e_im/dE, column-major 2 x 2)
-    dIre = [G * row(De[0 + 2 * c, :]) - B * row(De[1 + 2 * c, :]) for c in (0, 1)]
-    dIim = [G * row(De[1 + 2 * c, :]) + B * row(De[0 + 2 * c, :]) for c in (0, 1)]
+    dI = network_jacobian(De, G, B)                 # d[I_re; I_im]/d delta, /d E'_q
+    dIre, dIim = [d[:n, :] for d in dI], [d[n:, :] for d in dI]
     blocks = []
     for a in range(k):
         line = []

@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from ..concurrency import BUILD_LOCK, locked_cache
-from ..symbolic.model import MACHINE_FIELDS, SymbolicModel, build_model, emf
+from ..symbolic.model import MACHINE_FIELDS, SymbolicModel, build_model, emf_jacobian, network_jacobian
 
 _K = {name: k for k, name in enumerate(MACHINE_FIELDS)}
 LOCAL_SIGNALS = ("delta", "omega", "Eq_p", "I_re", "I_im")
@@ -175,7 +175,7 @@ def _compensated(model: SymbolicModel, n: int, x, v, mach, mach_law, net, u_x, I
     Pe_slot = model.machine(delta, omega, Eq_p, Ir_s, Ii_s, ca.MX.zeros(n), mach_law)[3]
     J_I = ca.jacobian(Pe_slot, ca.vertcat(Ir_s, Ii_s))
     J_I = ca.substitute(J_I, ca.vertcat(Ir_s, Ii_s), ca.vertcat(I_re, I_im))
-    dI_ddelta, dI_dE = _network_jacobian(n, delta, Eq_p, net)
+    dI_ddelta, dI_dE = network_jacobian(emf_jacobian(delta, Eq_p), net[0][:n, :n], net[1][:n, :n])
     Gamma_delta = ca.mtimes(J_I, dI_ddelta)           # gamma_2ij of (16)-(20)
     Gamma_E = ca.mtimes(J_I, dI_dE)                   # E'_qi B_ij sin(delta_ij) (+ G terms)
     dEq_p_c = xdot_c[2 * n:]
@@ -185,22 +185,6 @@ def _compensated(model: SymbolicModel, n: int, x, v, mach, mach_law, net, u_x, I
         ["x", "v", "mach_plant", "mach_law", "G", "B", "e_inf"],
         ["xdot", "DPe_dot", "linear", "remainder", "Gamma_delta", "Gamma_E", "dEq_p"])
     return compensated, Gamma_delta, Gamma_E, xdot_c
-
-
-def _network_jacobian(n: int, delta, Eq_p, net):
-    """d[I_re; I_im]/d delta and d[I_re; I_im]/d E'_q (2n x n each) by the chain rule through the
-    EMFs e_j = E'_qj e^{j delta_j}: the network layer is linear in e, I = (G + jB) e (plus the
-    infinite bus's term, which no machine state moves), so column j is column j of G + jB times
-    CasADi's derivative of e_j (one machine, SX, mapped).  CasADi's own Jacobian of the dense
-    network product took 8.5 s at 300 machines and 40 s at 500; this is O(n^2) scalings."""
-    d, E = ca.SX.sym("delta"), ca.SX.sym("Eq_p")
-    de = ca.Function("emf_jac", [d, E],
-                     [ca.vec(ca.jacobian(ca.vertcat(*emf(d, E)), ca.vertcat(d, E)))]).map(n)
-    De = de(delta.T, Eq_p.T)        # rows: d e_re/d delta, d e_im/d delta, d e_re/dE, d e_im/dE
-    G, B = net[0][:n, :n], net[1][:n, :n]
-    row = lambda r: ca.repmat(r, n, 1)              # noqa: E731  (scales column j by r_j)
-    cols = [(De[0, :], De[1, :]), (De[2, :], De[3, :])]
-    return tuple(ca.vertcat(G * row(re) - B * row(im), B * row(re) + G * row(im)) for re, im in cols)
 
 
 def _exact_law(model: SymbolicModel, n: int, x, v, mach, mach_law, net, law_local, flux_split,

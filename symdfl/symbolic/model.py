@@ -115,6 +115,46 @@ def emf(delta, Eq_p):
     return Eq_p * ca.cos(delta), Eq_p * ca.sin(delta)
 
 
+@locked_cache(maxsize=16)
+def _emf_jacobian_map(n: int) -> ca.Function:
+    d, E = ca.SX.sym("delta"), ca.SX.sym("Eq_p")
+    return ca.Function("emf_jac", [d, E],
+                       [ca.vec(ca.jacobian(ca.vertcat(*emf(d, E)), ca.vertcat(d, E)))]).map(n)
+
+
+def emf_jacobian(delta, Eq_p):
+    """Per machine (columns), vec of d(e_re, e_im)/d(delta, E'_q) (4 x n; rows d e_re/d delta,
+    d e_im/d delta, d e_re/dE, d e_im/dE): CasADi's derivative of :func:`emf` on one machine
+    (SX), mapped over the machines.
+
+    Parameters
+    ----------
+    delta, Eq_p : casadi.MX
+        Rotor angles and E'_q (n x 1).
+    """
+    return _emf_jacobian_map(delta.size1())(delta.T, Eq_p.T)
+
+
+def network_jacobian(De, G, B):
+    """(d[I_re; I_im]/d delta, d[I_re; I_im]/d E'_q), 2n x n each, by the chain rule through the
+    EMFs: the network layer is linear in them, I = (G + jB) e (plus the infinite bus's term,
+    which no machine state moves), so column j is column j of G + jB times d e_j.  (CasADi's own
+    Jacobian of the dense network product took 8.5 s at 300 machines and 40 s at 500; this is
+    O(n^2) scalings.)
+
+    Parameters
+    ----------
+    De : casadi.MX
+        :func:`emf_jacobian` (4 x n).
+    G, B : casadi.MX
+        The machines' n x n block of the network.
+    """
+    n = G.size1()
+    row = lambda r: ca.repmat(r, n, 1)              # noqa: E731  (scales column j by r_j)
+    cols = [(De[0, :], De[1, :]), (De[2, :], De[3, :])]
+    return tuple(ca.vertcat(G * row(re) - B * row(im), B * row(re) + G * row(im)) for re, im in cols)
+
+
 def _network_layer(n: int) -> ca.Function:
     delta, Eq_p = ca.MX.sym("delta", n), ca.MX.sym("Eq_p", n)
     G, B = ca.MX.sym("G", n + 1, n + 1), ca.MX.sym("B", n + 1, n + 1)
