@@ -35,9 +35,9 @@ class SimOptions:
     rodas_tol : float
         Rodas4's rtol = atol: delta error <= 1.1e-7 rad against Radau (tests/test_rosenbrock.py).
     dopri_tol : float
-        Dormand-Prince 5(4)'s rtol = atol (``method="dopri5"``): delta error <= 5.3e-7 rad
-        against Radau with the DFL, LQR and AVR + PSS controllers on every built-in scenario
-        (9.7e-6 with the plain AVR; tests/test_dopri.py, measured 2026-12-18).
+        Dormand-Prince 5(4)'s rtol = atol (``method="dopri5"``): delta error <= 9.2e-7 rad
+        against Radau with the DFL (paper, robust), LQR and AVR + PSS controllers on every
+        built-in scenario (9.7e-6 with the plain AVR; tests/test_dopri.py, measured 2026-12-18).
     rodas_h_max, rodas_h0, rodas_h_min : float
         For both adaptive methods (Rodas4, Dormand-Prince): the largest step, the first step
         of a stage, and the step below which the run gives up (s).

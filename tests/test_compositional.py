@@ -301,3 +301,10 @@ def test_large_cases_skip_the_audit_unless_asked(ring5, monkeypatch, capsys):
     assert main(["certify", str(f), "--json", "--audit"]) == 0
     cap = capsys.readouterr()
     assert json.loads(cap.out)["assumptions"] and "skipped" not in cap.err
+
+
+def test_audit_and_no_audit_are_exclusive(ring5):
+    _, f, _ = ring5
+    p = subprocess.run([sys.executable, "-m", "symdfl.cli", "certify", str(f), "--audit", "--no-audit"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "not allowed with argument" in p.stderr and "Traceback" not in p.stderr

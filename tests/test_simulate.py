@@ -140,3 +140,23 @@ def test_robust_controller_uses_design_and_step_bound(case):
 def test_bad_gain_matrix(case):
     with pytest.raises(DataError, match=r"K: expected a finite 2 x 3 matrix"):
         simulate(case, "case1", "paper", K=np.ones((2, 2)))
+
+
+def test_one_library_for_several_functions_and_its_bad_input(tmp_path, monkeypatch):
+    """compile_functions: several Functions in one library, each callable; an empty list or two
+    of one name is refused with one line; derive_law refuses n < 1 as build_model does."""
+    import casadi as ca
+    from symdfl.errors import CodegenError, DataError
+    from symdfl.symbolic.dfl import derive_law
+    monkeypatch.setenv("SYMDFL_CACHE", str(tmp_path))
+    x = ca.SX.sym("x", 2)
+    f, g = ca.Function("lib_f", [x], [2 * x]), ca.Function("lib_g", [x], [x + 1])
+    cf, cg = codegen.compile_functions([f, g])
+    assert cf.library == cg.library and len(list(tmp_path.glob("*.so"))) == 1
+    assert np.asarray(cf.native()(np.array([1.0, 2.0]))[0]).ravel().tolist() == [2.0, 4.0]
+    assert np.asarray(cg.native()(np.array([1.0, 2.0]))[0]).ravel().tolist() == [2.0, 3.0]
+    for bad in ([], [f, f]):
+        with pytest.raises(CodegenError, match="compile_functions: needs one or more Functions"):
+            codegen.compile_functions(bad)
+    with pytest.raises(DataError, match="n: a model needs at least one machine"):
+        derive_law(0)

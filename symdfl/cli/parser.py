@@ -170,7 +170,9 @@ def _add_simulate(sub, case_help: str) -> None:
                    help="run on a Dask cluster (default $DASK_SCHEDULER_ADDRESS, else local processes)")
     s.add_argument("--integrator", choices=METHODS, default="auto",
                    help="rk4: fixed-step RK4, limiter switches located; rodas4: stiff, adaptive "
-                        "Rodas4; auto (default): rodas4 where RK4's step would be below 1 ms")
+                        "Rodas4; dopri5: explicit adaptive Dormand-Prince 5(4), for loops that "
+                        "are not stiff (opt-in); auto (default): rodas4 where RK4's step would "
+                        "be below 1 ms")
     s.set_defaults(func=cmd_simulate)
 
 

@@ -255,6 +255,10 @@ def compile_functions(funs: list, *, flags: tuple[str, ...] = DEFAULT_FLAGS,
     CodegenError
         The compiler failed (its output is in the message) or the library does not load.
     """
+    names = [f.name() for f in funs]
+    if not names or len(set(names)) != len(names):
+        raise CodegenError(f"compile_functions: needs one or more Functions of distinct names, "
+                           f"got {names}")
     cc = compiler()
     if cc is None:
         _warn_once("nocc", "symdfl: no C compiler found (set CC or install gcc); running the "
