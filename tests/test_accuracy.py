@@ -6,7 +6,9 @@ Measured on 2026-12-12 at the default step (10 ms; the robust design's stiff loo
 about 0.7 ms): worst 4.4e-7 rad. Plain fixed-step RK4 that straddles the excitation limiter's
 switches was at 2.5e-5 rad even at 2 ms; the integrator now splits steps at the switches.
 Since the robust design's runs use Rodas4 (``method="auto"``, its RK4 step would be 0.29 ms):
-worst 2.0e-7 rad over the twelve scenarios (case1_single), measured the same day.
+worst 2.0e-7 rad over the twelve scenarios (case1_single), measured the same day.  Since
+2026-12-21 ``auto`` also runs the paper's gains and LQR by Rodas4 and AVR + PSS by
+Dormand-Prince (simulate.AUTO_METHOD); this test checks those choices.
 """
 
 import numpy as np

@@ -59,9 +59,10 @@ def test_cli_compare_json(tmp_path):
     assert (tmp_path / "figures" / "compare_case1.png").stat().st_size > 10_000
     md = (tmp_path / "compare.md").read_text()
     assert "| case1 | avr |" in md
-    # each run says which integrator ran it: the robust design is stiff for RK4, the AVR is not
+    # each run says which integrator ran it (auto: Rodas4 with the DFL laws, RK4 with the AVR)
     assert [r["integrator"] for r in rows] == ["rodas4", "rk4"]
-    assert "Integrators (symdfl/sim/simulate.py, `auto`: Rodas4 where the loop is stiff for RK4): " \
+    assert "Integrators (symdfl/sim/simulate.py, `auto`: up to 12 machines per controller as " \
+           "measured, AUTO_METHOD; above, Rodas4 where the loop is stiff for RK4): " \
            "robust: rodas4; avr: rk4." in md
 
 

@@ -17,11 +17,16 @@ def case1_paper(case):
     return simulate(case, "case1", "paper")
 
 
-def test_events_land_exactly_on_steps(case1_paper):
-    t = case1_paper.t
-    for te in (0.1, 0.25, 1.0, 5.0):
-        assert np.min(np.abs(t - te)) == 0.0, te
-    assert np.all(np.diff(t) > 0) and np.diff(t).max() <= 5e-3 + 1e-15
+def test_events_land_exactly_on_steps(case, case1_paper):
+    """Every event is a sample, with auto's Rodas4 (the paper's gains since 2026-12-21) and
+    with RK4; samples are at most the adaptive output spacing, or RK4's 5 ms step, apart."""
+    rk = simulate(case, "case1", "paper", method="rk4")
+    for tr, gap in ((case1_paper, DEFAULT_OPTIONS.rodas_dt_out), (rk, 5e-3)):
+        t = tr.t
+        for te in (0.1, 0.25, 1.0, 5.0):
+            assert np.min(np.abs(t - te)) == 0.0, (tr.method, te)
+        assert np.all(np.diff(t) > 0) and np.diff(t).max() <= gap + 1e-15
+    assert (case1_paper.method, rk.method) == ("rodas4", "rk4")
 
 
 def test_limits_hold_and_are_reached(case, case1_paper):

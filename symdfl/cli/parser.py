@@ -171,8 +171,9 @@ def _add_simulate(sub, case_help: str) -> None:
     s.add_argument("--integrator", choices=METHODS, default="auto",
                    help="rk4: fixed-step RK4, limiter switches located; rodas4: stiff, adaptive "
                         "Rodas4; dopri5: explicit adaptive Dormand-Prince 5(4), for loops that "
-                        "are not stiff (opt-in); auto (default): rodas4 where RK4's step would "
-                        "be below 1 ms")
+                        "are not stiff; auto (default): up to 12 machines rodas4 with the DFL "
+                        "laws and LQR, dopri5 with AVR + PSS, rk4 otherwise (as measured); "
+                        "above, rodas4 where RK4's step would be below 1 ms")
     s.set_defaults(func=cmd_simulate)
 
 

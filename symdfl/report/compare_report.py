@@ -158,7 +158,8 @@ def integrator_note(rows: list[dict]) -> str:
         used.setdefault(r["controller"], [])
         if r.get("integrator") and r["integrator"] not in used[r["controller"]]:
             used[r["controller"]].append(r["integrator"])
-    return ("Integrators (symdfl/sim/simulate.py, `auto`: Rodas4 where the loop is stiff for RK4): "
+    return ("Integrators (symdfl/sim/simulate.py, `auto`: up to 12 machines per controller as "
+            "measured, AUTO_METHOD; above, Rodas4 where the loop is stiff for RK4): "
             + "; ".join(f"{c}: {', '.join(m) or '-'}" for c, m in used.items()) + ".")
 
 

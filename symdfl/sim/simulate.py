@@ -16,10 +16,11 @@ Integration, per stage (every event lands on a stage boundary), by one of:
   Padding steps have h = 0 and leave the state unchanged.
 - ``rodas4``: the stiff, adaptive Rodas4 of :mod:`.rosenbrock` (rtol = atol =
   ``options.rodas_tol``, steps of at most ``options.rodas_h_max``), also generated to C.
-- ``auto`` (default): ``rodas4`` where the closed loop is stiff for RK4 (its fastest
-  mode would hold RK4 below ``options.stiff_h``) up to ``options.rodas_max_n`` machines, and
-  above only where RK4 would take more than ``options.rk4_auto_max_steps`` steps; else
-  ``rk4``.  Above
+- ``auto`` (default): up to ``options.sx_max_n`` machines the method of :data:`AUTO_METHOD`
+  for the controller's kind (measured faster than RK4 within the same accuracy bound), else
+  ``rodas4`` where the loop is stiff for RK4 (its fastest mode would hold RK4 below
+  ``options.stiff_h``) up to ``options.rodas_max_n`` machines, and beyond only where RK4 would
+  take more than ``options.rk4_auto_max_steps`` steps; else ``rk4``.  Above
   ``options.sx_max_n`` machines Rodas4's Jacobian is assembled by the chain rule from one
   machine's derivatives (:func:`symdfl.symbolic.closedloop.closed_loop_jacobian`) and W is
   factorized by CasADi's QR.
@@ -57,6 +58,16 @@ from .trajectory import Trajectory
 ADAPTIVE = {"rodas4": ("Rodas4", "rodas_tol"), "dopri5": ("Dormand-Prince", "dopri_tol")}
 #: The integrators ``simulate`` knows.
 METHODS = ("auto", "rk4", "rodas4", "dopri5")
+#: What ``auto`` integrates each compiled kind (controller) with up to ``sx_max_n`` machines,
+#: stiff or not (the others: RK4 unless stiff).  Measured 2026-12-21 against Radau at rtol
+#: 1e-11 (benchmarks/bench_auto.py, BENCHMARKS.md): with the DFL laws and LQR, Rodas4 was
+#: faster than RK4 in every stable run (39-bus LQR 48-172 ms -> 5-13 ms), within 3.6e-7 rad
+#: (Dormand-Prince reached 4e-6 with LQR); with AVR + PSS, Dormand-Prince at dopri_tol = 1e-8
+#: over all 83 built-in scenarios: within 4.2e-7 rad (RK4 2.3e-6 on one 39-bus run), the
+#: 39-bus runs in 0.29 x RK4's time (median; Rodas4 0.81 x).  Not the plain AVR (Rodas4
+#: 3.3e-6 rad, Dormand-Prince 3.9e-5 on the 39-bus L1-2@1 run, RK4 3.4e-7) nor the
+#: constant-E_f loop (RK4 was the fastest).
+AUTO_METHOD = {"dfl": "rodas4", "lin": "rodas4", "pss": "dopri5"}
 
 
 def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None = None,
@@ -139,10 +150,11 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
 
 
 def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOptions, t_end: float):
-    """(integrator, RK4 step bound): Rodas4 for ``auto`` where RK4's stability-limited step
-    would be below ``opt.stiff_h``, up to ``opt.rodas_max_n`` machines or where RK4 would take
-    more than ``opt.rk4_auto_max_steps`` steps (and, in :func:`simulate`, where RK4's samples
-    would exceed ``opt.max_output_values``); the RK4 step bounded by the loop's fastest mode."""
+    """(integrator, RK4 step bound) for ``auto``: up to ``opt.sx_max_n`` machines the method of
+    :data:`AUTO_METHOD` for the kind; else Rodas4 where RK4's stability-limited step would be
+    below ``opt.stiff_h``, up to ``opt.rodas_max_n`` machines or where RK4 would take more
+    than ``opt.rk4_auto_max_steps`` steps (and, in :func:`simulate`, where RK4's samples would
+    exceed ``opt.max_output_values``); the RK4 step bounded by the loop's fastest mode."""
     kind = KIND[controller]
     h_stab = math.inf
     if kind == "dfl":
@@ -152,6 +164,8 @@ def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOption
     h = min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
     if method == "auto":
         stiff = h_stab < opt.stiff_h
+        if kind in AUTO_METHOD and case.n <= opt.sx_max_n:
+            return AUTO_METHOD[kind], h
         method = "rodas4" if stiff and (case.n <= opt.rodas_max_n or
                                         t_end / h > opt.rk4_auto_max_steps) else "rk4"
     return method, h
