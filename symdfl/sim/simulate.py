@@ -286,7 +286,7 @@ def _run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, 
     stable, reason, guard, attempts = True, "stable to t_end", 0, 0
     for k, p in enumerate(packed):
         ta, tb = bounds[k], bounds[k + 1]
-        s = np.r_[x, ta, min(h, opt.rodas_h0), 0.0, 0.0]
+        s = np.concatenate([x, (ta, min(h, opt.rodas_h0), 0.0, 0.0)])
         tol = getattr(opt, tol_field)
         c = np.array([tb, tol, tol, opt.rodas_h_max])
         T, X, Yo, F, Q = [], [], [], [], []
@@ -311,7 +311,7 @@ def _run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, 
                                   f"test keeps failing there")
         x, h = s[:nx], s[nx + 1]
         f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p))
-        t_pts = np.r_[np.concatenate(T), s[nx]]
+        t_pts = np.concatenate([*T, s[nx:nx + 1]])
         X_pts, Y_pts = np.column_stack([*X, x]), np.column_stack([*Yo, y_end])
         if integ.ndense:
             t, Xs, Ys, real = polynomial_fill(t_pts, X_pts, np.column_stack(Q), Y_pts,
@@ -337,16 +337,17 @@ def _linear_fastest_mode(case: Case, controller: str, K: tuple) -> float:
     return max(np.abs(np.linalg.eigvals(A)).max(), 1e-9)
 
 
-def _spread_deg(delta_rows: np.ndarray, e_inf: np.ndarray) -> np.ndarray:
-    """Largest angle between two internal nodes (machines and infinite bus), per row (deg)."""
-    ang = np.column_stack([delta_rows, np.full(delta_rows.shape[0], math.atan2(e_inf[1], e_inf[0]))])
-    return np.degrees(ang.max(axis=1) - ang.min(axis=1))
+def _spread_deg(delta_rows: np.ndarray, e_inf: np.ndarray, axis: int = 1) -> np.ndarray:
+    """Largest angle between two internal nodes (machines and infinite bus), per row (deg;
+    per column with ``axis=0``)."""
+    a = math.atan2(e_inf[1], e_inf[0])
+    return np.degrees(np.maximum(delta_rows.max(axis=axis), a) - np.minimum(delta_rows.min(axis=axis), a))
 
 
 def _lost(Xcols: np.ndarray, n: int, e_inf: np.ndarray, los_deg: float) -> str:
-    if not np.all(np.isfinite(Xcols)):
+    if not np.isfinite(Xcols).all():
         return "integration produced a non-finite state (run stopped)"
-    spread = _spread_deg(Xcols[:n].T, e_inf)
+    spread = _spread_deg(Xcols[:n], e_inf, axis=0)
     if spread.max() > los_deg:
         k = int(np.argmax(spread > los_deg))
         return f"loss of synchronism: angle spread {spread[k]:.0f} deg > {los_deg:.0f} deg"
