@@ -31,7 +31,8 @@ class SimOptions:
         2.785; on case 1 with the robust design the error is 2.5e-6 rad at 1.0, 1.8e-7 at 0.5).
     stiff_h : float
         ``method="auto"`` integrates with Rodas4 when RK4's stability-limited step is below
-        this (s): the robust designs.
+        this (s): the robust designs (up to ``sx_max_n`` machines ``auto`` takes the method
+        measured per controller, ``symdfl.sim.simulate.AUTO_METHOD``, in any case).
     rodas_tol : float
         Rodas4's rtol = atol: delta error <= 1.1e-7 rad against Radau (tests/test_rosenbrock.py).
     dopri_tol : float
