@@ -37,9 +37,10 @@ class SimOptions:
         Rodas4's rtol = atol: delta error <= 1.1e-7 rad against Radau (tests/test_rosenbrock.py).
     dopri_tol : float
         Dormand-Prince 5(4)'s rtol = atol (``method="dopri5"``, and ``auto``'s choice with AVR +
-        PSS): with AVR + PSS delta error <= 4.2e-7 rad against Radau over all 83 built-in
-        scenarios (at 1e-7: 1.6e-6 on the 39-bus case; measured 2026-12-21,
-        benchmarks/bench_auto.py); the plain AVR: 1.2e-6 on case3_l005 (9.7e-6 at 1e-7).
+        PSS): with AVR + PSS delta error <= 1.4e-7 rad against Radau over all 83 built-in
+        scenarios (at 1e-8: 1.4e-6 on Kundur's tie_7_8 run; at 1e-7: 1.6e-6 on the 39-bus case;
+        measured 2026-12-21, benchmarks/bench_auto.py); the plain AVR: 1.1e-6 on the 39-bus
+        L1-2@1 run even at 1e-9.
     rodas_h_max, rodas_h0, rodas_h_min : float
         For both adaptive methods (Rodas4, Dormand-Prince): the largest step, the first step
         of a stage, and the step below which the run gives up (s).
@@ -82,7 +83,7 @@ class SimOptions:
     rk4_stab: float = 0.4
     stiff_h: float = 1.0e-3
     rodas_tol: float = 1.0e-7
-    dopri_tol: float = 1.0e-8
+    dopri_tol: float = 1.0e-9
     rodas_h_max: float = 0.1
     rodas_dt_out: float = 0.02
     rodas_h0: float = 1.0e-4

@@ -36,3 +36,34 @@ def test_delta_matches_reference(case, scenario, controller):
     X = reference_run(case, prep, controller, K, tr.v0, tr.t)
     err = np.abs(X[:, :case.n] - tr.delta).max()
     assert err < TOL, err
+
+
+def _other_runs():
+    """Every scenario of the other small built-in cases (WSCC 9-bus, Kundur's two areas) with
+    every controller the case has gains for."""
+    from symdfl.data.load import load_case
+    from symdfl.errors import SymdflError
+    runs = []
+    for name in ("wscc9", "kundur"):
+        c = load_case(name)
+        for ctl in ("none", "paper", "robust", "lqr", "avr", "avr_pss"):
+            try:
+                controller_gains(c, ctl)
+            except SymdflError:
+                continue
+            runs += [(name, s.name, ctl) for s in c.scenarios]
+    return runs
+
+
+@pytest.mark.parametrize("name,scenario,controller", _other_runs())
+def test_other_small_cases_match_reference(name, scenario, controller):
+    """The same bound on the WSCC 9-bus and Kundur cases (auto's choice per controller;
+    measured 2026-12-21: worst 6.6e-7 rad, WSCC 9 with the plain AVR by RK4; RK4 forced with LQR
+    there had 1.3e-5, benchmarks/bench_auto.py)."""
+    from symdfl.data.load import load_case
+    c = load_case(name)
+    prep = prepare(c, scenario)
+    tr = simulate(c, scenario, controller, prepared=prep)
+    X = reference_run(c, prep, controller, controller_gains(c, controller), tr.v0, tr.t)
+    k = min(len(X), tr.t.size)
+    assert np.abs(X[:k, :c.n] - tr.delta[:k]).max() < TOL

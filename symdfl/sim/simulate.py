@@ -61,12 +61,13 @@ METHODS = ("auto", "rk4", "rodas4", "dopri5")
 #: What ``auto`` integrates each compiled kind (controller) with up to ``sx_max_n`` machines,
 #: stiff or not (the others: RK4 unless stiff).  Measured 2026-12-21 against Radau at rtol
 #: 1e-11 (benchmarks/bench_auto.py, BENCHMARKS.md): with the DFL laws and LQR, Rodas4 was
-#: faster than RK4 in every stable run (39-bus LQR 48-172 ms -> 5-13 ms), within 3.6e-7 rad
-#: (Dormand-Prince reached 4e-6 with LQR); with AVR + PSS, Dormand-Prince at dopri_tol = 1e-8
-#: over all 83 built-in scenarios: within 4.2e-7 rad (RK4 2.3e-6 on one 39-bus run), the
-#: 39-bus runs in 0.29 x RK4's time (median; Rodas4 0.81 x).  Not the plain AVR (Rodas4
-#: 3.3e-6 rad, Dormand-Prince 3.9e-5 on the 39-bus L1-2@1 run, RK4 3.4e-7) nor the
-#: constant-E_f loop (RK4 was the fastest).
+#: faster than RK4 in every stable run (39-bus LQR 48-172 ms -> 5-13 ms), within 3.6e-7 rad;
+#: with AVR + PSS, Dormand-Prince at dopri_tol = 1e-9 over all 83 built-in scenarios (whole
+#: runs, the 6 that lose synchronism included): within 1.4e-7 rad, the same verdicts as RK4
+#: (which had 2.3e-6 on one 39-bus run), the 39-bus runs in 0.39 x RK4's time (median; at
+#: 1e-8 0.29 x but 1.4e-6 on Kundur's tie_7_8 as it loses synchronism).  Not the plain AVR
+#: (on the 39-bus L1-2@1 run Rodas4 3.3e-6 rad, Dormand-Prince 1.1e-6 even at 1e-9, RK4
+#: 3.4e-7) nor the constant-E_f loop (RK4 was the fastest).
 AUTO_METHOD = {"dfl": "rodas4", "lin": "rodas4", "pss": "dopri5"}
 
 
