@@ -39,8 +39,8 @@ class SimOptions:
         Dormand-Prince 5(4)'s rtol = atol (``method="dopri5"``, and ``auto``'s choice with AVR +
         PSS): with AVR + PSS delta error <= 1.4e-7 rad against Radau over all 83 built-in
         scenarios (at 1e-8: 1.4e-6 on Kundur's tie_7_8 run; at 1e-7: 1.6e-6 on the 39-bus case;
-        measured 2026-12-21, benchmarks/bench_auto.py); the plain AVR: 1.1e-6 on the 39-bus
-        L1-2@1 run even at 1e-9.
+        measured 2026-12-21, benchmarks/bench_auto.py); the plain AVR: 5.4e-6 over the 39-bus
+        case's 66 runs (RK4 3.9e-5), within 1.7e-7 on the other built-in cases.
     rodas_h_max, rodas_h0, rodas_h_min : float
         For both adaptive methods (Rodas4, Dormand-Prince): the largest step, the first step
         of a stage, and the step below which the run gives up (s).

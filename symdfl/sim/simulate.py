@@ -65,9 +65,11 @@ METHODS = ("auto", "rk4", "rodas4", "dopri5")
 #: with AVR + PSS, Dormand-Prince at dopri_tol = 1e-9 over all 83 built-in scenarios (whole
 #: runs, the 6 that lose synchronism included): within 1.4e-7 rad, the same verdicts as RK4
 #: (which had 2.3e-6 on one 39-bus run), the 39-bus runs in 0.39 x RK4's time (median; at
-#: 1e-8 0.29 x but 1.4e-6 on Kundur's tie_7_8 as it loses synchronism).  Not the plain AVR
-#: (on the 39-bus L1-2@1 run Rodas4 3.3e-6 rad, Dormand-Prince 1.1e-6 even at 1e-9, RK4
-#: 3.4e-7) nor the constant-E_f loop (RK4 was the fastest).
+#: 1e-8 0.29 x but 1.4e-6 on Kundur's tie_7_8 as it loses synchronism).  The plain AVR stays
+#: with RK4 for now (over the 39-bus case's 66 runs, 63 of which lose synchronism, no method
+#: stayed within 1e-6: RK4 3.9e-5, Rodas4 3.3e-5, Dormand-Prince 5.4e-6, the last the most
+#: accurate and fastest on every built-in case: the candidate); so does the constant-E_f loop
+#: (RK4 was the fastest).
 AUTO_METHOD = {"dfl": "rodas4", "lin": "rodas4", "pss": "dopri5"}
 
 
