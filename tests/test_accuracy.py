@@ -41,12 +41,13 @@ def test_delta_matches_reference(case, scenario, controller):
 def _other_runs():
     """Every scenario of the other small built-in cases (WSCC 9-bus, Kundur's two areas) with
     every controller the case has gains for."""
+    from symdfl.control.controllers import CONTROLLERS
     from symdfl.data.load import load_case
     from symdfl.errors import SymdflError
     runs = []
     for name in ("wscc9", "kundur"):
         c = load_case(name)
-        for ctl in ("none", "paper", "robust", "lqr", "avr", "avr_pss"):
+        for ctl in CONTROLLERS:
             try:
                 controller_gains(c, ctl)
             except SymdflError:

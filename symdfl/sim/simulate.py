@@ -165,10 +165,10 @@ def _plan(case: Case, controller: str, Kc, mach_law, method: str, opt: SimOption
     elif kind != "const":
         h_stab = opt.rk4_stab / _linear_fastest_mode(case, controller, tuple(map(tuple, Kc)))
     h = min(opt.h_max_exc if kind in ("avr", "pss") else opt.h_max, opt.h_max, h_stab)
+    if method == "auto" and kind in AUTO_METHOD and case.n <= opt.sx_max_n:
+        return AUTO_METHOD[kind], h
     if method == "auto":
         stiff = h_stab < opt.stiff_h
-        if kind in AUTO_METHOD and case.n <= opt.sx_max_n:
-            return AUTO_METHOD[kind], h
         method = "rodas4" if stiff and (case.n <= opt.rodas_max_n or
                                         t_end / h > opt.rk4_auto_max_steps) else "rk4"
     return method, h
