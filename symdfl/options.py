@@ -36,11 +36,11 @@ class SimOptions:
     rodas_tol : float
         Rodas4's rtol = atol: delta error <= 1.1e-7 rad against Radau (tests/test_rosenbrock.py).
     dopri_tol : float
-        Dormand-Prince 5(4)'s rtol = atol (``method="dopri5"``, and ``auto``'s choice with AVR +
-        PSS): with AVR + PSS delta error <= 1.4e-7 rad against Radau over all 83 built-in
-        scenarios (at 1e-8: 1.4e-6 on Kundur's tie_7_8 run; at 1e-7: 1.6e-6 on the 39-bus case;
-        measured 2026-12-21, benchmarks/bench_auto.py); the plain AVR: 5.4e-6 over the 39-bus
-        case's 66 runs (RK4 3.9e-5), within 1.7e-7 on the other built-in cases.
+        Dormand-Prince 5(4)'s rtol = atol (``method="dopri5"``, and ``auto``'s choice with the
+        conventional exciters): with AVR + PSS delta error <= 1.4e-7 rad against Radau over all
+        83 built-in scenarios at 1e-9 (at 1e-8: 1.4e-6 on Kundur's tie_7_8 run; at 1e-7: 1.6e-6
+        on the 39-bus case); with the plain AVR 1e-10, because at 1e-9 a stable 39-bus run
+        (L1-2@1) reached 1.1e-6 (7.6e-8 at 1e-10; measured 2026-12-21, benchmarks/bench_auto.py).
     rodas_h_max, rodas_h0, rodas_h_min : float
         For both adaptive methods (Rodas4, Dormand-Prince): the largest step, the first step
         of a stage, and the step below which the run gives up (s).
@@ -83,7 +83,7 @@ class SimOptions:
     rk4_stab: float = 0.4
     stiff_h: float = 1.0e-3
     rodas_tol: float = 1.0e-7
-    dopri_tol: float = 1.0e-9
+    dopri_tol: float = 1.0e-10
     rodas_h_max: float = 0.1
     rodas_dt_out: float = 0.02
     rodas_h0: float = 1.0e-4

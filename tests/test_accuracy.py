@@ -59,8 +59,9 @@ def _other_runs():
 @pytest.mark.parametrize("name,scenario,controller", _other_runs())
 def test_other_small_cases_match_reference(name, scenario, controller):
     """The same bound on the WSCC 9-bus and Kundur cases (auto's choice per controller;
-    measured 2026-12-21: worst 6.6e-7 rad, WSCC 9 with the plain AVR by RK4; RK4 forced with LQR
-    there had 1.3e-5, benchmarks/bench_auto.py)."""
+    measured 2026-12-21: worst 5.1e-7 rad, WSCC 9 uncontrolled by RK4; the plain AVR by
+    Dormand-Prince 2.4e-8, by RK4 before 6.6e-7; RK4 forced with LQR there had 1.3e-5,
+    benchmarks/bench_auto.py)."""
     from symdfl.data.load import load_case
     c = load_case(name)
     prep = prepare(c, scenario)

@@ -48,22 +48,22 @@ def test_verdict_names_where_robust_loses():
 
 def test_cli_compare_json(tmp_path):
     p = subprocess.run([sys.executable, "-m", "symdfl.cli", "compare", "--scenarios", "case1",
-                        "--controllers", "robust,avr", "--no-cct", "--json", "--out", str(tmp_path)],
+                        "--controllers", "robust,none", "--no-cct", "--json", "--out", str(tmp_path)],
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     rows = json.loads(p.stdout)["rows"]
-    assert [(r["scenario"], r["controller"]) for r in rows] == [("case1", "robust"), ("case1", "avr")]
+    assert [(r["scenario"], r["controller"]) for r in rows] == [("case1", "robust"), ("case1", "none")]
     for k in ("stable", "cct_s", "peak_swing_deg", "settling_time_s", "Ef_time_at_limit_s",
               "Vt_recovery_s"):
         assert k in rows[0]
     assert (tmp_path / "figures" / "compare_case1.png").stat().st_size > 10_000
     md = (tmp_path / "compare.md").read_text()
-    assert "| case1 | avr |" in md
-    # each run says which integrator ran it (auto: Rodas4 with the DFL laws, RK4 with the AVR)
+    assert "| case1 | none |" in md
+    # each run says which integrator ran it (auto: Rodas4 with the DFL laws, RK4 with constant E_f)
     assert [r["integrator"] for r in rows] == ["rodas4", "rk4"]
     assert "Integrators (symdfl/sim/simulate.py, `auto`: up to 12 machines per controller as " \
            "measured, AUTO_METHOD; above, Rodas4 where the loop is stiff for RK4): " \
-           "robust: rodas4; avr: rk4." in md
+           "robust: rodas4; none: rk4." in md
 
 
 def test_cli_compare_bad_controller():

@@ -90,7 +90,7 @@ def test_kink_is_straddled_by_at_most_h_kink():
 @pytest.mark.parametrize("scenario,controller", [("case1", "paper"), ("case3_l005", "avr_pss"),
                                                  ("case4", "lqr")])
 def test_closed_loop_matches_reference(case, scenario, controller):
-    """Dormand-Prince at its default tolerance (1e-9) against the numpy + Radau reference at
+    """Dormand-Prince at its default tolerance (1e-10) against the numpy + Radau reference at
     every sample (dense-output ones included): within 1e-6 rad (measured at 1e-7: 1.7e-7,
     3.9e-7, 5.3e-7); it takes fewer samples than RK4's 5 ms grid needs steps."""
     prep = prepare(case, scenario)
@@ -102,10 +102,10 @@ def test_closed_loop_matches_reference(case, scenario, controller):
 
 
 def test_auto_with_avr_pss_on_the_39_bus_case_matches_reference():
-    """`auto` runs AVR + PSS by Dormand-Prince at dopri_tol = 1e-9: on the 39-bus L26-28@26
-    fault (10 s) within 1e-6 rad of Radau at every sample (measured 3.1e-8; 1.2e-7 at 1e-8,
+    """`auto` runs AVR + PSS by Dormand-Prince: on the 39-bus L26-28@26 fault (10 s) within
+    1e-6 rad of Radau at every sample (measured 3.1e-8 at dopri_tol 1e-9, 1.2e-7 at 1e-8,
     1.6e-6 at 1e-7; RK4, auto's choice before, 4.5e-8 here but 2.3e-6 on L2-3@3 in the
-    survey), in fewer samples than RK4's steps (875 against 4001)."""
+    survey), in fewer samples than RK4's steps (1111 against 4001 at 1e-10, 875 at 1e-9)."""
     from symdfl.data.load import load_case
     c = load_case("ieee39")
     prep = prepare(c, "L26-28@26")
@@ -114,7 +114,22 @@ def test_auto_with_avr_pss_on_the_39_bus_case_matches_reference():
     X = reference_run(c, prep, "avr_pss", controller_gains(c, "avr_pss"), tr.v0, tr.t,
                       rtol=1e-11, atol=1e-11)
     assert np.abs(X[:, :c.n] - tr.delta).max() < 1e-6
-    assert tr.t.size < simulate(c, "L26-28@26", "avr_pss", prepared=prep, method="rk4").t.size / 4
+    assert tr.t.size < simulate(c, "L26-28@26", "avr_pss", prepared=prep, method="rk4").t.size / 3
+
+
+def test_auto_with_the_plain_avr_on_the_39_bus_case_matches_reference():
+    """`auto` runs the plain AVR by Dormand-Prince at dopri_tol = 1e-10: on the 39-bus L1-2@1
+    fault, a stable 10 s run with E_f swinging between its limits, within 1e-6 rad of Radau
+    at every sample (measured 7.6e-8; 1.1e-6 at 1e-9, the tolerance the default was raised
+    from; RK4, auto's choice before, 3.5e-7)."""
+    from symdfl.data.load import load_case
+    c = load_case("ieee39")
+    prep = prepare(c, "L1-2@1")
+    tr = simulate(c, "L1-2@1", "avr", prepared=prep)
+    assert tr.method == "dopri5" and tr.stable
+    X = reference_run(c, prep, "avr", controller_gains(c, "avr"), tr.v0, tr.t,
+                      rtol=1e-11, atol=1e-11)
+    assert np.abs(X[:, :c.n] - tr.delta).max() < 1e-6
 
 
 def test_cli_integrator_dopri5():

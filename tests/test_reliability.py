@@ -276,12 +276,12 @@ def test_auto_never_picks_a_fixed_step_run_it_would_refuse(case):
     """`auto` takes Rodas4 where RK4's samples would exceed the output limit (a 500-machine
     `certify` failed so: its audit's 5 s RK4 run at 0.1 ms steps), where `rk4` is refused."""
     from symdfl.options import SimOptions
-    opts = SimOptions(max_output_values=20_000)        # 8 s at 2.5 ms: 70,400 numbers
-    tr = symdfl.simulate(case, "case1", "avr", t_end=8.0, options=opts)
-    assert tr.method == "rodas4" and tr.stable
+    opts = SimOptions(max_output_values=20_000)        # 8 s at 5 ms: 30,400 numbers
+    tr = symdfl.simulate(case, "case2", "none", t_end=8.0, options=opts)
+    assert tr.method == "rodas4" and tr.stable and tr.t[-1] == 8.0
     with pytest.raises(DataError, match="above the limit of 20,000"):
-        symdfl.simulate(case, "case1", "avr", t_end=8.0, method="rk4", options=opts)
-    assert symdfl.simulate(case, "case1", "avr", t_end=1.0, options=opts).method == "rk4"
+        symdfl.simulate(case, "case2", "none", t_end=8.0, method="rk4", options=opts)
+    assert symdfl.simulate(case, "case2", "none", t_end=1.0, options=opts).method == "rk4"
 
 
 # ---------------------------------------------------------------------------- case values

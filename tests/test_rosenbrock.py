@@ -152,19 +152,20 @@ def test_builtin_runs_match_reference(case, scenario, controller):
 
 def test_auto_picks_the_measured_method_per_controller(case):
     """auto, up to sx_max_n machines: Rodas4 with the DFL laws and LQR, Dormand-Prince with
-    AVR + PSS (simulate.AUTO_METHOD, measured by benchmarks/bench_auto.py), RK4 with the plain
-    AVR and constant E_f; above, Rodas4 only where RK4 is stiff (tests/test_mapped.py)."""
+    the conventional exciters (simulate.AUTO_METHOD, measured by benchmarks/bench_auto.py), RK4
+    with constant E_f; above, Rodas4 only where RK4 is stiff (tests/test_mapped.py)."""
     from symdfl.data.load import load_case
     from symdfl.sim.simulate import AUTO_METHOD
-    assert AUTO_METHOD == {"dfl": "rodas4", "lin": "rodas4", "pss": "dopri5"}
+    assert AUTO_METHOD == {"dfl": "rodas4", "lin": "rodas4", "avr": "dopri5", "pss": "dopri5"}
     picks = {c: simulate(case, "case1", c, t_end=0.3).method for c in
              ("robust", "paper", "lqr", "avr_pss", "avr", "none")}
     assert picks == {"robust": "rodas4", "paper": "rodas4", "lqr": "rodas4", "avr_pss": "dopri5",
-                     "avr": "rk4", "none": "rk4"}
+                     "avr": "dopri5", "none": "rk4"}
     c39 = load_case("ieee39")
     assert simulate(c39, "L16-17@16", "robust", t_end=0.3).method == "rodas4"  # 79 us
     assert simulate(c39, "L16-17@16", "avr_pss", t_end=0.3).method == "dopri5"
-    assert simulate(c39, "L16-17@16", "avr", t_end=0.3).method == "rk4"
+    assert simulate(c39, "L16-17@16", "avr", t_end=0.3).method == "dopri5"
+    assert simulate(c39, "L16-17@16", "none", t_end=0.3).method == "rk4"
 
 
 def test_rodas4_and_rk4_agree_on_the_39_bus_run():

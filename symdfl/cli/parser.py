@@ -172,7 +172,8 @@ def _add_simulate(sub, case_help: str) -> None:
                    help="rk4: fixed-step RK4, limiter switches located; rodas4: stiff, adaptive "
                         "Rodas4; dopri5: explicit adaptive Dormand-Prince 5(4), for loops that "
                         "are not stiff; auto (default): up to 12 machines rodas4 with the DFL "
-                        "laws and LQR, dopri5 with AVR + PSS, rk4 otherwise (as measured); "
+                        "laws and LQR, dopri5 with the AVR (and PSS), rk4 with constant E_f "
+                        "(as measured); "
                         "above, rodas4 where RK4's step would be below 1 ms")
     s.set_defaults(func=cmd_simulate)
 

@@ -17,7 +17,8 @@ Integration, per stage (every event lands on a stage boundary), by one of:
 - ``rodas4``: the stiff, adaptive Rodas4 of :mod:`.rosenbrock` (rtol = atol =
   ``options.rodas_tol``, steps of at most ``options.rodas_h_max``), also generated to C.
 - ``auto`` (default): up to ``options.sx_max_n`` machines the method of :data:`AUTO_METHOD`
-  for the controller's kind (measured faster than RK4 within the same accuracy bound), else
+  for the controller's kind (measured: faster than RK4 within its accuracy, or with the plain
+  AVR more accurate at about its cost), else
   ``rodas4`` where the loop is stiff for RK4 (its fastest mode would hold RK4 below
   ``options.stiff_h``) up to ``options.rodas_max_n`` machines, and beyond only where RK4 would
   take more than ``options.rk4_auto_max_steps`` steps; else ``rk4``.  Above
@@ -62,15 +63,16 @@ METHODS = ("auto", "rk4", "rodas4", "dopri5")
 #: stiff or not (the others: RK4 unless stiff).  Measured 2026-12-21 against Radau at rtol
 #: 1e-11 (benchmarks/bench_auto.py, BENCHMARKS.md): with the DFL laws and LQR, Rodas4 was
 #: faster than RK4 in every stable run (39-bus LQR 48-172 ms -> 5-13 ms), within 3.6e-7 rad;
-#: with AVR + PSS, Dormand-Prince at dopri_tol = 1e-9 over all 83 built-in scenarios (whole
-#: runs, the 6 that lose synchronism included): within 1.4e-7 rad, the same verdicts as RK4
-#: (which had 2.3e-6 on one 39-bus run), the 39-bus runs in 0.39 x RK4's time (median; at
-#: 1e-8 0.29 x but 1.4e-6 on Kundur's tie_7_8 as it loses synchronism).  The plain AVR stays
-#: with RK4 for now (over the 39-bus case's 66 runs, 63 of which lose synchronism, no method
-#: stayed within 1e-6: RK4 3.9e-5, Rodas4 3.3e-5, Dormand-Prince 5.4e-6, the last the most
-#: accurate and fastest on every built-in case: the candidate); so does the constant-E_f loop
-#: (RK4 was the fastest).
-AUTO_METHOD = {"dfl": "rodas4", "lin": "rodas4", "pss": "dopri5"}
+#: with AVR + PSS, Dormand-Prince over all 83 built-in scenarios (whole runs, the 6 that lose
+#: synchronism included): within 1.4e-7 rad at dopri_tol = 1e-9, the same verdicts as RK4
+#: (which had 2.3e-6 on one 39-bus run), the 39-bus runs in 0.39 x RK4's time (0.50 x at
+#: 1e-10).  With the plain AVR (2026-12-21, dopri_tol = 1e-10) Dormand-Prince was more
+#: accurate than RK4 on every built-in case (worst 7.7e-8 / 7.1e-9 / 2.8e-8 rad on the example /
+#: Kundur / WSCC 9 against RK4's 3.3e-7 / 2.5e-7 / 6.6e-7; on the 39-bus case's 66 runs 9.7e-6
+#: against 3.9e-5, 64 within 1e-6, the two beyond runs that drift out of step for seconds and
+#: amplify every error ~500-fold before they stop) at 0.59-1.24 x RK4's time (0.98 x on the
+#: 39-bus runs).  The constant-E_f loop stays with RK4 (the fastest, within 2.3e-8 there).
+AUTO_METHOD = {"dfl": "rodas4", "lin": "rodas4", "avr": "dopri5", "pss": "dopri5"}
 
 
 def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None = None,
