@@ -55,6 +55,27 @@ def test_paper_outcomes(case, case1_paper):
     assert none.t[-1] < 15.0
 
 
+@pytest.mark.parametrize("method", ["rk4", "dopri5", "rodas4"])
+def test_a_run_that_passes_180_degrees_at_its_last_sample_is_lost(method):
+    """The 39-bus L8-9@9 fault cleared after 25.4 ms with the plain AVR: the angle spread (the
+    infinite bus included) passes 180 deg at t = 9.99785 s by Radau at rtol 1e-10, 1e-11 and
+    1e-12 alike, inside the last RK4 step of the 10 s run. RK4 called it stable (its last state
+    was in no chunk's test, 180.6 deg) and the CCT bisection took 25.4 ms as stable; every
+    method must call it lost, and a stable run never exceeds the threshold."""
+    from symdfl.analysis.cct import with_duration
+    from symdfl.data.load import load_case
+    from symdfl.grid.stages import prepare
+    c = load_case("ieee39")
+    sc = with_duration(next(s for s in c.scenarios if s.name == "L8-9@9"), 0.0254)
+    tr = simulate(c, sc.name, "avr", prepared=prepare(c, sc), method=method)
+    assert not tr.stable and "loss of synchronism" in tr.reason
+    sc = with_duration(next(s for s in c.scenarios if s.name == "L8-9@9"), 0.0249)
+    tr = simulate(c, sc.name, "avr", prepared=prepare(c, sc), method=method)
+    spread = np.degrees(np.maximum(tr.delta.max(axis=1), tr.angle_ref) -
+                        np.minimum(tr.delta.min(axis=1), tr.angle_ref))
+    assert tr.stable and tr.t[-1] == 10.0 and spread.max() < 180.0        # 173.8 deg
+
+
 def test_guard_counts_when_it_acts(case):
     """A raised guard threshold makes it act during the fault, and every act is counted."""
     base = simulate(case, "case3_l005", "paper")

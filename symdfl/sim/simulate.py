@@ -268,6 +268,10 @@ def _run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float,
                 break
         if not stable:
             break
+    if stable:        # the last state is in no chunk's test above
+        bad = _lost(x[:, None], n, e_inf, opt.los_deg)
+        if bad:
+            stable, reason = False, bad
     # the last state reached (t_end, or where the run stopped)
     ts.append(np.array([ta + h * done]))
     xs.append(x[:, None])
