@@ -329,6 +329,9 @@ def _run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, 
             t, Xs, Ys, real = hermite_fill(t_pts, X_pts, np.column_stack([*F, f_end]), Y_pts,
                                            opt.rodas_dt_out)
         Ys[-1][~real] = 0.0                         # the guard flag: only at real steps
+        bad = _lost(Xs, n, e_inf, opt.los_deg) if stable else ""
+        if bad:                                     # past the threshold between two steps
+            stable, reason = False, bad
         last = not stable or k == len(packed) - 1   # a stage's end is the next one's start
         ts.append(t if last else t[:-1])
         xs.append(Xs if last else Xs[:, :-1])
