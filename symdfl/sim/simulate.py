@@ -69,9 +69,10 @@ METHODS = ("auto", "rk4", "rodas4", "dopri5")
 #: 1e-10).  With the plain AVR (2026-12-21, dopri_tol = 1e-10) Dormand-Prince was more
 #: accurate than RK4 on every built-in case (worst 7.7e-8 / 7.1e-9 / 2.8e-8 rad on the example /
 #: Kundur / WSCC 9 against RK4's 3.3e-7 / 2.5e-7 / 6.6e-7; on the 39-bus case's 66 runs 9.7e-6
-#: against 3.9e-5, 64 within 1e-6, the two beyond runs that drift out of step for seconds and
-#: amplify every error ~500-fold before they stop) at 0.59-1.24 x RK4's time (0.98 x on the
-#: 39-bus runs).  The constant-E_f loop stays with RK4 (the fastest, within 2.3e-8 there).
+#: against 3.9e-5, 64 within 1e-6; the two beyond drift out of step for seconds, which
+#: amplifies earlier errors: at dopri_tol 1e-12 within 7.5e-8 of Radau at 1e-12) at
+#: 0.59-1.24 x RK4's time (0.98 x on the 39-bus runs).  The constant-E_f loop stays with RK4
+#: (the fastest; within 5.1e-7 on the small cases, 2.3e-8 on the 39-bus case).
 AUTO_METHOD = {"dfl": "rodas4", "lin": "rodas4", "avr": "dopri5", "pss": "dopri5"}
 
 
