@@ -101,19 +101,24 @@ def test_closed_loop_matches_reference(case, scenario, controller):
     assert tr.t.size < simulate(case, scenario, controller, prepared=prep, method="rk4").t.size
 
 
+def _auto_39_bus_error(scenario: str, controller: str):
+    """(trajectory by `auto`, its largest delta error against Radau at rtol 1e-11, prepared)."""
+    from symdfl.data.load import load_case
+    c = load_case("ieee39")
+    prep = prepare(c, scenario)
+    tr = simulate(c, scenario, controller, prepared=prep)
+    X = reference_run(c, prep, controller, controller_gains(c, controller), tr.v0, tr.t,
+                      rtol=1e-11, atol=1e-11)
+    return tr, float(np.abs(X[:, :c.n] - tr.delta).max()), c, prep
+
+
 def test_auto_with_avr_pss_on_the_39_bus_case_matches_reference():
     """`auto` runs AVR + PSS by Dormand-Prince: on the 39-bus L26-28@26 fault (10 s) within
     1e-6 rad of Radau at every sample (measured 3.1e-8 at dopri_tol 1e-9, 1.2e-7 at 1e-8,
     1.6e-6 at 1e-7; RK4, auto's choice before, 4.5e-8 here but 2.3e-6 on L2-3@3 in the
     survey), in fewer samples than RK4's steps (1111 against 4001 at 1e-10, 875 at 1e-9)."""
-    from symdfl.data.load import load_case
-    c = load_case("ieee39")
-    prep = prepare(c, "L26-28@26")
-    tr = simulate(c, "L26-28@26", "avr_pss", prepared=prep)
-    assert tr.method == "dopri5" and tr.stable
-    X = reference_run(c, prep, "avr_pss", controller_gains(c, "avr_pss"), tr.v0, tr.t,
-                      rtol=1e-11, atol=1e-11)
-    assert np.abs(X[:, :c.n] - tr.delta).max() < 1e-6
+    tr, err, c, prep = _auto_39_bus_error("L26-28@26", "avr_pss")
+    assert tr.method == "dopri5" and tr.stable and err < 1e-6
     assert tr.t.size < simulate(c, "L26-28@26", "avr_pss", prepared=prep, method="rk4").t.size / 3
 
 
@@ -122,14 +127,8 @@ def test_auto_with_the_plain_avr_on_the_39_bus_case_matches_reference():
     fault, a stable 10 s run with E_f swinging between its limits, within 1e-6 rad of Radau
     at every sample (measured 7.6e-8; 1.1e-6 at 1e-9, the tolerance the default was raised
     from; RK4, auto's choice before, 3.5e-7)."""
-    from symdfl.data.load import load_case
-    c = load_case("ieee39")
-    prep = prepare(c, "L1-2@1")
-    tr = simulate(c, "L1-2@1", "avr", prepared=prep)
-    assert tr.method == "dopri5" and tr.stable
-    X = reference_run(c, prep, "avr", controller_gains(c, "avr"), tr.v0, tr.t,
-                      rtol=1e-11, atol=1e-11)
-    assert np.abs(X[:, :c.n] - tr.delta).max() < 1e-6
+    tr, err, _, _ = _auto_39_bus_error("L1-2@1", "avr")
+    assert tr.method == "dopri5" and tr.stable and err < 1e-6
 
 
 def test_cli_integrator_dopri5():
