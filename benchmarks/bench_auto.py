@@ -38,6 +38,9 @@ def main():
     ap.add_argument("--per-run", action="store_true")
     args = ap.parse_args()
     methods = tuple(args.methods.split(","))
+    if not set(methods) <= set(METHODS):
+        ap.error(f"--methods: unknown {', '.join(sorted(set(methods) - set(METHODS)))} "
+                 f"(choose from {', '.join(METHODS)})")
     base = "rk4" if "rk4" in methods else methods[0]
     from symdfl.control.controllers import controller_gains
     from symdfl.data.load import load_case
