@@ -102,7 +102,8 @@ def test_closed_loop_matches_reference(case, scenario, controller):
 
 
 def _auto_39_bus_error(scenario: str, controller: str):
-    """(trajectory by `auto`, its largest delta error against Radau at rtol 1e-11, prepared)."""
+    """(trajectory by `auto`, its largest delta error against Radau at rtol 1e-11, the case,
+    the prepared scenario)."""
     from symdfl.data.load import load_case
     c = load_case("ieee39")
     prep = prepare(c, scenario)

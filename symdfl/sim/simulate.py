@@ -146,9 +146,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     t = np.concatenate(ts)
     X = np.hstack(xs).T
     Y = np.hstack(ys).T
-    if not stable:        # cut at the first sample past the threshold
-        k = _first_lost_index(X, n, e_inf, opt.los_deg)
-        t, X, Y = t[:k + 1], X[:k + 1], Y[:k + 1]
+    t, X, Y, stable, reason = _judged(t, X, Y, stable, reason, n, e_inf, opt.los_deg)
     return Trajectory(case.name, sc.name, controller, t, X[:, :n], X[:, n:2 * n], X[:, 2 * n:],
                       Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:3 * n], case.machine_names, stable,
                       reason, guard, float(t[-1]), wall, integ.backend, v0,
@@ -269,10 +267,6 @@ def _run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float,
                 break
         if not stable:
             break
-    if stable:        # the last state is in no chunk's test above
-        bad = _lost(x[:, None], n, e_inf, opt.los_deg)
-        if bad:
-            stable, reason = False, bad
     # the last state reached (t_end, or where the run stopped)
     ts.append(np.array([ta + h * done]))
     xs.append(x[:, None])
@@ -330,9 +324,6 @@ def _run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, 
             t, Xs, Ys, real = hermite_fill(t_pts, X_pts, np.column_stack([*F, f_end]), Y_pts,
                                            opt.rodas_dt_out)
         Ys[-1][~real] = 0.0                         # the guard flag: only at real steps
-        bad = _lost(Xs, n, e_inf, opt.los_deg) if stable else ""
-        if bad:                                     # past the threshold between two steps
-            stable, reason = False, bad
         last = not stable or k == len(packed) - 1   # a stage's end is the next one's start
         ts.append(t if last else t[:-1])
         xs.append(Xs if last else Xs[:, :-1])
@@ -365,6 +356,20 @@ def _lost(Xcols: np.ndarray, n: int, e_inf: np.ndarray, los_deg: float) -> str:
         k = int(np.argmax(spread > los_deg))
         return f"loss of synchronism: angle spread {spread[k]:.0f} deg > {los_deg:.0f} deg"
     return ""
+
+
+def _judged(t, X, Y, stable: bool, reason: str, n: int, e_inf, los_deg: float):
+    """(t, X, Y, stable, reason) with the verdict checked on every returned sample (RK4's last
+    state and the dense-output samples are in no test during the run) and a lost run cut at
+    the first sample past the threshold."""
+    if stable:
+        bad = _lost(X.T, n, e_inf, los_deg)
+        if bad:
+            stable, reason = False, bad
+    if not stable:
+        k = _first_lost_index(X, n, e_inf, los_deg)
+        t, X, Y = t[:k + 1], X[:k + 1], Y[:k + 1]
+    return t, X, Y, stable, reason
 
 
 def _first_lost_index(X: np.ndarray, n: int, e_inf: np.ndarray, los_deg: float) -> int:
