@@ -32,6 +32,40 @@ def _series(tr: Trajectory, key: str) -> np.ndarray:
     return getattr(tr, key)
 
 
+#: Signals that jump at an event (the network changes under continuous states).
+JUMPING = ("Pe", "Vt", "Ef")
+
+
+def broken_at_events(t, y, events, key: str):
+    """(t, y) with the drawn line broken at each event for a signal that jumps there.
+
+    A run keeps one value per time: at an event time the sample is the post-event one, and the
+    sample before it can be a whole output spacing earlier (adaptive runs: up to
+    ``rodas_dt_out``), so a plain line would draw the jump as a slanted fall.  A NaN row between
+    the last sample before the event and the first at or after it leaves the jump undrawn.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times (increasing).
+    y : ndarray
+        Samples, shape (t.size,) or (t.size, m).
+    events : sequence of float
+        The event times (s).
+    key : str
+        The signal; only those in :data:`JUMPING` are broken.
+    """
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    if key not in JUMPING:
+        return t, y
+    cut = [k for k in np.searchsorted(t, np.asarray(events, float), side="left")
+           if 0 < k < t.size]
+    if not cut:
+        return t, y
+    cut = np.unique(cut)
+    return np.insert(t, cut, t[cut]), np.insert(y, cut, np.nan, axis=0)
+
+
 #: Above this many machines a figure labels only this many, those of largest angle swing.
 LABELLED_MAX = 8
 
@@ -65,12 +99,12 @@ def plot_trajectory(tr: Trajectory, path: Path, *, title: str | None = None,
     axes = np.atleast_1d(axes)
     shown = _labelled(tr)
     for ax, key in zip(axes, panels, strict=True):
-        y = _series(tr, key)
+        t, y = broken_at_events(tr.t, _series(tr, key), tr.events, key)
         for i, m in enumerate(tr.machines):
             if i in shown:
-                ax.plot(tr.t, y[:, i], label=m)
+                ax.plot(t, y[:, i], label=m)
             else:                                   # many machines: the rest thin, unlabelled
-                ax.plot(tr.t, y[:, i], color="0.7", lw=0.6)
+                ax.plot(t, y[:, i], color="0.7", lw=0.6)
         for te in tr.events:
             ax.axvline(te, color="0.6", lw=0.7, ls="--")
         ax.set_ylabel(labels[key])
@@ -106,9 +140,9 @@ def plot_signal(tr: Trajectory, key: str, path: Path, *, title: str) -> Path:
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.4))
-    y = _series(tr, key)
+    t, y = broken_at_events(tr.t, _series(tr, key), tr.events, key)
     for i, m in enumerate(tr.machines):
-        ax.plot(tr.t, y[:, i], label=m)
+        ax.plot(t, y[:, i], label=m)
     for te in tr.events:
         ax.axvline(te, color="0.6", lw=0.7, ls="--")
     ax.set_xlabel("time (s)")
@@ -145,7 +179,7 @@ def plot_overlay(trs: list[Trajectory], key: str, path: Path, *, title: str,
     axes = np.atleast_1d(axes)
     for i, ax in enumerate(axes):
         for tr, lab in zip(trs, labels, strict=True):
-            ax.plot(tr.t, _series(tr, key)[:, i], label=lab)
+            ax.plot(*broken_at_events(tr.t, _series(tr, key)[:, i], tr.events, key), label=lab)
         ax.set_ylabel(f"{dict(PANELS)[key]}, {trs[0].machines[i]}")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
@@ -179,8 +213,8 @@ def plot_comparison(case: Case, scenario: str, runs: dict, path: Path) -> Path:
     for c, r in runs.items():
         lab = c if r["stable"] else f"{c} (unstable)"
         axes[0].plot(r["t"], r["delta"][:, i], label=lab)
-        axes[1].plot(r["t"], r["Vt"][:, i], label=lab)
-        axes[2].plot(r["t"], r["Ef"][:, i], label=lab)
+        for ax, key in ((axes[1], "Vt"), (axes[2], "Ef")):
+            ax.plot(*broken_at_events(r["t"], r[key][:, i], r["events"], key), label=lab)
     for ax, lab in zip(axes, (rf"$\delta$ {m} (deg)", rf"$V_t$ {m} (p.u.)", rf"$E_f$ {m} (p.u.)"),
                        strict=True):
         ax.set_ylabel(lab)
