@@ -126,6 +126,30 @@ def test_checker_accepts_and_cli_exit_codes(proved, work):
     assert out["certified_cct_s"] == res["certified_cct_s"]
 
 
+def test_check_proof_json_states_what_was_verified(proved, work):
+    """`check-proof --json`: one record per file; the claim comes from the check (the
+    certified CCT, the steps re-verified), a tampered claim is rejected with valid false and
+    exit 1, and a missing file is a record too (no traceback)."""
+    res, proof = proved
+    bad = json.loads(json.dumps(proof))
+    bad["claim"]["certified_cct_s"] = res["certified_cct_s"] + 0.01
+    (work / "claimed.json").write_text(json.dumps(bad))
+    files = [work / "smib.proof.json", work / "claimed.json", work / "absent.json"]
+    r = subprocess.run([sys.executable, "-m", "symdfl.cli", "check-proof", "--json", *map(str, files)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    ok, claimed, absent = json.loads(r.stdout)
+    assert ok["valid"] and ok["kind"] == "cct"
+    assert ok["proved"]["certified_cct_s"] == res["certified_cct_s"]
+    assert ok["proved"]["steps"] == len(proof["steps"])
+    assert ok["proved"]["scenario"] == "bolted" and ok["proved"]["controller"] == "none"
+    assert not claimed["valid"] and "claim: certified_cct_s" in claimed["verdict"]
+    assert not absent["valid"] and absent["proved"] is None
+    r = subprocess.run([sys.executable, "-m", "symdfl.cli", "check-proof", "--json", str(files[0])],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and [x["valid"] for x in json.loads(r.stdout)] == [True]
+
+
 def _tampered(work, proof, name, edit):
     p = json.loads(json.dumps(proof))
     edit(p)

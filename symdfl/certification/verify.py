@@ -5,6 +5,7 @@ error hierarchy."""
 from __future__ import annotations
 
 import json
+from fractions import Fraction
 from pathlib import Path
 
 from ..errors import CertificateError
@@ -41,14 +42,39 @@ def check_certificate(path: str | Path, *, case_path: str | Path | None = None) 
     CertificateError
         The certificate is rejected (the message says which check failed).
     """
+    return check_record(path, case_path=case_path)["verdict"]
+
+
+def check_record(path: str | Path, *, case_path: str | Path | None = None) -> dict:
+    """As :func:`check_certificate`, the verdict as a record: ``{"file", "kind", "valid",
+    "verdict", "proved"}``; ``kind`` is ``"lmi"`` or ``"cct"``, and ``proved`` is what a
+    certified-CCT check verified (:func:`symdfl.certification.cctcheck.check_cct_data`:
+    scenario, controller, durations, steps; None for an LMI certificate, whose verdict line
+    states its claim).
+
+    Parameters
+    ----------
+    path : str or Path
+        The certificate or proof (JSON).
+    case_path : str or Path, optional
+        The case file (default: the one the file names).
+
+    Raises
+    ------
+    CertificateError
+        The file is rejected (the message says which check failed).
+    """
     try:
         fmt, version = _format(path)
         if fmt == cctcheck.FORMAT:
             proved = cctcheck.check_cct_proof(path, case_path=case_path)
-            return f"{path}: VALID: {cctcheck.verdict_text(proved)}"
-        if version == lumpedcheck.VERSION:
-            return lumpedcheck.check(path, case_path=case_path)
-        return check(path, case_path=case_path)
+            return {"file": str(path), "kind": "cct", "valid": True,
+                    "verdict": f"{path}: VALID: {cctcheck.verdict_text(proved)}",
+                    "proved": {k: (float(v) if isinstance(v, Fraction) else v)
+                               for k, v in proved.items()}}
+        text = (lumpedcheck.check(path, case_path=case_path) if version == lumpedcheck.VERSION
+                else check(path, case_path=case_path))
+        return {"file": str(path), "kind": "lmi", "valid": True, "verdict": text, "proved": None}
     except (Rejected, cctcheck.CctRejected) as exc:
         raise CertificateError(f"{path}: REJECTED: {exc}") from None
 
@@ -63,20 +89,28 @@ def _format(path) -> tuple:
     return (d.get("format"), d.get("lmi_version")) if isinstance(d, dict) else (None, None)
 
 
-def check_files(paths) -> int:
+def check_files(paths, *, as_json: bool = False) -> int:
     """Check each proof or certificate named (LMI certificates and certified-CCT proofs); print
-    one verdict line each; 0 when all are valid, else 1.
+    one verdict line each (``as_json``: one JSON list of :func:`check_record` records, a
+    rejected file with ``"valid": false`` and the reason as its verdict); 0 when all are valid,
+    else 1.
 
     Parameters
     ----------
     paths : sequence of str
         The files.
+    as_json : bool
+        Print JSON instead of lines.
     """
-    bad = 0
+    records = []
     for p in paths:
         try:
-            print(check_certificate(p))
+            records.append(check_record(p))
         except CertificateError as exc:
-            print(exc)
-            bad += 1
-    return 1 if bad else 0
+            records.append({"file": str(p), "kind": None, "valid": False, "verdict": str(exc),
+                            "proved": None})
+        if not as_json:
+            print(records[-1]["verdict"])
+    if as_json:
+        print(json.dumps(records, indent=1))
+    return 0 if all(r["valid"] for r in records) else 1

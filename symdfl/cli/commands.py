@@ -198,7 +198,7 @@ def cmd_check_proof(args) -> int:
     args : argparse.Namespace
         The parsed command line.
     """
-    return check_files(args.files)
+    return check_files(args.files, as_json=args.json)
 
 
 def _simulate_text(case, s: dict) -> list[str]:

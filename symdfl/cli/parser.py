@@ -151,6 +151,8 @@ def _add_study(sub, case_help: str) -> None:
 def _add_check_proof(sub, case_help: str) -> None:
     s = sub.add_parser("check-proof", help="re-verify LMI certificates (exact arithmetic) and certified-CCT proofs (ball arithmetic)")
     s.add_argument("files", nargs="+", metavar="FILE.json")
+    s.add_argument("--json", action="store_true",
+                   help='print a JSON list: {"file", "kind", "valid", "verdict", "proved"} per file')
     s.set_defaults(func=cmd_check_proof)
 
 
