@@ -248,8 +248,8 @@ def test_outside_the_methods_is_named(work):
                {"structure": "diagonal"}, {"pieces": 0}, {"pieces": 2.5}):
         with pytest.raises(symdfl.DataError, match=next(iter(kw))):
             certified_cct(case, "bolted", "none", **kw)
-    with pytest.raises(symdfl.DataError, match="--out: proof files"):
-        certified_cct(symdfl.load_case(), "case1", "paper", proof_path=work / "x.json")
+    with pytest.raises(symdfl.DataError, match="--out: the DFL proof files .* nominal plant"):
+        certified_cct(symdfl.load_case(), "case1", "paper", robust=True, proof_path=work / "x.json")
     with pytest.raises(symdfl.DataError, match="not read from one"):
         smib_proof(symdfl.loads_case((work / "smib.toml").read_text(), "<string>"), "bolted")
 

@@ -35,10 +35,12 @@ import numpy as np
 
 from ..certification.cctcheck import CctRejected, check_cct_data
 from ..certification.clearing import certify_fault
+from ..certification.dflcheck import check_dfl_data
+from ..certification.dflproof import dfl_proof, exact_cct
 from ..certification.smib import covered as smib_covered
 from ..certification.smib import smib_proof
 from ..certification.terminal import terminal_region
-from ..control.controllers import KIND, applicable_controllers, check_controller
+from ..control.controllers import KIND, applicable_controllers, check_controller, controller_gains
 from ..data.load import case_file
 from ..data.types import Case
 from ..errors import DataError, SolverError
@@ -62,6 +64,12 @@ FAST_WINDOW_S = 0.3
 FAST_OPTIONS = replace(DEFAULT_OPTIONS, h_max=2e-5)
 #: The longest budget a single certified CCT may take (s).
 MAX_BUDGET_S = 86_400.0
+#: The DFL tube's longest step across a limiter switching, how often its set is checkpointed
+#: (and tested against the terminal region), and the radius of the operating point's ball.
+H_SWITCH, CHECK_EVERY, R0 = 5e-6, 0.01, 1e-9
+#: Each piece of durations is this fraction wider than its step, so that consecutive pieces
+#: overlap (their float starts would otherwise leave gaps of an ulp).
+PIECE_OVERLAP = 1e-9
 
 
 def fast_estimate(case: Case, scenario: str, controller: str, region, *, K=None) -> float | None:
@@ -123,7 +131,7 @@ def _region(case: Case, scenario: str, controller: str, K, e: float = 0.0,
 
 
 def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: float,
-         piece_s: float, h: float, structure: str, pieces: int, scheduler) -> dict:
+         piece_s: float, h: float, structure: str, pieces: int, scheduler, proof_path=None) -> dict:
     region, fast = _region(case, scenario, controller, K, e, structure)
     out = {"method": "tube", "terminal": {"c": region.c, "P_eig": [float(v) for v in region.P_eig],
                                            "structure": region.structure},
@@ -133,12 +141,15 @@ def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: floa
                       "reason": f"no terminal region: {region.reason}"}
     t0, d, w, reason = time.perf_counter(), D_START, piece_s, f"the {budget_s:g} s budget ran out"
     spec = (scenario, controller, K, e, h, region)
+    done_pieces = []
     while time.perf_counter() - t0 < budget_s:
-        # `pieces` consecutive pieces at once (local processes or a Dask cluster)
-        items = [(spec, d + k * w, w) for k in range(pieces)]
+        # `pieces` consecutive pieces at once (local processes or a Dask cluster); each one a
+        # hair wider than w, so that the next one's float start leaves no gap
+        items = [(spec, d + k * w, w * (1 + PIECE_OVERLAP)) for k in range(pieces)]
         results = run_batch(_piece, case, items, workers=pieces, scheduler=scheduler).results
         out["boxes"] += sum(r[1] for r in results)
         proved = next((k for k, r in enumerate(results) if not r[0]), len(results))
+        done_pieces += [(it[1], it[2], r[3]) for it, r in zip(items[:proved], results[:proved])]
         d += proved * w
         if proved == len(results):        # the next pieces twice as wide, up to PIECE_MAX_S
             w = min(2 * w, PIECE_MAX_S)
@@ -150,18 +161,43 @@ def _dfl(case: Case, scenario: str, controller: str, K, e: float, budget_s: floa
     covered = d - D_START
     done = (f"every duration in [{D_START:g}, {d:.6g}] s proved" if covered > 0 else
             "no range of durations proved")
-    return out | {"certified_cct_s": math.floor(covered * 1000 + 1e-9) / 1000,
-                  "covered_s": covered, "proved_range_s": [D_START, d] if covered > 0 else None,
-                  "reason": (f"{done} (pieces from {piece_s:g} s, {pieces} at a time, doubled "
-                             f"after a proof, quartered after a failure); {reason}")}
+    cct, _ = exact_cct(D_START, [(p[0], p[1]) for p in done_pieces])
+    out |= {"certified_cct_s": cct, "covered_s": covered,
+            "proved_range_s": [D_START, d] if covered > 0 else None,
+            "reason": (f"{done} (pieces from {piece_s:g} s, {pieces} at a time, doubled after a "
+                       f"proof, quartered after a failure); {reason}")}
+    if proof_path is not None:
+        out = _write_dfl_proof(case, scenario, controller, K, region, h, done_pieces, out,
+                               proof_path)
+    return out
+
+
+def _write_dfl_proof(case: Case, scenario: str, controller: str, K, region, h: float,
+                     done: list, out: dict, proof_path) -> dict:
+    """Write the proof of the pieces proved, re-verify it with the independent checker and
+    report the checker's number (or say that nothing was proved, and write nothing)."""
+    if not done:
+        return out | {"reason": out["reason"] + "; no proof file written: nothing was proved"}
+    method = {"h": h, "h_switch": H_SWITCH, "check_every": CHECK_EVERY, "r0": R0,
+              "d_start": D_START}
+    Kf = controller_gains(case, controller) if K is None else np.asarray(K, float)
+    proof = dfl_proof(case, scenario, controller, Kf, region, np.array(done[0][2][1]), method,
+                      [(d, w, cps) for d, w, (cps, _) in done], out["reason"])
+    try:
+        proved = check_dfl_data(proof, case_file(case))
+    except CctRejected as exc:
+        raise SolverError(f"certified CCT: the independent checker rejected the proof just made "
+                          f"({exc})") from None
+    Path(proof_path).write_text(json.dumps(proof, allow_nan=False) + "\n")
+    return out | {"certified_cct_s": proved["certified_cct_s"], "checked": True}
 
 
 def _piece(case: Case, item: tuple) -> tuple:
-    """(proved, steps, reason) of one piece of durations (a worker's job)."""
+    """(proved, steps, reason, (checkpoints, x0)) of one piece of durations (a worker's job)."""
     (scenario, controller, K, e, h, region), d, w = item
     res = certify_fault(case, scenario, controller, d, width=w, K=K, region=region, h=h,
-                        Td0_uncertainty=e)
-    return res.certified, res.steps, res.reason
+                        h_switch=H_SWITCH, check_every=CHECK_EVERY, r0=R0, Td0_uncertainty=e)
+    return res.certified, res.steps, res.reason, (res.checkpoints, res.x0)
 
 
 def _check_arguments(structure: str, pieces, **positive) -> None:
@@ -175,11 +211,10 @@ def _check_arguments(structure: str, pieces, **positive) -> None:
             raise DataError(f"{name}: a positive number up to {limits[name]:g}, got {v!r}")
 
 
-def _no_proof_file(proof_path) -> None:
-    if proof_path is not None:
-        raise DataError("--out: proof files are written for the energy method (one classical "
-                        "machine against an infinite bus); the DFL tube has no independent "
-                        "checker yet")
+def _no_proof_file(proof_path, e: float) -> None:
+    if proof_path is not None and e > 0:
+        raise DataError("--out: the DFL proof files and their checker cover the nominal plant; "
+                        "with --robust (every T'd0 in the case's box) no proof file is written")
 
 
 def _corner_ccts(case: Case, scenario: str, controller: str, K, e: float) -> dict:
@@ -225,7 +260,7 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
     scheduler : str, optional
         A Dask scheduler's address for the pieces (``symdfl[dask]``).
     proof_path : str or Path, optional
-        Write the proof there (the energy method's proofs only).
+        Write the proof there, re-verified by its independent checker (DFL: not ``robust``).
 
     Returns
     -------
@@ -249,10 +284,10 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
             res["reason"] += ("; --robust: a classical machine has no T'd0, so this proof holds "
                               "for the whole T'd0 set")
     elif KIND.get(controller) == "dfl":
-        _no_proof_file(proof_path)
         e = case.design.Td0_uncertainty if robust and case.design is not None else 0.0
+        _no_proof_file(proof_path, e)
         res = _dfl(case, scenario, controller, K, e, budget_s, piece_s, h, structure, pieces,
-                   scheduler)
+                   scheduler, proof_path)
     else:
         raise DataError(f"controller: a certified CCT is proved for the DFL controllers (robust, "
                         f"paper, or gains) or, for one classical machine against an infinite "

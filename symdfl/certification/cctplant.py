@@ -34,32 +34,77 @@ def ball(q) -> arb:
     return arb(fmpq(q.numerator, q.denominator))
 
 
-def _c(x: complex | float) -> tuple:
+def crat(x: complex | float) -> tuple:
+    """An exact complex rational (re, im) of a binary64 complex number.
+
+    Parameters
+    ----------
+    x : complex or float
+        The number.
+    """
     x = complex(x)
     return Fraction(x.real), Fraction(x.imag)
 
 
-def _add(p, q):
+def cadd(p, q):
+    """p + q of exact complex rationals.
+
+    Parameters
+    ----------
+    p, q : tuple of Fraction
+        (re, im) pairs.
+    """
     return p[0] + q[0], p[1] + q[1]
 
 
-def _mul(p, q):
+def cmul(p, q):
+    """p q of exact complex rationals.
+
+    Parameters
+    ----------
+    p, q : tuple of Fraction
+        (re, im) pairs.
+    """
     return p[0] * q[0] - p[1] * q[1], p[0] * q[1] + p[1] * q[0]
 
 
-def _inv(p):
+def cinv(p):
+    """1 / p of an exact complex rational (a zero is a rejected case: a zero impedance).
+
+    Parameters
+    ----------
+    p : tuple of Fraction
+        (re, im).
+    """
     d = p[0] * p[0] + p[1] * p[1]
     if d == 0:
         raise CctRejected("case: a zero impedance (r = x = 0) in the network")
     return p[0] / d, -p[1] / d
 
 
-def _neg(p):
+def cneg(p):
+    """-p of an exact complex rational.
+
+    Parameters
+    ----------
+    p : tuple of Fraction
+        (re, im).
+    """
     return -p[0], -p[1]
 
 
-def _kron(Y: dict, nodes: list, keep: list) -> dict:
-    """Eliminate every node not in ``keep`` from the admittance dict {(i, j): y}."""
+def kron_exact(Y: dict, nodes: list, keep: list) -> dict:
+    """Eliminate every node not in ``keep`` from the admittance dict {(i, j): y}, exactly.
+
+    Parameters
+    ----------
+    Y : dict
+        Admittances (exact complex rationals) by node pair.
+    nodes : list
+        Every node.
+    keep : list
+        The nodes kept.
+    """
     Y = dict(Y)
     nodes = list(nodes)
     for k in [v for v in nodes if v not in keep]:
@@ -67,7 +112,7 @@ def _kron(Y: dict, nodes: list, keep: list) -> dict:
         if ykk == (0, 0):
             raise CctRejected(f"case: bus {k!r} is isolated in a stage (its admittance is 0)")
         nodes.remove(k)
-        ik = _inv(ykk)
+        ik = cinv(ykk)
         for i in nodes:
             yik = Y.get((i, k))
             if yik is None:
@@ -75,27 +120,40 @@ def _kron(Y: dict, nodes: list, keep: list) -> dict:
             for j in nodes:
                 ykj = Y.get((k, j))
                 if ykj is not None:
-                    Y[(i, j)] = _add(Y.get((i, j), (Fraction(0), Fraction(0))),
-                                     _neg(_mul(_mul(yik, ik), ykj)))
+                    Y[(i, j)] = cadd(Y.get((i, j), (Fraction(0), Fraction(0))),
+                                     cneg(cmul(cmul(yik, ik), ykj)))
         Y = {key: v for key, v in Y.items() if k not in key}
     return Y
 
 
-def _ybus(case, lines, shunts: dict, grounded: set) -> dict:
+def ybus_exact(case, lines, shunts: dict, grounded: set) -> dict:
+    """The bus admittance matrix as a dict {(i, j): y} of exact complex rationals.
+
+    Parameters
+    ----------
+    case : Case
+        The parsed case (its buses' shunts).
+    lines : list of Line
+        The lines in service.
+    shunts : dict
+        Extra shunt admittances by bus (exact complex rationals).
+    grounded : set
+        Buses held at zero voltage (a bolted fault): their rows and columns are dropped.
+    """
     Y: dict = {}
 
     def put(i, j, y):
         if i in grounded or j in grounded:
             return
-        Y[(i, j)] = _add(Y.get((i, j), (Fraction(0), Fraction(0))), y)
+        Y[(i, j)] = cadd(Y.get((i, j), (Fraction(0), Fraction(0))), y)
 
     for ln in lines:
         if ln.shift != 0.0:
             raise CctRejected(f"case: line {ln.name!r} has a phase shift (not covered by this "
                               f"checker)")
-        y, ysh, t = _inv(_c(complex(ln.r, ln.x))), (Fraction(0), Fraction(ln.b) / 2), Fraction(ln.tap)
+        y, ysh, t = cinv(crat(complex(ln.r, ln.x))), (Fraction(0), Fraction(ln.b) / 2), Fraction(ln.tap)
         put(ln.from_bus, ln.from_bus, ((y[0] + ysh[0]) / t / t, (y[1] + ysh[1]) / t / t))
-        put(ln.to_bus, ln.to_bus, _add(y, ysh))
+        put(ln.to_bus, ln.to_bus, cadd(y, ysh))
         put(ln.from_bus, ln.to_bus, (-y[0] / t, -y[1] / t))
         put(ln.to_bus, ln.from_bus, (-y[0] / t, -y[1] / t))
     for b in case.buses:
@@ -105,7 +163,19 @@ def _ybus(case, lines, shunts: dict, grounded: set) -> dict:
     return Y
 
 
-def _lines(case, scenario, op):
+def scenario_lines(case, scenario, op):
+    """The lines in service in a scenario, with the operating point's and the scenario's
+    reactance overrides.
+
+    Parameters
+    ----------
+    case : Case
+        The parsed case.
+    scenario : Scenario
+        The scenario.
+    op : OperatingPointSpec
+        Its operating point.
+    """
     over = dict(op.line_x) | dict(scenario.line_x)
     return [ln if ln.name not in over else _with_x(ln, over[ln.name])
             for ln in case.lines if ln.name not in set(scenario.lines_out)]
@@ -117,17 +187,50 @@ def _with_x(ln, x):
 
 def _stage(case, lines, shunts, grounded, m, ib) -> tuple:
     """(y11, y12) of the stage reduced to (internal node, infinite bus)."""
-    Y = _ybus(case, lines, shunts, grounded)
+    Y = ybus_exact(case, lines, shunts, grounded)
     node = ("internal", m.name)
-    ym = _inv(_c(complex(0.0, m.xd_p)))
-    for key, y in (((node, node), ym), ((m.bus, m.bus), ym), ((node, m.bus), _neg(ym)),
-                   ((m.bus, node), _neg(ym))):
+    ym = cinv(crat(complex(0.0, m.xd_p)))
+    for key, y in (((node, node), ym), ((m.bus, m.bus), ym), ((node, m.bus), cneg(ym)),
+                   ((m.bus, node), cneg(ym))):
         if m.bus not in grounded or key == (node, node):
-            Y[key] = _add(Y.get(key, (Fraction(0), Fraction(0))), y)
+            Y[key] = cadd(Y.get(key, (Fraction(0), Fraction(0))), y)
     nodes = sorted({k for key in Y for k in key}, key=str)
-    R = _kron(Y, nodes, [node, ib.bus])
+    R = kron_exact(Y, nodes, [node, ib.bus])
     zero = (Fraction(0), Fraction(0))
     return R.get((node, node), zero), R.get((node, ib.bus), zero)
+
+
+def fault_network(case, sc, lines) -> tuple:
+    """The fault stage's network as the case format defines it: (lines in the fault stage,
+    the other lines, extra shunts, grounded buses).  A fault at an end grounds that bus and
+    keeps the line (its far end sees the grounded bus through it); inside a line, the two
+    segments become shunts at its ends.
+
+    Parameters
+    ----------
+    case : Case
+        The parsed case.
+    sc : Scenario
+        The scenario.
+    lines : list of Line
+        The lines in service (:func:`scenario_lines`).
+    """
+    f, ib = sc.fault, case.infinite_bus
+    faulted = next(ln for ln in lines if ln.name == f.line)
+    others = [ln for ln in lines if ln.name != f.line]
+    sh, grounded = {}, set()
+    if f.location in (0.0, 1.0) and (faulted.from_bus, faulted.to_bus)[int(f.location)] == ib.bus:
+        raise CctRejected(f"scenario {sc.name!r}: a fault at the infinite bus is not defined")
+    if f.location == 0.0:
+        grounded.add(faulted.from_bus)
+    elif f.location == 1.0:
+        grounded.add(faulted.to_bus)
+    else:
+        lam, z = Fraction(f.location), crat(complex(faulted.r, faulted.x))
+        for bus, part in ((faulted.from_bus, lam), (faulted.to_bus, 1 - lam)):
+            y = cadd(cinv((z[0] * part, z[1] * part)), (Fraction(0), Fraction(faulted.b) * part / 2))
+            sh[bus] = cadd(sh.get(bus, (Fraction(0), Fraction(0))), y)
+    return (lines if grounded else others), others, sh, grounded
 
 
 def plant_model(case, scenario_name: str) -> dict:
@@ -156,28 +259,15 @@ def plant_model(case, scenario_name: str) -> dict:
                           f"load admittances need a power flow)")
     m, ib = case.machines[0], case.infinite_bus
     op = case.operating_point(sc.operating_point)
-    lines = _lines(case, sc, op)
-    faulted = next(ln for ln in lines if ln.name == f.line)
-    others = [ln for ln in lines if ln.name != f.line]
-    sh, grounded = {}, set()
-    if f.location in (0.0, 1.0) and (faulted.from_bus, faulted.to_bus)[int(f.location)] == ib.bus:
-        raise CctRejected(f"scenario {sc.name!r}: a fault at the infinite bus is not defined")
-    if f.location == 0.0:
-        grounded.add(faulted.from_bus)
-    elif f.location == 1.0:
-        grounded.add(faulted.to_bus)
-    else:
-        lam, z = Fraction(f.location), _c(complex(faulted.r, faulted.x))
-        for bus, part in ((faulted.from_bus, lam), (faulted.to_bus, 1 - lam)):
-            y = _add(_inv((z[0] * part, z[1] * part)), (Fraction(0), Fraction(faulted.b) * part / 2))
-            sh[bus] = _add(sh.get(bus, (Fraction(0), Fraction(0))), y)
-    stages = {"fault": _stage(case, lines if grounded else others, sh, grounded, m, ib),
+    lines = scenario_lines(case, sc, op)
+    fault_lines, others, sh, grounded = fault_network(case, sc, lines)
+    stages = {"fault": _stage(case, fault_lines, sh, grounded, m, ib),
               "post": _stage(case, others, {}, set(), m, ib)}
     if f.t_reclose is not None:                 # the intact network again after the reclosing
         stages["reclosed"] = _stage(case, lines, {}, set(), m, ib)
     # the operating point: the pre-fault network reduced to (terminal, infinite bus)
-    Y = _ybus(case, lines, {}, set())
-    R = _kron(Y, sorted({k for key in Y for k in key}, key=str), [m.bus, ib.bus])
+    Y = ybus_exact(case, lines, {}, set())
+    R = kron_exact(Y, sorted({k for key in Y for k in key}, key=str), [m.bus, ib.bus])
     zero = (Fraction(0), Fraction(0))
     ytt, yti = R.get((m.bus, m.bus), zero), R.get((m.bus, ib.bus), zero)
     Pm, Vt, V = ball(op.Pm[0]), ball(op.Vt[0]), ball(ib.V)

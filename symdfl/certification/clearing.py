@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from fractions import Fraction
 
 import casadi as ca
 import numpy as np
@@ -47,6 +48,14 @@ from .terminal import TerminalRegion, terminal_region
 
 #: The longest duration, width, step or waiting time accepted (s): the simulator's limit.
 MAX_SECONDS = DEFAULT_OPTIONS.max_t_end
+#: At every checkpoint (each ``check_every`` seconds of a stage, and after the arc of
+#: durations) the set's radii are widened by this fraction and by :data:`CHECKPOINT_ABS`:
+#: the proof file records these sets, and the independent checker's enclosure of a segment
+#: from one of them must fit inside the next.  Measured on case 1 (printed gains): the
+#: checker's radii after 500 steps within 2.6e-7 of the producer's; widened 1e-5 per 10 ms,
+#: a 3 s tube grows by (1 + 1e-5)^300 = 1.003.
+CHECKPOINT_REL = 1e-5
+CHECKPOINT_ABS = 1e-13
 
 
 @dataclass(frozen=True)
@@ -58,7 +67,9 @@ class FaultProof:
     region (None when it did not); ``widths`` the set's largest hull width at the clearing, the
     reclosing and the end (of the 3n machine states); ``V_over_c`` the bound of V/c over the last set; ``r0`` the radius
     of the ball proved to hold the operating point; ``hull`` the (lower, upper) corners of the
-    last set's hull, at ``t_end_s`` after the last switching."""
+    last set's hull, at ``t_end_s`` after the last switching; ``checkpoints`` the sets recorded
+    after every segment (stage, its length as an exact fraction, m, A, r as [mid, rad]), what a
+    proof file holds; ``x0`` the centre of the operating point's ball."""
 
     scenario: str
     controller: str
@@ -75,6 +86,8 @@ class FaultProof:
     hull: tuple = ()
     t_end_s: float = 0.0
     Td0_uncertainty: float = 0.0
+    checkpoints: tuple = ()
+    x0: tuple = ()
 
 
 def stage_flows(case: Case, scenario: str, controller: str, K=None,
@@ -266,7 +279,8 @@ def certify_fault(case: Case, scenario: str, controller: str, duration: float | 
     lo, hi = bounds(tube.S.hull())
     return FaultProof(scenario, controller, (d, d + width), ok, why, t_in, tube.widths, v,
                       tube.steps, time.perf_counter() - t_start, r0, region,
-                      (tuple(lo), tuple(hi)), tube.t, e)
+                      (tuple(lo), tuple(hi)), tube.t, e, tuple(tube.checkpoints),
+                      tuple(float(v) for v in x0))
 
 
 def _checked_duration(case: Case, scenario: str, duration, width, **positive) -> float:
@@ -282,33 +296,77 @@ def _checked_duration(case: Case, scenario: str, duration, width, **positive) ->
 
 
 class _Tube:
-    """The set being carried, its step count, the widths recorded and the time after the last
-    switching (mutable: the bookkeeping of one :func:`certify_fault`)."""
+    """The set being carried, its step count, the widths recorded, the time after the last
+    switching and the checkpoints (mutable: the bookkeeping of one :func:`certify_fault`)."""
 
     def __init__(self, S: LohnerSet, N: int):
         self.S, self.N, self.steps, self.widths, self.t = S, N, 0, {}, 0.0
+        self.checkpoints: list = []
 
-    def advance(self, flow: StageFlow, duration: float, h: float, h_switch: float) -> None:
-        self.S, steps = integrate(flow, self.S, duration, h, h_switch=h_switch)
+    def advance(self, flow: StageFlow, duration: Fraction, h: float, h_switch: float,
+                stage: str, check_every: float) -> None:
+        """Carry the set ``duration`` seconds through ``stage`` in segments of ``check_every``
+        (:func:`segments`), a checkpoint after each."""
+        for dt in segments(duration, Fraction(check_every)):
+            self.segment(flow, dt, h, h_switch, stage)
+
+    def segment(self, flow: StageFlow, dt: Fraction, h: float, h_switch: float, stage: str) -> None:
+        """One segment of ``dt`` seconds, then its checkpoint."""
+        self.S, steps = integrate(flow, self.S, float(dt), h, h_switch=h_switch)
         self.steps += len(steps)
+        self.checkpoint(stage, dt)
+
+    def checkpoint(self, stage: str, dt: Fraction) -> None:
+        """Widen the set by :data:`CHECKPOINT_REL` and :data:`CHECKPOINT_ABS` (what the proof
+        file records, so that an independent enclosure of the same segment fits inside it) and
+        record it."""
+        self.S = LohnerSet(self.S.m, self.S.A, [_widened(v) for v in self.S.r])
+        self.checkpoints.append({"stage": stage, "dt": f"{dt.numerator}/{dt.denominator}",
+                                 "m": self.S.m.tolist(), "A": self.S.A.tolist(),
+                                 "r": [[float(v.mid()), float(v.rad())] for v in self.S.r]})
 
     def note(self, key: str) -> None:
         self.widths[key] = max(2 * float(b.rad()) for b in self.S.hull()[:self.N])
+
+
+def _widened(v: arb) -> arb:
+    """A ball with a binary64 midpoint and radius holding v widened (module constants)."""
+    mid = float(v.mid())
+    rad = (float(v.rad()) + float(abs(v.mid() - mid).upper())) * (1 + CHECKPOINT_REL) + CHECKPOINT_ABS
+    out = arb(mid, rad)
+    return out if out.contains(v) else arb(mid, 2 * rad)
+
+
+def segments(duration: Fraction, every: Fraction) -> list[Fraction]:
+    """``duration`` cut into segments of ``every`` seconds (the last one shorter), exactly.
+
+    Parameters
+    ----------
+    duration, every : Fraction
+        Seconds.
+    """
+    out, t = [], Fraction(0)
+    while t < duration:
+        out.append(min(every, duration - t))
+        t += out[-1]
+    return out
 
 
 def _carry(tube: _Tube, flows, stages, d, width, region, h, h_switch, t_max, check_every):
     """(certified, reason, t_inside, V/c): the tube through every stage (module docstring)."""
     v = math.inf
     try:
-        tube.advance(flows[1], d, h, h_switch)
+        tube.advance(flows[1], Fraction(d), h, h_switch, "fault", check_every)
         if width > 0:
             tube.S = duration_arc(flows[1], tube.S, width)
+            tube.checkpoint("arc", Fraction(width))
         tube.note("clearing")
         for k in range(2, len(stages) - 1):                      # the open line, if it recloses
-            tube.advance(flows[k], stages[k + 1].t_start - stages[k].t_start, h, h_switch)
+            tube.advance(flows[k], Fraction(stages[k + 1].t_start) - Fraction(stages[k].t_start),
+                         h, h_switch, stages[k].name, check_every)
         tube.note("reclosing" if len(stages) > 3 else "open")
         while tube.t < t_max:
-            tube.advance(flows[-1], check_every, h, h_switch)
+            tube.segment(flows[-1], Fraction(check_every), h, h_switch, stages[-1].name)
             tube.t += check_every
             v = _inside(tube.S, region)
             if v < 1:

@@ -9,8 +9,9 @@ from fractions import Fraction
 from pathlib import Path
 
 from ..errors import CertificateError
-from . import cctcheck, lumpedcheck
-from .proofcheck import Rejected, check
+from . import cctcheck, dflcheck, lumpedcheck
+from .proofcheck import Rejected
+from .proofcheck import check as lmi_check
 
 
 def check_certificate(path: str | Path, *, case_path: str | Path | None = None) -> str:
@@ -66,17 +67,29 @@ def check_record(path: str | Path, *, case_path: str | Path | None = None) -> di
     """
     try:
         fmt, version = _format(path)
-        if fmt == cctcheck.FORMAT:
-            proved = cctcheck.check_cct_proof(path, case_path=case_path)
+        if fmt in (cctcheck.FORMAT, dflcheck.FORMAT):
+            mod = cctcheck if fmt == cctcheck.FORMAT else dflcheck
+            check = cctcheck.check_cct_proof if mod is cctcheck else dflcheck.check_dfl_proof
+            proved = check(path, case_path=case_path)
             return {"file": str(path), "kind": "cct", "valid": True,
-                    "verdict": f"{path}: VALID: {cctcheck.verdict_text(proved)}",
-                    "proved": {k: (float(v) if isinstance(v, Fraction) else v)
-                               for k, v in proved.items()}}
+                    "verdict": f"{path}: VALID: {mod.verdict_text(proved)}",
+                    "proved": _plain(proved)}
         text = (lumpedcheck.check(path, case_path=case_path) if version == lumpedcheck.VERSION
-                else check(path, case_path=case_path))
+                else lmi_check(path, case_path=case_path))
         return {"file": str(path), "kind": "lmi", "valid": True, "verdict": text, "proved": None}
     except (Rejected, cctcheck.CctRejected) as exc:
         raise CertificateError(f"{path}: REJECTED: {exc}") from None
+
+
+def _plain(v):
+    """JSON-ready: Fractions as floats, tuples as lists (a verdict's record)."""
+    if isinstance(v, Fraction):
+        return float(v)
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
 
 
 def _format(path) -> tuple:

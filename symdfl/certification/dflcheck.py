@@ -1,0 +1,384 @@
+r"""Independent checker of DFL certified-CCT proofs, format ``symdfl-cct-dfl-v1`` (issue 15;
+:func:`symdfl.analysis.certified.certified_cct` writes them).
+
+It shares nothing with the producer but the case parser (:mod:`symdfl.data.load`): the plant
+(exact stage networks, the operating point proved by Krawczyk's test, the closed loop with the
+DFL law and the limiter) is :mod:`.dflplant`'s, the validated integration :mod:`.dfltube`'s,
+the terminal region's proof :mod:`.dflregion`'s.  Against the parsed case it verifies:
+
+1. the case file's sha256 and the arithmetic (``precision_bits``);
+2. the terminal region {V ≤ c} of the final network (:mod:`.dflregion`);
+3. that the operating point it computes lies in the proof's starting ball (x0 ± r0) and is an
+   equilibrium of its pre-fault closed loop (f ∋ 0 there);
+4. for every piece [d, d + w] of fault durations, segment by segment: from the previous
+   checkpoint's set (the first: the starting ball) it encloses the segment itself — the fault
+   stage cut into ``check_every`` seconds up to d, the arc of durations
+   {φ_F(τ, x): 0 ≤ τ ≤ w}, the open line up to the reclosing, the final network — and
+   proves the result inside the checkpoint's set; the last set lies in {V ≤ c};
+5. that the pieces join into one range [d_0, U] with no gap; the certified CCT is
+   ⌊(U − d_0)⌋ to 1 ms.
+
+The verdict states what it verified — the case, the scenario, the gains, the durations — and
+a claim in the file that differs is a rejection; a checkpoint that fails is named by its
+piece and index.  The segment lengths and stage names are the checker's own (from the case
+and ``check_every``), the file's are only compared with them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+from flint import arb, arb_mat
+
+from ..data.load import BUILTIN_CASES, builtin_case_path, load_case  # the case parser only
+from ..errors import SymdflError
+from .cctplant import PREC_BITS, CctRejected
+from .dflplant import parameters
+from .dflregion import SmoothLoop, check_region
+from .dfltube import Flow, a_priori, exact_ball, hull, integrate
+
+FORMAT = "symdfl-cct-dfl-v1"
+
+
+def _num(v, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        raise CctRejected(f"malformed: {where}: a finite number expected, got {v!r}")
+    return float(v)
+
+
+def _pos(v, where: str) -> float:
+    x = _num(v, where)
+    if not x > 0:
+        raise CctRejected(f"malformed: {where}: a positive number expected, got {v!r}")
+    return x
+
+
+def _vec(v, N: int, where: str) -> np.ndarray:
+    if not (isinstance(v, list) and len(v) == N):
+        raise CctRejected(f"malformed: {where}: a list of {N} numbers expected")
+    return np.array([_num(x, f"{where}[{i}]") for i, x in enumerate(v)])
+
+
+def _mat(v, N: int, where: str) -> np.ndarray:
+    if not (isinstance(v, list) and len(v) == N):
+        raise CctRejected(f"malformed: {where}: {N} rows of {N} numbers expected")
+    return np.array([_vec(row, N, f"{where}[{i}]") for i, row in enumerate(v)])
+
+
+def _set(cp, N: int, where: str) -> tuple:
+    """(m, A, r) of a checkpoint: the parallelepiped m + A r, r the balls [mid, rad]."""
+    if not isinstance(cp, dict):
+        raise CctRejected(f"malformed: {where}: an object expected")
+    m, A = _vec(cp.get("m"), N, f"{where}.m"), _mat(cp.get("A"), N, f"{where}.A")
+    rr = cp.get("r")
+    if not (isinstance(rr, list) and len(rr) == N):
+        raise CctRejected(f"malformed: {where}.r: {N} balls [mid, rad] expected")
+    r = []
+    for i, b in enumerate(rr):
+        if not (isinstance(b, list) and len(b) == 2):
+            raise CctRejected(f"malformed: {where}.r[{i}]: a ball [mid, rad] expected")
+        mid, rad = _num(b[0], f"{where}.r[{i}]"), _num(b[1], f"{where}.r[{i}]")
+        if rad < 0:
+            raise CctRejected(f"malformed: {where}.r[{i}]: a negative radius")
+        r.append(arb(mid, rad))
+    return m, A, r
+
+
+def _contained(inner: tuple, outer: tuple) -> bool:
+    """Whether the parallelepiped ``inner`` lies in ``outer`` (each (m, A, r)):
+    A_o⁻¹ (m_i − m_o) + (A_o⁻¹ A_i) r_i ⊆ r_o, in balls."""
+    (mi, Ai, ri), (mo, Ao, ro) = inner, outer
+    try:
+        Aoi = arb_mat(Ao.tolist()).inv()
+    except ZeroDivisionError:
+        return False
+    dm = arb_mat([[arb(float(a)) - arb(float(b))] for a, b in zip(mi, mo)])
+    y = Aoi * dm + (Aoi * arb_mat(Ai.tolist())) * arb_mat([[v] for v in ri])
+    return all(o.contains(y[i, 0]) for i, o in enumerate(ro))
+
+
+def _arc(flow: Flow, S: tuple, w: Fraction):
+    """The set {φ(τ, x): x ∈ S, 0 ≤ τ ≤ w} as a parallelepiped with one edge along f (the
+    module docstring's step 4): x(τ) = x + τ f(x) + (τ²/2)(J f)(ξ), ξ in the a-priori box."""
+    m, A, r = S
+    N = flow.N
+    X = hull(m, A, r)
+    wb = exact_ball(w)
+    tau = arb(0, 1) * wb / 2 + wb / 2                          # [0, w]
+    Y = a_priori(flow, X, tau)
+    if Y is None:
+        return None
+    c = np.array([float(v.mid()) for v in r])
+    xhat = m + A @ c
+    fx, _ = flow.f([arb(float(v)) for v in xhat], flow.q)
+    g = np.array([float(v.mid()) for v in fx]) * float(w) / 2
+    JX, _ = flow.mat(flow.J, X)
+    JY, _ = flow.mat(flow.J, Y)
+    FY, _ = flow.f(Y, flow.q)
+    dx = arb_mat(A.tolist()) * arb_mat([[v - float(ci)] for v, ci in zip(r, c)])
+    df, JfY = JX * dx, JY * arb_mat([[v] for v in FY])
+    one_rho = arb(1, 1)                                        # 1 + ρ, ρ ∈ [−1, 1]
+    # x(τ) − (x̂ + g) = dx + (1 + ρ)(w/2 f(x̂) − g) + ρ g + τ (f(x) − f(x̂)) + τ²/2 J f
+    e = [dx[i, 0] + one_rho * (wb / 2 * fx[i] - float(g[i])) + tau * df[i, 0]
+         + tau * tau / 2 * JfY[i, 0] for i in range(N)]
+    Q, _ = np.linalg.qr(np.column_stack([g, A]))
+    B = np.column_stack([g, Q[:, 1:N]])
+    y = arb_mat(B.tolist()).inv() * arb_mat([[v] for v in e])
+    return xhat + g, B, [y[0, 0] + arb(0, 1)] + [y[i, 0] for i in range(1, N)]
+
+
+def _segments(duration: Fraction, every: Fraction) -> list:
+    out, t = [], Fraction(0)
+    while t < duration:
+        out.append(min(every, duration - t))
+        t += out[-1]
+    return out
+
+
+def _plan(case, scenario: str, d: Fraction, w: Fraction, every: Fraction) -> list:
+    """The checker's own list of segments before the final stage: (stage, length)."""
+    f = case.scenario(scenario).fault
+    plan = [("fault", dt) for dt in _segments(d, every)]
+    if w > 0:
+        plan.append(("arc", w))
+    if f.t_reclose is not None:
+        plan += [("open", dt) for dt in _segments(Fraction(f.t_reclose) - Fraction(f.t_open), every)]
+    return plan
+
+
+def _piece(k: int, piece, ctx: dict) -> int:
+    """Verify piece k (module docstring, step 4); return its steps."""
+    where = f"pieces[{k}]"
+    if not isinstance(piece, dict):
+        raise CctRejected(f"malformed: {where}: an object expected")
+    d, w = Fraction(_pos(piece.get("d"), f"{where}.d")), Fraction(_num(piece.get("w"), f"{where}.w"))
+    cps = piece.get("checkpoints")
+    if not isinstance(cps, list) or not cps:
+        raise CctRejected(f"malformed: {where}.checkpoints: a non-empty list expected")
+    plan = _plan(ctx["case"], ctx["scenario"], d, w, ctx["every"])
+    final = ctx["final"]
+    if len(cps) <= len(plan):
+        raise CctRejected(f"{where}: the checkpoints end before the final network")
+    plan += [(final, ctx["every"])] * (len(cps) - len(plan))
+    N, steps, S = ctx["N"], 0, ctx["start"]
+    for j, ((stage, dt), cp) in enumerate(zip(plan, cps)):
+        at = f"{where}.checkpoints[{j}]"
+        if not isinstance(cp, dict) or cp.get("stage") != stage or cp.get("dt") != f"{dt.numerator}/{dt.denominator}":
+            got = (cp.get("stage"), cp.get("dt")) if isinstance(cp, dict) else cp
+            raise CctRejected(f"{at}: expected the {stage} segment of {float(dt):.9g} s "
+                              f"({dt.numerator}/{dt.denominator}, the checker's own plan), the "
+                              f"file has {got!r}")
+        target = _set(cp, N, at)
+        if stage == "arc":
+            got = _arc(ctx["flows"]["fault"], S, dt)
+            if got is None:
+                raise CctRejected(f"{at}: no a-priori enclosure over the arc of durations")
+        else:
+            m, A, r, n = integrate(ctx["flows"][stage], *S, dt, ctx["h"], ctx["h_switch"], where=at)
+            steps, got = steps + n, (m, A, r)
+        if not _contained(got, target):
+            raise CctRejected(f"{at}: the enclosure of the {stage} segment is not inside the "
+                              f"checkpoint's set")
+        S = target
+    if _V_over_c(S, ctx["region"]) >= 1:
+        raise CctRejected(f"{where}: the last set is not inside the terminal region")
+    return steps
+
+
+def _V_over_c(S: tuple, region: dict) -> float:
+    m, A, r = S
+    Ar = arb_mat(A.tolist()) * arb_mat([[v] for v in r])
+    dx = arb_mat([[arb(float(m[i])) - float(region["x_star"][i]) + Ar[i, 0]] for i in range(len(m))])
+    V = (dx.transpose() * arb_mat(region["P"].tolist()) * dx)[0, 0]
+    return float(V.upper()) / region["c"]
+
+
+def _header(proof) -> dict:
+    if not isinstance(proof, dict) or proof.get("format") != FORMAT:
+        raise CctRejected(f"malformed: not a {FORMAT} proof")
+    for key in ("case", "scenario", "controller", "K", "method", "operating_point", "terminal",
+                "pieces", "claim"):
+        if key not in proof:
+            raise CctRejected(f"malformed: field {key!r} missing")
+    if proof.get("precision_bits") != PREC_BITS:
+        raise CctRejected(f"malformed: precision_bits: {PREC_BITS} expected (the checker's "
+                          f"arithmetic), got {proof.get('precision_bits')!r}")
+    if proof.get("Td0_uncertainty", 0) != 0:
+        raise CctRejected("this checker covers the nominal plant (Td0_uncertainty 0)")
+    for key, kind in (("case", dict), ("scenario", str), ("controller", str), ("K", list),
+                      ("method", dict), ("operating_point", dict), ("terminal", dict),
+                      ("pieces", list), ("claim", dict)):
+        if not isinstance(proof[key], kind):
+            raise CctRejected(f"malformed: field {key!r}: {kind.__name__} expected")
+    if not isinstance(proof["case"].get("sha256"), str):
+        raise CctRejected("malformed: case.sha256: a string expected")
+    return proof["method"]
+
+
+def _case(proof, case_path):
+    cp = Path(case_path)
+    try:
+        raw = cp.read_bytes()
+    except OSError as exc:
+        raise CctRejected(f"case: {cp}: not readable ({exc.strerror})") from None
+    sha = hashlib.sha256(raw).hexdigest()
+    if sha != proof["case"]["sha256"]:
+        raise CctRejected(f"case: {cp}: sha256 {sha[:12]}... differs from the proof's "
+                          f"{proof['case']['sha256'][:12]}... (the case file was changed)")
+    try:
+        case = load_case(cp)
+        case.scenario(proof["scenario"])
+    except SymdflError as exc:                  # the parser's own named errors
+        raise CctRejected(f"case: {exc}") from None
+    return case, sha
+
+
+def _context(proof, case) -> dict:
+    """Everything the pieces need, verified: the plant, the region, the starting ball."""
+    n, N = case.n, 3 * case.n
+    meth = _header(proof)
+    if len(proof["K"]) != n:
+        raise CctRejected(f"malformed: K: {n} rows of 3 gains expected")
+    K = np.array([_vec(row, 3, f"K[{i}]") for i, row in enumerate(proof["K"])])
+    try:
+        par = parameters(case, proof["scenario"], K.tolist())
+    except SymdflError as exc:
+        raise CctRejected(f"case: {exc}") from None
+    stages = [k for k in ("prefault", "fault", "open", "reclosed") if k in par]
+    flows = {k: Flow(n, par[k]) for k in stages}
+    t = proof["terminal"]
+    final = stages[-1]
+    if t.get("stage") != final:
+        raise CctRejected(f"terminal: the region must be of the final network {final!r}, the "
+                          f"file has {t.get('stage')!r}")
+    region = {"x_star": _vec(t.get("x_star"), N, "terminal.x_star"),
+              "P": _mat(t.get("P"), N, "terminal.P"), "c": _pos(t.get("c"), "terminal.c"),
+              "q": _pos(t.get("q"), "terminal.q")}
+    region |= check_region(SmoothLoop(n, par[final]), flows[final], region["x_star"],
+                           region["P"], region["c"], region["q"])
+    x0 = _vec(proof["operating_point"].get("x0"), N, "operating_point.x0")
+    r0 = _pos(meth.get("r0"), "method.r0")
+    op = par["op"]
+    x_op = list(op["delta0"]) + [arb(0)] * n + list(op["Eq_p0"])
+    if not all(arb(float(c), r0).contains(v) for c, v in zip(x0, x_op)):
+        raise CctRejected(f"operating point: the checker's (power flow, Krawczyk) is not within "
+                          f"{r0:g} of x0")
+    if not all(v.contains(0) for v in flows["prefault"].f(x_op, flows["prefault"].q)[0]):
+        raise CctRejected("operating point: not an equilibrium of the pre-fault closed loop")
+    h, h_switch = (Fraction(_pos(meth.get(k), f"method.{k}")) for k in ("h", "h_switch"))
+    return {"case": case, "scenario": proof["scenario"], "N": N, "flows": flows,
+            "final": final, "region": region, "h": h, "h_switch": h_switch,
+            "every": Fraction(_pos(meth.get("check_every"), "method.check_every")),
+            "start": (x0, np.eye(N), [arb(0, r0)] * N), "K": K}
+
+
+def _union(pieces: list) -> tuple:
+    """[d_0, U] of the pieces' durations [d, d + w] (exact), or a rejection at a gap."""
+    lo = hi = None
+    for k, piece in enumerate(pieces):
+        where = f"pieces[{k}]"
+        if not isinstance(piece, dict):
+            raise CctRejected(f"malformed: {where}: an object expected")
+        d = Fraction(_pos(piece.get("d"), f"{where}.d"))
+        w = Fraction(_num(piece.get("w"), f"{where}.w"))
+        if w < 0:
+            raise CctRejected(f"malformed: {where}.w: a width >= 0 expected")
+        if lo is None:
+            lo, hi = d, d + w
+        elif not lo <= d <= hi:
+            raise CctRejected(f"{where}: starts at {float(d):.9g} s, outside the {float(lo):.9g} "
+                              f"to {float(hi):.9g} s the pieces before it cover (a gap)")
+        else:
+            hi = max(hi, d + w)
+    return lo, hi
+
+
+def check_dfl_data(proof, case_path: str | Path) -> dict:
+    """Re-verify a DFL certified-CCT proof (parsed JSON) against its case file (module
+    docstring).
+
+    Parameters
+    ----------
+    proof : dict
+        The proof.
+    case_path : str or Path
+        The case file.
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``controller``, ``case``, ``sha256``, ``K`` (the gains verified),
+        ``durations_s`` ([d_0, U], Fractions), ``certified_cct_s``, ``pieces``, ``steps``,
+        ``terminal`` {``c``, ``mu``}.
+    """
+    _header(proof)
+    case, sha = _case(proof, case_path)
+    ctx = _context(proof, case)
+    pieces = proof["pieces"]
+    if not pieces:
+        raise CctRejected("pieces: none (nothing is proved)")
+    lo, hi = _union(pieces)
+    steps = sum(_piece(k, piece, ctx) for k, piece in enumerate(pieces))
+    cct = Fraction(math.floor((hi - lo) * 1000), 1000)
+    claim = proof["claim"]
+    c_cct = claim.get("certified_cct_s")
+    if not (isinstance(c_cct, (int, float)) and not isinstance(c_cct, bool)
+            and Fraction(c_cct) == Fraction(float(cct))):
+        raise CctRejected(f"claim: certified_cct_s {c_cct!r} is not what the pieces prove "
+                          f"({float(cct):.3f} s)")
+    return {"scenario": proof["scenario"], "controller": proof["controller"], "case": case.name,
+            "sha256": sha, "K": ctx["K"].tolist(), "durations_s": (lo, hi),
+            "certified_cct_s": float(cct), "pieces": len(pieces), "steps": steps,
+            "terminal": {"c": ctx["region"]["c"], "mu": ctx["region"]["mu"]}}
+
+
+def check_dfl_proof(path: str | Path, *, case_path: str | Path | None = None) -> dict:
+    """Re-verify a DFL certified-CCT proof file; return what was verified (:func:`check_dfl_data`)
+    or raise :class:`CctRejected`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The proof (JSON).
+    case_path : str or Path, optional
+        The case file (default the one the proof names, next to it, else the built-in case of
+        that name).
+    """
+    path = Path(path)
+    try:
+        proof = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise CctRejected(f"malformed: {path}: not readable as JSON ({exc})") from None
+    name = proof.get("case", {}).get("file") if isinstance(proof, dict) and isinstance(
+        proof.get("case"), dict) else None
+    if not (isinstance(name, str) and name and Path(name).name == name):
+        raise CctRejected(f"malformed: {path}: case.file: a file name next to the proof expected")
+    if case_path is None:
+        case_path = path.parent / name
+        stem = name.removesuffix(".toml")
+        if not case_path.exists() and name.endswith(".toml") and stem in BUILTIN_CASES:
+            case_path = builtin_case_path(stem)
+    return check_dfl_data(proof, case_path)
+
+
+def verdict_text(proved: dict) -> str:
+    """The verified claim in words.
+
+    Parameters
+    ----------
+    proved : dict
+        What :func:`check_dfl_proof` returned.
+    """
+    lo, hi = proved["durations_s"]
+    K = "; ".join(", ".join(f"{v:g}" for v in row) for row in proved["K"])
+    return (f"the plant of case {proved['case']} (sha256 {proved['sha256'][:12]}; flux-decay "
+            f"machines with saturation, the DFL law with K = [{K}], the limiter; nominal) "
+            f"survives scenario {proved['scenario']!r} for every fault duration in "
+            f"[{float(lo):.6g}, {float(hi):.6g}] s: certified CCT {proved['certified_cct_s']:.3f} s "
+            f"({proved['pieces']} pieces, {proved['steps']} steps re-verified in ball arithmetic; "
+            f"terminal region c = {proved['terminal']['c']:.3g}, decay {proved['terminal']['mu']:.3g})")

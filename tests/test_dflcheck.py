@@ -1,0 +1,226 @@
+"""The DFL certified-CCT proof file and its independent checker (issue 15).
+
+The proofs here are of the built-in case 1 with the line reclosed 10 ms after the clearing
+instead of 0.75 s (the same plant, network stages and law; a short tube, so that producing and
+re-checking a proof takes seconds), and one piece of fault durations [1 µs, 101 µs].
+"""
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("flint")
+
+import symdfl  # noqa: E402
+from symdfl.analysis.certified import certified_cct  # noqa: E402
+from symdfl.certification.cctplant import CctRejected  # noqa: E402
+from symdfl.certification.dflcheck import check_dfl_proof, verdict_text  # noqa: E402
+from symdfl.data.load import builtin_case_path  # noqa: E402
+
+CASE1 = 'fault = { line = "L12a", location = 0.2, t_fault = 0.1, t_open = 0.25, t_reclose = 1.0 }'
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    d = tmp_path_factory.mktemp("dfl")
+    text = builtin_case_path("wang1997").read_text()
+    assert CASE1 in text
+    (d / "short.toml").write_text(text.replace(CASE1, CASE1.replace("t_reclose = 1.0",
+                                                                    "t_reclose = 0.26")))
+    return d
+
+
+@pytest.fixture(scope="module")
+def proved(work):
+    case = symdfl.load_case(work / "short.toml")
+    res = certified_cct(case, "case1", "paper", budget_s=0.1, pieces=1,
+                        proof_path=work / "p.json")
+    return res, json.loads((work / "p.json").read_text())
+
+
+def _tampered(work, proof, name, edit):
+    p = json.loads(json.dumps(proof))
+    edit(p)
+    path = work / f"{name}.json"
+    path.write_text(json.dumps(p))
+    with pytest.raises(CctRejected) as err:
+        check_dfl_proof(path)
+    return str(err.value)
+
+
+def test_the_proof_is_rechecked_and_sound(proved, work):
+    """The producer's proof passes the independent checker; what the checker verified (the
+    durations, the steps, the gains) is what the verdict states, and it is sound against the
+    simulation: the durations proved end below the shortest one the bisection finds unstable."""
+    res, proof = proved
+    assert res["checked"] and res["method"] == "tube"
+    got = check_dfl_proof(work / "p.json")
+    lo, hi = got["durations_s"]
+    assert float(lo) == 1e-6 and float(hi) >= 1.01e-4
+    assert got["certified_cct_s"] == res["certified_cct_s"] == proof["claim"]["certified_cct_s"]
+    assert got["steps"] > 100 and got["pieces"] == 1
+    from symdfl.control.controllers import controller_gains
+    assert got["K"] == controller_gains(symdfl.load_case(), "paper").tolist()
+    assert float(hi) < res["simulated_unstable_s"]
+    text = verdict_text(got)
+    assert "-40.19, -13.24, 84.58" in text and "[1e-06, 0.000101]" in text
+
+
+def test_mutations_are_rejected_with_the_part_named(proved, work):
+    _, proof = proved
+
+    def shrink(p):                        # an enclosure shrunk by 1 %
+        for b in p["pieces"][0]["checkpoints"][0]["r"]:
+            b[1] *= 0.99
+    assert "pieces[0].checkpoints[0]: the enclosure of the fault segment is not inside" in \
+        _tampered(work, proof, "shrunk", shrink)
+
+    def move(p):                          # one checkpoint's set moved
+        p["pieces"][0]["checkpoints"][1]["m"][0] += 1e-6
+    assert "pieces[0].checkpoints[1]: the enclosure of the arc segment" in \
+        _tampered(work, proof, "moved", move)
+
+    def edit_P(p):
+        P = p["terminal"]["P"]
+        P[0][1] *= 1.01
+        P[1][0] = P[0][1]
+    assert "terminal region" in _tampered(work, proof, "P", edit_P)
+
+    def raise_c(p):
+        p["terminal"]["c"] *= 4
+    assert "terminal region" in _tampered(work, proof, "c", raise_c)
+
+    def claim(p):
+        p["claim"]["certified_cct_s"] += 0.001
+    assert "claim: certified_cct_s" in _tampered(work, proof, "claim", claim)
+
+    def cut(p):                           # the checkpoint inside the region removed
+        p["pieces"][0]["checkpoints"].pop()
+    assert "pieces[0]" in _tampered(work, proof, "cut", cut)
+
+    def widen(p):                         # the last set widened out of the region
+        for b in p["pieces"][0]["checkpoints"][-1]["r"]:
+            b[1] = b[1] * 100 + 1e-3
+    assert "the last set is not inside the terminal region" in _tampered(work, proof, "wide", widen)
+
+    def rename(p):
+        p["pieces"][0]["checkpoints"][2]["stage"] = "reclosed"
+    assert "checkpoints[2]: expected the open segment" in _tampered(work, proof, "stage", rename)
+
+    def x0(p):
+        p["operating_point"]["x0"][0] += 1e-6
+    assert "operating point" in _tampered(work, proof, "x0", x0)
+
+    def gains(p):                         # another plant: its region is not certified
+        p["K"][0][2] *= 1.5
+    assert _tampered(work, proof, "K", gains)
+
+    def gap(p):                           # a second piece after a gap of durations
+        second = json.loads(json.dumps(p["pieces"][0]))
+        second["d"] = p["pieces"][0]["d"] + 2 * p["pieces"][0]["w"]
+        p["pieces"].append(second)
+    assert "pieces[1]: starts at" in _tampered(work, proof, "gap", gap)
+
+
+def test_an_edited_case_file_is_rejected(proved, work, tmp_path):
+    _, proof = proved
+    (tmp_path / "short.toml").write_text((work / "short.toml").read_text() + "\n# edited\n")
+    (tmp_path / "p.json").write_text(json.dumps(proof))
+    with pytest.raises(CctRejected, match="sha256 .* differs"):
+        check_dfl_proof(tmp_path / "p.json")
+
+
+@pytest.mark.parametrize("edit, msg", [
+    (lambda p: p.update(format="symdfl-cct-dfl-v0"), "not a symdfl-cct-dfl-v1 proof"),
+    (lambda p: p.update(precision_bits=53), "precision_bits"),
+    (lambda p: p.pop("pieces"), "field 'pieces' missing"),
+    (lambda p: p.update(pieces=[]), "pieces: none"),
+    (lambda p: p.update(K=[[1.0, 2.0, 3.0]]), "K: 2 rows"),
+    (lambda p: p["terminal"].update(P=[[1.0]]), "terminal.P"),
+    (lambda p: p["terminal"].update(stage="open"), "final network 'reclosed'"),
+    (lambda p: p.update(Td0_uncertainty=0.1), "nominal plant"),
+    (lambda p: p["method"].update(h=0), "method.h: a positive number"),
+    (lambda p: p["method"].update(h="1e-4"), "method.h: a finite number"),
+    (lambda p: p["pieces"][0]["checkpoints"][0]["r"][0].__setitem__(1, -1.0), "negative radius"),
+    (lambda p: p["pieces"][0]["checkpoints"][0]["m"].pop(), "checkpoints\\[0\\].m: a list of 6"),
+    (lambda p: p["pieces"][0]["checkpoints"][0]["A"][0].__setitem__(0, float("nan")),
+     "a finite number"),
+    (lambda p: p["pieces"][0].update(checkpoints=[]), "a non-empty list"),
+    (lambda p: p.update(scenario="nope"), "case: .*nope"),
+])
+def test_malformed_proofs_are_named(proved, work, edit, msg):
+    _, proof = proved
+    p = json.loads(json.dumps(proof))
+    edit(p)
+    path = work / "bad.json"
+    path.write_text(json.dumps(p))
+    with pytest.raises(CctRejected, match=msg):
+        check_dfl_proof(path)
+
+
+def test_not_json_and_cli(proved, work):
+    bad = work / "garbage.json"
+    bad.write_text("{not json")
+    with pytest.raises(CctRejected, match="not readable as JSON"):
+        check_dfl_proof(bad)
+    r = subprocess.run([sys.executable, "-m", "symdfl.cli", "check-proof", "--json",
+                        str(work / "p.json"), str(bad)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    ok, rejected = json.loads(r.stdout)
+    assert ok["valid"] and ok["proved"]["certified_cct_s"] == proved[0]["certified_cct_s"]
+    assert ok["proved"]["steps"] > 100
+    assert not rejected["valid"] and "REJECTED" in rejected["verdict"]
+
+
+def test_the_checkers_plant_is_the_pipelines():
+    """Two implementations of the closed loop agree: the checker's (typed from (1)-(10) and
+    (15), exact networks, its own power flow) and the pipeline's (CasADi derivation), at the
+    operating point and at random states of every stage of case 1, limiter active or not."""
+    from flint import arb
+    from symdfl.certification import dflplant
+    from symdfl.certification.ballsx import BallFunction
+    from symdfl.certification.clearing import stage_flows
+    from symdfl.control.controllers import controller_gains
+    from symdfl.grid.stages import prepare
+    import casadi as ca
+    case = symdfl.load_case()
+    K = controller_gains(case, "paper")
+    par = dflplant.parameters(case, "case1", K.tolist())
+    prep = prepare(case, "case1")
+    op = par["op"]
+    np.testing.assert_allclose([float(v.mid()) for v in op["delta0"]], prep.op.delta0, atol=1e-12)
+    np.testing.assert_allclose([float(v.mid()) for v in op["Eq_p0"]], prep.op.Eq_p0, atol=1e-12)
+    x, q, xdot, _ = dflplant.closed_loop(case.n)
+    f = BallFunction(ca.Function("f", [x, q], [xdot]))
+    flows, stages, x0 = stage_flows(case, "case1", "paper", K)
+    rng = np.random.default_rng(3)
+    for flow, st in zip(flows, stages):
+        for trial in range(4):
+            xs = x0 + (rng.normal(size=x0.size) * [0.3, 0.3, 2, 2, 0.1, 0.1] if trial else 0)
+            mine = [float(v.mid()) for v in f([arb(v) for v in xs], par[st.name])[0]]
+            theirs = [float(v.mid()) for v in flow.f([arb(v) for v in xs])[0]]
+            np.testing.assert_allclose(mine, theirs, atol=1e-11, err_msg=st.name)
+
+
+def test_checker_shares_only_the_case_parser():
+    """The DFL checker's modules import the standard library, numpy, python-flint, CasADi (its
+    differentiation engine, over its own formulas), the case parser, the error classes and each
+    other: nothing of the producer."""
+    mods = set()
+    own = ("dflcheck.py", "dflplant.py", "dfltube.py", "dflregion.py", "ballsx.py", "cctplant.py")
+    for name in own:
+        src = (Path(symdfl.__file__).parent / "certification" / name).read_text()
+        for node in ast.walk(ast.parse(src)):
+            if isinstance(node, ast.Import):
+                mods |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                mods.add(("." * node.level) + (node.module or ""))
+    allowed = {"__future__", "hashlib", "json", "math", "dataclasses", "fractions", "pathlib",
+               "flint", "numpy", "casadi", "..data.load", "..errors"} | {
+        "." + n.removesuffix(".py") for n in own}
+    assert mods <= allowed, mods - allowed
