@@ -68,7 +68,10 @@ def test_the_proof_is_rechecked_and_sound(proved, work):
     assert got["K"] == controller_gains(symdfl.load_case(), "paper").tolist()
     assert float(hi) < res["simulated_unstable_s"]
     text = verdict_text(got)
-    assert "-40.19, -13.24, 84.58" in text and "[1e-06, 0.000101]" in text
+    assert "K = [-40.19, -13.24, 84.58; -31.07, -12.71, 77.89] (the case's printed gains)" in text
+    assert "[1e-06, 0.000101]" in text
+    assert got["controller"] == "paper"
+    assert "reclosed 0.01 s after the clearing" in text
 
 
 def test_mutations_are_rejected_with_the_part_named(proved, work):
@@ -221,6 +224,17 @@ def test_checker_shares_only_the_case_parser():
             elif isinstance(node, ast.ImportFrom):
                 mods.add(("." * node.level) + (node.module or ""))
     allowed = {"__future__", "hashlib", "json", "math", "dataclasses", "fractions", "pathlib",
-               "flint", "numpy", "casadi", "..data.load", "..errors"} | {
+               "flint", "numpy", "casadi", "..data.load", "..errors",
+               "..concurrency"} | {                 # CasADi's global build lock only
         "." + n.removesuffix(".py") for n in own}
     assert mods <= allowed, mods - allowed
+
+
+def test_threads_check_the_same(proved, work):
+    """Two threads checking the same proof at once (CasADi builds under its lock): the same
+    verdict as one alone."""
+    from concurrent.futures import ThreadPoolExecutor
+    alone = check_dfl_proof(work / "p.json")
+    with ThreadPoolExecutor(2) as ex:
+        both = list(ex.map(lambda _: check_dfl_proof(work / "p.json"), range(2)))
+    assert both[0] == both[1] == alone

@@ -241,7 +241,7 @@ def _case(proof, case_path):
 def _context(proof, case) -> dict:
     """Everything the pieces need, verified: the plant, the region, the starting ball."""
     n, N = case.n, 3 * case.n
-    meth = _header(proof)
+    meth = proof["method"]
     if len(proof["K"]) != n:
         raise CctRejected(f"malformed: K: {n} rows of 3 gains expected")
     K = np.array([_vec(row, 3, f"K[{i}]") for i, row in enumerate(proof["K"])])
@@ -312,9 +312,11 @@ def check_dfl_data(proof, case_path: str | Path) -> dict:
     Returns
     -------
     dict
-        ``scenario``, ``controller``, ``case``, ``sha256``, ``K`` (the gains verified),
-        ``durations_s`` ([d_0, U], Fractions), ``certified_cct_s``, ``pieces``, ``steps``,
-        ``terminal`` {``c``, ``mu``}.
+        ``scenario``, ``controller`` (``paper`` when K is the case's printed gains, else
+        ``gains``), ``case``, ``sha256``, ``K`` (the gains verified),
+        ``durations_s`` ([d_0, U], Fractions), ``reclose_after_s`` (the line recloses this long
+        after the clearing, whatever the duration; None: it stays open), ``certified_cct_s``,
+        ``pieces``, ``steps``, ``terminal`` {``c``, ``mu``}.
     """
     _header(proof)
     case, sha = _case(proof, case_path)
@@ -331,8 +333,15 @@ def check_dfl_data(proof, case_path: str | Path) -> dict:
             and Fraction(c_cct) == Fraction(float(cct))):
         raise CctRejected(f"claim: certified_cct_s {c_cct!r} is not what the pieces prove "
                           f"({float(cct):.3f} s)")
-    return {"scenario": proof["scenario"], "controller": proof["controller"], "case": case.name,
+    f = case.scenario(proof["scenario"]).fault
+    reclose = None if f.t_reclose is None else float(Fraction(f.t_reclose) - Fraction(f.t_open))
+    # the controller as verified: the case's printed gains, or the gains as the file gives them
+    # (the checker cannot re-run a design; the file's label is not taken)
+    printed = case.paper_gains is not None and np.array_equal(ctx["K"], np.array(case.paper_gains))
+    return {"scenario": proof["scenario"], "controller": "paper" if printed else "gains",
+            "case": case.name,
             "sha256": sha, "K": ctx["K"].tolist(), "durations_s": (lo, hi),
+            "reclose_after_s": reclose,
             "certified_cct_s": float(cct), "pieces": len(pieces), "steps": steps,
             "terminal": {"c": ctx["region"]["c"], "mu": ctx["region"]["mu"]}}
 
@@ -375,10 +384,15 @@ def verdict_text(proved: dict) -> str:
         What :func:`check_dfl_proof` returned.
     """
     lo, hi = proved["durations_s"]
-    K = "; ".join(", ".join(f"{v:g}" for v in row) for row in proved["K"])
+    after = ("" if proved["reclose_after_s"] is None else
+             f" (the line reclosed {proved['reclose_after_s']:.6g} s after the clearing)")
+    K = "K = [" + "; ".join(", ".join(f"{v:g}" for v in row) for row in proved["K"]) + "]"
+    if proved["controller"] == "paper":
+        K += " (the case's printed gains)"
     return (f"the plant of case {proved['case']} (sha256 {proved['sha256'][:12]}; flux-decay "
-            f"machines with saturation, the DFL law with K = [{K}], the limiter; nominal) "
+            f"machines with saturation, the DFL law with {K}, the limiter; nominal) "
             f"survives scenario {proved['scenario']!r} for every fault duration in "
-            f"[{float(lo):.6g}, {float(hi):.6g}] s: certified CCT {proved['certified_cct_s']:.3f} s "
+            f"[{float(lo):.6g}, {float(hi):.6g}] s{after}: certified CCT "
+            f"{proved['certified_cct_s']:.3f} s "
             f"({proved['pieces']} pieces, {proved['steps']} steps re-verified in ball arithmetic; "
             f"terminal region c = {proved['terminal']['c']:.3g}, decay {proved['terminal']['mu']:.3g})")

@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 from flint import arb, arb_mat
 
+from ..concurrency import BUILD_LOCK  # CasADi's global build lock, not proof logic
 from .cctplant import CctRejected
 from .ballsx import BallFunction
 from .dflplant import MACHINE_PARAMS, closed_loop
@@ -75,13 +76,18 @@ class SmoothLoop:
     """
 
     def __init__(self, n: int, q: list):
+        with BUILD_LOCK:                 # CasADi's graph building is not thread-safe
+            self._build(n, q)
+
+    def _build(self, n: int, q: list) -> None:
         x, qs, f, sig = closed_loop(n, limiter=False)
         N = 3 * n
         self.n, self.N, self.q = n, N, q
         self.f = BallFunction(ca.Function("fs", [x, qs], [f]))
         self.J = BallFunction(ca.Function("Js", [x, qs], [ca.densify(ca.jacobian(f, x))]))
-        # the derivative of the Jacobian's columns (row i of J's derivative block k is
-        # ∂²f_i/∂x_j∂x_k); arranged below as one N x N Hessian per f_i
+        # H_i[j, k] = ∂J_ij/∂x_k: row j of H_i is row i + N j of DJ (the Jacobian of vec J,
+        # the producer-independent analogue of differentiating J again, which encloses more
+        # tightly in balls than CasADi's hessian on these formulas: case 1, kappa 84 vs 142)
         Jf = ca.jacobian(f, x)
         DJ = ca.jacobian(ca.vec(Jf), x)               # (N*N) x N, row i + N j: ∂J_ij/∂x
         H = [ca.vertcat(*[DJ[i + N * j, :].T for j in range(N)]) for i in range(N)]

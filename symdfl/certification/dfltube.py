@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 from flint import arb, arb_mat, fmpq
 
+from ..concurrency import BUILD_LOCK  # CasADi's global build lock, not proof logic
 from .cctplant import CctRejected
 from .ballsx import BallFunction
 from .dflplant import IQ_GUARD, closed_loop
@@ -61,15 +62,16 @@ class Flow:
     """
 
     def __init__(self, n: int, q: list):
-        x, qs, xdot, sig = closed_loop(n)
-        J = ca.jacobian(xdot, x)
-        G = ca.jacobian(ca.mtimes(J, xdot), x)
-        self.N, self.q = 3 * n, q
-        self.f = BallFunction(ca.Function("f", [x, qs], [xdot]))
-        self.J = BallFunction(ca.Function("J", [x, qs], [ca.densify(J)]))
-        self.G = BallFunction(ca.Function("G", [x, qs], [ca.densify(G)]))
-        self.sig = BallFunction(ca.Function("sig", [x, qs], [ca.vertcat(sig["Iq"], sig["Eq_p"])]))
-        self.n = n
+        with BUILD_LOCK:                 # CasADi's graph building is not thread-safe
+            x, qs, xdot, sig = closed_loop(n)
+            J = ca.jacobian(xdot, x)
+            G = ca.jacobian(ca.mtimes(J, xdot), x)
+            self.f = BallFunction(ca.Function("f", [x, qs], [xdot]))
+            self.J = BallFunction(ca.Function("J", [x, qs], [ca.densify(J)]))
+            self.G = BallFunction(ca.Function("G", [x, qs], [ca.densify(G)]))
+            self.sig = BallFunction(ca.Function("sig", [x, qs],
+                                                [ca.vertcat(sig["Iq"], sig["Eq_p"])]))
+        self.N, self.q, self.n = 3 * n, q, n
 
     def safe(self, X: list) -> bool:
         """Whether |I_q| > the guard and E'_q > 0 certainly on the box X.
