@@ -8,7 +8,9 @@ Run: python benchmarks/bench_certified_cct.py                  (the classical ex
 Prints, for the built-in smib case (energy method), the certified and the simulated CCT, the wall
 time of each and their ratio; then, for the DFL tube, per machine count n: the terminal
 region's time and level, the wall time of one piece of durations [1e-6, 1e-6 + w] (the first
-piece of `cct --certified`), and its ratio to one compiled simulation of the same scenario.
+piece of `cct --certified`), and its ratio to one compiled simulation of the same scenario;
+for a proved piece of a case read from a file, the independent check of its proof file
+against the piece's own time.
 n = 2 is the built-in case 1 with the printed gains; n >= 3 are synthetic cases
 (symdfl.data.synthetic) with the robust design.
 """
@@ -68,6 +70,31 @@ def dfl(n: int, width: float):
     print(line + f"; piece [1e-6, {1e-6 + width:g}] s {'proved' if res.certified else 'NOT proved'}"
           f" in {t_piece:.1f} s, {res.steps} steps ({t_piece / t_sim:.0f}x one simulation of "
           f"{t_sim * 1e3:.1f} ms){'' if res.certified else ': ' + res.reason}")
+    if res.certified:
+        check_piece(case, sc, ctl, region, res, width, t_piece)
+
+
+def check_piece(case, sc, ctl, region, res, width: float, t_piece: float):
+    """The piece's proof file (the checkpoints certify_fault recorded) re-verified by the
+    independent checker, against the piece's own time (a case read from a file only)."""
+    import json
+    import numpy as np
+    from symdfl.certification.dflcheck import check_dfl_data
+    from symdfl.certification.dflproof import dfl_proof
+    from symdfl.control.controllers import controller_gains
+    from symdfl.data.load import case_file
+    if case_file(case) is None:
+        print("  (a synthetic case: no proof file, it names its case file)")
+        return
+    method = {"h": 1e-4, "h_switch": 5e-6, "check_every": 0.01, "r0": 1e-9, "d_start": 1e-6}
+    proof = dfl_proof(case, sc, ctl, controller_gains(case, ctl), region, np.array(res.x0),
+                      method, [(1e-6, width, res.checkpoints)], "")
+    t0 = time.perf_counter()
+    got = check_dfl_data(proof, case_file(case))
+    t_chk = time.perf_counter() - t0
+    print(f"  independent check of its proof file ({len(json.dumps(proof)) / 1e3:.0f} kB, "
+          f"{len(res.checkpoints)} checkpoints, {got['steps']} steps): {t_chk:.1f} s, "
+          f"{t_chk / t_piece:.2f} x the piece's proof")
 
 
 def main():
