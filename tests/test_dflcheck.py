@@ -129,6 +129,10 @@ def test_mutations_are_rejected_with_the_part_named(proved, work):
         p["pieces"].append(second)
     assert "pieces[1]: starts at" in _tampered(work, proof, "gap", gap)
 
+    def late(p):                          # durations from 0.2 s: no CCT
+        p["pieces"][0]["d"] = 0.2
+    assert "pieces[0]: starts at 0.2 s" in _tampered(work, proof, "late", late)
+
 
 def test_an_edited_case_file_is_rejected(proved, work, tmp_path):
     _, proof = proved

@@ -15,8 +15,8 @@ the terminal region's proof :mod:`.dflregion`'s.  Against the parsed case it ver
    stage cut into ``check_every`` seconds up to d, the arc of durations
    {φ_F(τ, x): 0 ≤ τ ≤ w}, the open line up to the reclosing, the final network — and
    proves the result inside the checkpoint's set; the last set lies in {V ≤ c};
-5. that the pieces join into one range [d_0, U] with no gap; the certified CCT is
-   ⌊(U − d_0)⌋ to 1 ms.
+5. that the pieces join into one range [d_0, U] with no gap, d_0 at most 1 µs; the certified
+   CCT is ⌊U − d_0⌋ to 1 ms.
 
 The verdict states what it verified — the case, the scenario, the gains, the durations — and
 a claim in the file that differs is a rejection; a checkpoint that fails is named by its
@@ -43,6 +43,9 @@ from .dflregion import SmoothLoop, check_region
 from .dfltube import Flow, a_priori, exact_ball, hull, integrate
 
 FORMAT = "symdfl-cct-dfl-v1"
+#: The shortest fault duration a proof may leave out (s): the pieces must start at or below it
+#: (a fault needs a duration; the verdict states where the durations start).
+D_START_MAX = Fraction(1, 10 ** 6)
 
 
 def _num(v, where: str) -> float:
@@ -325,6 +328,9 @@ def check_dfl_data(proof, case_path: str | Path) -> dict:
     if not pieces:
         raise CctRejected("pieces: none (nothing is proved)")
     lo, hi = _union(pieces)
+    if not lo <= D_START_MAX:
+        raise CctRejected(f"pieces[0]: starts at {float(lo):.9g} s; a certified CCT needs the "
+                          f"durations from at most {float(D_START_MAX):g} s")
     steps = sum(_piece(k, piece, ctx) for k, piece in enumerate(pieces))
     cct = Fraction(math.floor((hi - lo) * 1000), 1000)
     claim = proof["claim"]
