@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import symdfl
+from tests.conftest import certification_imports, tampered
 from symdfl.analysis.certified import certified_cct
 from symdfl.certification.cctcheck import CctRejected, check_cct_proof
 from symdfl.certification.smib import smib_proof
@@ -151,13 +152,7 @@ def test_check_proof_json_states_what_was_verified(proved, work):
 
 
 def _tampered(work, proof, name, edit):
-    p = json.loads(json.dumps(proof))
-    edit(p)
-    path = work / f"{name}.json"
-    path.write_text(json.dumps(p))
-    with pytest.raises(CctRejected) as exc:
-        check_cct_proof(path)
-    return str(exc.value)
+    return tampered(work, proof, name, edit, check_cct_proof, CctRejected)
 
 
 def _shrink(p, k):
@@ -258,17 +253,9 @@ def test_checker_shares_only_the_case_parser():
     """cctcheck and its cctplant import the standard library, python-flint, the case parser and
     the error classes: nothing of the producer (no casadi, numpy, grid, symbolic, interval,
     smib)."""
-    import ast
-    mods = set()
-    for name in ("cctcheck.py", "cctplant.py"):
-        src = (Path(symdfl.__file__).parent / "certification" / name).read_text()
-        for node in ast.walk(ast.parse(src)):
-            if isinstance(node, ast.Import):
-                mods |= {a.name for a in node.names}
-            elif isinstance(node, ast.ImportFrom):
-                mods.add(("." * node.level) + (node.module or ""))
+    mods = certification_imports("cctcheck.py", "cctplant.py", "proofread.py")
     allowed = {"__future__", "hashlib", "json", "math", "dataclasses", "fractions", "pathlib",
-               "flint", "..data.load", "..errors", ".cctplant"}
+               "flint", "..data.load", "..errors", ".cctplant", ".proofread"}
     assert mods <= allowed, mods - allowed
 
 

@@ -5,11 +5,9 @@ instead of 0.75 s (the same plant, network stages and law; a short tube, so that
 re-checking a proof takes seconds), and one piece of fault durations [1 µs, 101 µs].
 """
 
-import ast
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +15,7 @@ import pytest
 pytest.importorskip("flint")
 
 import symdfl  # noqa: E402
+from tests.conftest import certification_imports, tampered  # noqa: E402
 from symdfl.analysis.certified import certified_cct  # noqa: E402
 from symdfl.certification.cctplant import CctRejected  # noqa: E402
 from symdfl.certification.dflcheck import check_dfl_proof, verdict_text  # noqa: E402
@@ -44,13 +43,7 @@ def proved(work):
 
 
 def _tampered(work, proof, name, edit):
-    p = json.loads(json.dumps(proof))
-    edit(p)
-    path = work / f"{name}.json"
-    path.write_text(json.dumps(p))
-    with pytest.raises(CctRejected) as err:
-        check_dfl_proof(path)
-    return str(err.value)
+    return tampered(work, proof, name, edit, check_dfl_proof, CctRejected)
 
 
 def test_the_proof_is_rechecked_and_sound(proved, work):
@@ -218,15 +211,9 @@ def test_checker_shares_only_the_case_parser():
     """The DFL checker's modules import the standard library, numpy, python-flint, CasADi (its
     differentiation engine, over its own formulas), the case parser, the error classes and each
     other: nothing of the producer."""
-    mods = set()
-    own = ("dflcheck.py", "dflplant.py", "dfltube.py", "dflregion.py", "ballsx.py", "cctplant.py")
-    for name in own:
-        src = (Path(symdfl.__file__).parent / "certification" / name).read_text()
-        for node in ast.walk(ast.parse(src)):
-            if isinstance(node, ast.Import):
-                mods |= {a.name for a in node.names}
-            elif isinstance(node, ast.ImportFrom):
-                mods.add(("." * node.level) + (node.module or ""))
+    own = ("dflcheck.py", "dflplant.py", "dfltube.py", "dflregion.py", "ballsx.py", "cctplant.py",
+           "proofread.py")
+    mods = certification_imports(*own)
     allowed = {"__future__", "hashlib", "json", "math", "dataclasses", "fractions", "pathlib",
                "flint", "numpy", "casadi", "..data.load", "..errors",
                "..concurrency"} | {                 # CasADi's global build lock only

@@ -26,17 +26,16 @@ that differs from it is a rejection.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 from fractions import Fraction
 from pathlib import Path
 
 from flint import arb
 
-from ..data.load import BUILTIN_CASES, builtin_case_path, load_case  # the case parser only
+from ..data.load import load_case  # the case parser only
 from ..errors import SymdflError
 from .cctplant import CctRejected, ball, energy, fault_rhs, plant_model
+from .proofread import case_sha256, read_proof
 
 FORMAT = "symdfl-cct-smib-v1"
 
@@ -179,20 +178,7 @@ def check_cct_proof(path: str | Path, *, case_path: str | Path | None = None) ->
     dict
         See :func:`check_cct_data`.
     """
-    path = Path(path)
-    try:
-        proof = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise CctRejected(f"malformed: {path}: not readable as JSON ({exc})") from None
-    name = proof.get("case", {}).get("file") if isinstance(proof, dict) and isinstance(
-        proof.get("case"), dict) else None
-    if not (isinstance(name, str) and name and Path(name).name == name):
-        raise CctRejected(f"malformed: {path}: case.file: a file name next to the proof expected")
-    if case_path is None:
-        case_path = path.parent / name
-        stem = name.removesuffix(".toml")
-        if not case_path.exists() and name.endswith(".toml") and stem in BUILTIN_CASES:
-            case_path = builtin_case_path(stem)     # a built-in case (its sha256 is still checked)
+    proof, case_path = read_proof(path, case_path)
     return check_cct_data(proof, case_path)
 
 
@@ -226,14 +212,7 @@ def check_cct_data(proof, case_path: str | Path) -> dict:
     if proof.get("controller") != "none" or not isinstance(plant, dict) or plant.get("Td0_uncertainty", 0) != 0:
         raise CctRejected("this checker covers the controller 'none' and the nominal plant")
     cp = Path(case_path)
-    try:
-        raw = cp.read_bytes()
-    except OSError as exc:
-        raise CctRejected(f"case: {cp}: not readable ({exc.strerror})") from None
-    sha = hashlib.sha256(raw).hexdigest()
-    if sha != case_d["sha256"]:
-        raise CctRejected(f"case: {cp}: sha256 {sha[:12]}... differs from the proof's "
-                          f"{case_d['sha256'][:12]}... (the case file was changed)")
+    sha = case_sha256(cp, case_d["sha256"])
     try:
         case = load_case(cp)
         mod = plant_model(case, proof["scenario"])

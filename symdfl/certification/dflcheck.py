@@ -26,8 +26,6 @@ and ``check_every``), the file's are only compared with them.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 from fractions import Fraction
 from pathlib import Path
@@ -35,12 +33,13 @@ from pathlib import Path
 import numpy as np
 from flint import arb, arb_mat
 
-from ..data.load import BUILTIN_CASES, builtin_case_path, load_case  # the case parser only
+from ..data.load import load_case  # the case parser only
 from ..errors import SymdflError
 from .cctplant import PREC_BITS, CctRejected
 from .dflplant import parameters
 from .dflregion import SmoothLoop, check_region
 from .dfltube import Flow, a_priori, exact_ball, hull, integrate
+from .proofread import case_sha256, read_proof
 
 FORMAT = "symdfl-cct-dfl-v1"
 #: The shortest fault duration a proof may leave out (s): the pieces must start at or below it
@@ -225,14 +224,7 @@ def _header(proof) -> dict:
 
 def _case(proof, case_path):
     cp = Path(case_path)
-    try:
-        raw = cp.read_bytes()
-    except OSError as exc:
-        raise CctRejected(f"case: {cp}: not readable ({exc.strerror})") from None
-    sha = hashlib.sha256(raw).hexdigest()
-    if sha != proof["case"]["sha256"]:
-        raise CctRejected(f"case: {cp}: sha256 {sha[:12]}... differs from the proof's "
-                          f"{proof['case']['sha256'][:12]}... (the case file was changed)")
+    sha = case_sha256(cp, proof["case"]["sha256"])
     try:
         case = load_case(cp)
         case.scenario(proof["scenario"])
@@ -364,20 +356,7 @@ def check_dfl_proof(path: str | Path, *, case_path: str | Path | None = None) ->
         The case file (default the one the proof names, next to it, else the built-in case of
         that name).
     """
-    path = Path(path)
-    try:
-        proof = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise CctRejected(f"malformed: {path}: not readable as JSON ({exc})") from None
-    name = proof.get("case", {}).get("file") if isinstance(proof, dict) and isinstance(
-        proof.get("case"), dict) else None
-    if not (isinstance(name, str) and name and Path(name).name == name):
-        raise CctRejected(f"malformed: {path}: case.file: a file name next to the proof expected")
-    if case_path is None:
-        case_path = path.parent / name
-        stem = name.removesuffix(".toml")
-        if not case_path.exists() and name.endswith(".toml") and stem in BUILTIN_CASES:
-            case_path = builtin_case_path(stem)
+    proof, case_path = read_proof(path, case_path)
     return check_dfl_data(proof, case_path)
 
 
