@@ -229,3 +229,13 @@ def test_threads_check_the_same(proved, work):
     with ThreadPoolExecutor(2) as ex:
         both = list(ex.map(lambda _: check_dfl_proof(work / "p.json"), range(2)))
     assert both[0] == both[1] == alone
+
+
+def test_out_is_refused_where_the_checker_cannot_check():
+    """`--out` with a case the DFL checker does not cover (loads) is refused before any work,
+    naming why; so is `--robust` (the checker covers the nominal plant)."""
+    case = symdfl.load_case("ieee39")
+    with pytest.raises(symdfl.DataError, match="--out: .*loads at"):
+        certified_cct(case, case.scenarios[0].name, "robust", proof_path="x.json")
+    with pytest.raises(symdfl.DataError, match="--out: the DFL proof files .* nominal"):
+        certified_cct(symdfl.load_case(), "case1", "paper", robust=True, proof_path="x.json")

@@ -36,6 +36,7 @@ import numpy as np
 from ..certification.cctcheck import CctRejected, check_cct_data
 from ..certification.clearing import certify_fault
 from ..certification.dflcheck import check_dfl_data
+from ..certification.dflplant import not_covered
 from ..certification.dflproof import dfl_proof, exact_cct
 from ..certification.smib import covered as smib_covered
 from ..certification.smib import smib_proof
@@ -67,8 +68,7 @@ MAX_BUDGET_S = 86_400.0
 #: The DFL tube's longest step across a limiter switching, how often its set is checkpointed
 #: (and tested against the terminal region), and the radius of the operating point's ball.
 H_SWITCH, CHECK_EVERY, R0 = 5e-6, 0.01, 1e-9
-#: Each piece of durations is this fraction wider than its step, so that consecutive pieces
-#: overlap (their float starts would otherwise leave gaps of an ulp).
+#: Each piece is this fraction wider than its step: consecutive pieces overlap (no ulp gaps).
 PIECE_OVERLAP = 1e-9
 
 
@@ -211,10 +211,12 @@ def _check_arguments(structure: str, pieces, **positive) -> None:
             raise DataError(f"{name}: a positive number up to {limits[name]:g}, got {v!r}")
 
 
-def _no_proof_file(proof_path, e: float) -> None:
+def _no_proof_file(proof_path, e: float, case: Case) -> None:      # what dflcheck cannot check
     if proof_path is not None and e > 0:
         raise DataError("--out: the DFL proof files and their checker cover the nominal plant; "
                         "with --robust (every T'd0 in the case's box) no proof file is written")
+    if proof_path is not None and not_covered(case):
+        raise DataError(f"--out: {case.source}: {not_covered(case)}; no proof file is written")
 
 
 def _corner_ccts(case: Case, scenario: str, controller: str, K, e: float) -> dict:
@@ -285,7 +287,7 @@ def certified_cct(case: Case, scenario: str, controller: str, *, K=None, robust:
                               "for the whole T'd0 set")
     elif KIND.get(controller) == "dfl":
         e = case.design.Td0_uncertainty if robust and case.design is not None else 0.0
-        _no_proof_file(proof_path, e)
+        _no_proof_file(proof_path, e, case)
         res = _dfl(case, scenario, controller, K, e, budget_s, piece_s, h, structure, pieces,
                    scheduler, proof_path)
     else:

@@ -111,17 +111,31 @@ def stage_networks(case, scenario_name: str) -> dict:
     return out
 
 
-def _covered(case) -> None:
+def not_covered(case) -> str:
+    """Why this checker does not cover ``case`` ("" when it does).
+
+    Parameters
+    ----------
+    case : Case
+        The parsed case.
+    """
     loaded = [b.id for b in case.buses if b.load_p or b.load_q]
     if loaded:
-        raise CctRejected(f"case: loads at {', '.join(loaded)} (not covered by this checker: the "
-                          f"load admittances need the power flow's voltages)")
+        return (f"loads at {', '.join(loaded[:5])}{' ...' if len(loaded) > 5 else ''} (not "
+                f"covered by the DFL checker: the load admittances need the power flow's voltages)")
     if case.classical_names:
-        raise CctRejected(f"case: classical machines {', '.join(case.classical_names)} (this "
-                          f"checker covers flux-decay machines under the DFL law)")
+        return (f"classical machines {', '.join(case.classical_names)} (the DFL checker covers "
+                f"flux-decay machines under the DFL law)")
     buses = [m.bus for m in case.machines]
     if len(set(buses)) != len(buses):
-        raise CctRejected("case: two machines on one bus (not covered by this checker)")
+        return "two machines on one bus (not covered by the DFL checker)"
+    return ""
+
+
+def _covered(case) -> None:
+    why = not_covered(case)
+    if why:
+        raise CctRejected(f"case: {why}")
 
 
 # --- the operating point --------------------------------------------------------------------
