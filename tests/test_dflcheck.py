@@ -239,3 +239,10 @@ def test_out_is_refused_where_the_checker_cannot_check():
         certified_cct(case, case.scenarios[0].name, "robust", proof_path="x.json")
     with pytest.raises(symdfl.DataError, match="--out: the DFL proof files .* nominal"):
         certified_cct(symdfl.load_case(), "case1", "paper", robust=True, proof_path="x.json")
+
+
+def test_out_is_refused_for_a_case_not_read_from_a_file(work):
+    from symdfl.data.load import loads_case
+    case = loads_case((work / "short.toml").read_text(), source="<text>")
+    with pytest.raises(symdfl.DataError, match="--out: .*not read from a file"):
+        certified_cct(case, "case1", "paper", proof_path=work / "y.json")

@@ -38,8 +38,7 @@ from ..certification.clearing import certify_fault
 from ..certification.dflcheck import check_dfl_data
 from ..certification.dflplant import not_covered
 from ..certification.dflproof import dfl_proof, exact_cct
-from ..certification.smib import covered as smib_covered
-from ..certification.smib import smib_proof
+from ..certification.smib import covered as smib_covered, smib_proof
 from ..certification.terminal import terminal_region
 from ..control.controllers import KIND, applicable_controllers, check_controller, controller_gains
 from ..data.load import case_file
@@ -211,12 +210,13 @@ def _check_arguments(structure: str, pieces, **positive) -> None:
             raise DataError(f"{name}: a positive number up to {limits[name]:g}, got {v!r}")
 
 
-def _no_proof_file(proof_path, e: float, case: Case) -> None:      # what dflcheck cannot check
+def _no_proof_file(proof_path, e: float, case: Case) -> None:      # what dflcheck can't check
     if proof_path is not None and e > 0:
         raise DataError("--out: the DFL proof files and their checker cover the nominal plant; "
                         "with --robust (every T'd0 in the case's box) no proof file is written")
-    if proof_path is not None and not_covered(case):
-        raise DataError(f"--out: {case.source}: {not_covered(case)}; no proof file is written")
+    if proof_path is not None and (not_covered(case) or case_file(case) is None):
+        why = not_covered(case) or "not read from a file, and a proof names its case file"
+        raise DataError(f"--out: {case.source}: {why}; no proof file is written")
 
 
 def _corner_ccts(case: Case, scenario: str, controller: str, K, e: float) -> dict:
