@@ -1,7 +1,7 @@
 """CasADi SX Functions replayed in python-flint's ball arithmetic, for the checker of DFL
 certified-CCT proofs (:mod:`.dflcheck`), with its own code (the producer's interpreter is
 :mod:`.interval`): every operation rounded outward; a comparison gives 1, 0 or [0, 1] when it is
-undecided on the balls, and says so; only the operations of :mod:`.dflplant`'s formulas and their
+undecided on the balls (fmin / fmax their union), and says so; only the operations of :mod:`.dflplant`'s formulas and their
 CasADi derivatives are replayed, any other is refused.
 """
 
@@ -27,9 +27,24 @@ def _le(a: arb, b: arb) -> arb:
     return arb(0.5, 0.5)
 
 
+def _fmin(a: arb, b: arb) -> arb:
+    if a <= b:
+        return a
+    if b <= a:
+        return b
+    lo = a.lower() if a.lower() < b.lower() else b.lower()     # undecided: the union
+    hi = a.upper() if a.upper() < b.upper() else b.upper()
+    return arb.union(lo, hi)
+
+
+def _fmax(a: arb, b: arb) -> arb:
+    return -_fmin(-a, -b)
+
+
 _BINARY = {ca.OP_ADD: lambda a, b: a + b, ca.OP_SUB: lambda a, b: a - b,
            ca.OP_MUL: lambda a, b: a * b, ca.OP_DIV: lambda a, b: a / b,
-           ca.OP_POW: lambda a, b: a ** b, ca.OP_LT: _lt, ca.OP_LE: _le}
+           ca.OP_POW: lambda a, b: a ** b, ca.OP_LT: _lt, ca.OP_LE: _le,
+           ca.OP_FMIN: _fmin, ca.OP_FMAX: _fmax}
 _UNARY = {ca.OP_NEG: lambda a: -a, ca.OP_SIN: lambda a: a.sin(), ca.OP_COS: lambda a: a.cos(),
           ca.OP_SQ: lambda a: a * a, ca.OP_TWICE: lambda a: 2 * a, ca.OP_INV: lambda a: 1 / a,
           ca.OP_SQRT: lambda a: a.sqrt(), ca.OP_EXP: lambda a: a.exp(),
@@ -39,7 +54,8 @@ _UNARY = {ca.OP_NEG: lambda a: -a, ca.OP_SIN: lambda a: a.sin(), ca.OP_COS: lamb
 class BallFunction:
     """A CasADi SX Function (inputs x and q) evaluated in python-flint's ``arb``: every
     operation with outward rounding; a comparison gives 1, 0 or [0, 1] when undecided on the
-    balls; operations outside the formulas of :func:`closed_loop` are refused.
+    balls, fmin / fmax the union of both where they overlap (and the call says so); operations
+    outside the formulas of :func:`closed_loop` are refused.
 
     Parameters
     ----------
@@ -92,8 +108,10 @@ class BallFunction:
             elif op == ca.OP_ASSIGN:
                 w[o] = w[a]
             elif len(a) == 3:
-                w[o] = a[0](w[a[1]], w[a[2]])
-                if op in (ca.OP_LT, ca.OP_LE) and w[o].rad() > 0:
+                u, v = w[a[1]], w[a[2]]
+                w[o] = a[0](u, v)
+                if (op in (ca.OP_LT, ca.OP_LE) and w[o].rad() > 0
+                        or op in (ca.OP_FMIN, ca.OP_FMAX) and not (u <= v or v <= u)):
                     decided = False
             else:
                 w[o] = a[0](w[a[1]])

@@ -30,11 +30,15 @@ own module.
 
   The law's guard of |I_q| is not modelled: every box on which |I_q| may reach the guard is
   rejected (:data:`IQ_GUARD`), so where the checker accepts, the guard is the identity.  The
-  limiter is written with its two selectors, E_f − E_q = s_hi (E_max − E_q) + s_lo (E_min − E_q)
-  + (1 − s_hi − s_lo)(E^{raw} − E_q), with E^{raw} − E_q = (v − (P_e − P_m) + T'_{d0} Q_e ω) / I_q
-  (the I_d terms of (15) and (4) cancel exactly), so that CasADi's derivative of it is (1 − s_hi − s_lo) dE^{raw}: where a selector
-  is decided the other terms are exactly 0, and on a box where one is undecided its enclosure
-  [0, 1] gives the hull of both branches.  k_c cancels: E_f = k_c u with u = (…)/(k_c I_q).
+  limiter is written in E_f − E_q, with E^{raw} − E_q = (v − (P_e − P_m) + T'_{d0} Q_e ω) / I_q
+  (the I_d terms of (15) and (4) cancel exactly): for the value,
+  E_f − E_q = clip(E^{raw} − E_q, E_min − E_q, E_max − E_q) (exact in balls where it is
+  decided, the union of both branches where not); for CasADi's derivatives, by its two
+  selectors, s_hi (E_max − E_q) + s_lo (E_min − E_q) + (1 − s_hi − s_lo)(E^{raw} − E_q), whose
+  derivative (1 − s_hi − s_lo) d(E^{raw} − E_q) + ... gives, where a selector is undecided
+  ([0, 1]), the hull of both branches (CasADi's derivative of fmin / fmax is a quotient, NaN
+  there).
+  k_c cancels: E_f = k_c u with u = (…)/(k_c I_q).
   CasADi serves only as the differentiation engine (its SX graphs of these formulas, J, J f
   and their derivatives), which :class:`.ballsx.BallFunction` replays in python-flint's ``arb`` with
   its own code (:mod:`.ballsx`); every parameter enters as a ball.
@@ -284,7 +288,8 @@ def parameters(case, scenario_name: str, K) -> dict:
 def closed_loop(n: int, limiter: bool = True) -> tuple[ca.SX, ca.SX, ca.SX, dict]:
     """(x, q, xdot, signals) as CasADi SX: the closed loop of the module docstring, x the 3n
     states [δ; ω; E'_q], q the parameters (:func:`parameters`), signals ``Iq``, ``Ef_raw``,
-    ``Eq_p`` (n-vectors) for the checks on a box.
+    ``Eq_p`` (n-vectors) for the checks on a box and ``xdot_d``, the same right-hand side
+    with the limiter by its selectors, to differentiate (module docstring).
 
     Parameters
     ----------
@@ -319,15 +324,20 @@ def closed_loop(n: int, limiter: bool = True) -> tuple[ca.SX, ca.SX, ca.SX, dict
     Eq = E - (p["xd"] - p["xd_p"]) * Id                          # (4)
     raw_minus_Eq = (v - z_P + p["Td0_p"] * Qe * w) / Iq          # (15)
     Ef_raw = raw_minus_Eq + Eq
-    if limiter:
-        s_hi, s_lo = Ef_raw > p["Ef_max"], Ef_raw < p["Ef_min"]
-        # the limiter by its selectors; a decided selector makes the other terms exactly 0
-        # in balls (E + s (E_max - E) would keep E's width)
-        Ef_minus_Eq = (s_hi * (p["Ef_max"] - Eq) + s_lo * (p["Ef_min"] - Eq)
-                       + (1 - s_hi - s_lo) * raw_minus_Eq)
-    else:
-        Ef_minus_Eq = raw_minus_Eq
-    dE = (Ef_minus_Eq - p["sat_k"] * E ** p["sat_n"]) / p["Td0_p"]   # (3) with saturation
     dw = w0 / (2 * p["H"]) * (p["Pm"] - Pe) - p["D"] / (2 * p["H"]) * w   # (2)
-    xdot = ca.vertcat(w, dw, dE)                                 # (1)
-    return x, q, xdot, {"Iq": Iq, "Ef_raw": Ef_raw, "Eq_p": E}
+    sat = p["sat_k"] * E ** p["sat_n"]                          # (3)'s saturation term
+    if not limiter:
+        xdot = ca.vertcat(w, dw, (raw_minus_Eq - sat) / p["Td0_p"])
+        return x, q, xdot, {"Iq": Iq, "Ef_raw": Ef_raw, "Eq_p": E, "xdot_d": xdot}
+    # the limiter in E_f - E_q: clip(raw - E_q, E_min - E_q, E_max - E_q), exact in balls
+    # where it is decided and the union of both branches where not (the value) ...
+    clipped = ca.fmin(ca.fmax(raw_minus_Eq, p["Ef_min"] - Eq), p["Ef_max"] - Eq)
+    # ... and by its two selectors for CasADi's derivatives ((1 - s_hi - s_lo) d(raw), [0, 1]
+    # where undecided: the Clarke Jacobian's hull; CasADi's derivative of fmin / fmax is a
+    # quotient that is NaN there)
+    s_hi, s_lo = Ef_raw > p["Ef_max"], Ef_raw < p["Ef_min"]
+    selected = (s_hi * (p["Ef_max"] - Eq) + s_lo * (p["Ef_min"] - Eq)
+                + (1 - s_hi - s_lo) * raw_minus_Eq)
+    xdot = ca.vertcat(w, dw, (clipped - sat) / p["Td0_p"])       # (1)-(3)
+    xdot_d = ca.vertcat(w, dw, (selected - sat) / p["Td0_p"])
+    return x, q, xdot, {"Iq": Iq, "Ef_raw": Ef_raw, "Eq_p": E, "xdot_d": xdot_d}

@@ -64,8 +64,8 @@ class Flow:
     def __init__(self, n: int, q: list):
         with BUILD_LOCK:                 # CasADi's graph building is not thread-safe
             x, qs, xdot, sig = closed_loop(n)
-            J = ca.jacobian(xdot, x)
-            G = ca.jacobian(ca.mtimes(J, xdot), x)
+            J = ca.jacobian(sig["xdot_d"], x)            # the selector form: module dflplant
+            G = ca.jacobian(ca.mtimes(J, sig["xdot_d"]), x)
             self.f = BallFunction(ca.Function("f", [x, qs], [xdot]))
             self.J = BallFunction(ca.Function("J", [x, qs], [ca.densify(J)]))
             self.G = BallFunction(ca.Function("G", [x, qs], [ca.densify(G)]))
