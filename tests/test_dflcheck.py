@@ -146,6 +146,12 @@ def test_an_edited_case_file_is_rejected(proved, work, tmp_path):
     (lambda p: p.update(Td0_uncertainty=0.1), "nominal plant"),
     (lambda p: p["method"].update(h=0), "method.h: a positive number"),
     (lambda p: p["method"].update(h="1e-4"), "method.h: a finite number"),
+    (lambda p: p["method"].update(h=1e-300), "method.h: 1e-300 outside"),   # would never end
+    (lambda p: p["method"].update(check_every=1e-300), "method.check_every: 1e-300 outside"),
+    (lambda p: p["method"].update(h_switch=1.0), "method.h_switch: 1.0 outside"),
+    (lambda p: p["method"].update(r0=1e300), "method.r0: 1e\\+300 outside"),
+    (lambda p: p["pieces"][0].update(d=1e300), "d in \\(0, 600\\] s"),
+    (lambda p: p["pieces"][0].update(w=float("inf")), "a finite number"),
     (lambda p: p["pieces"][0]["checkpoints"][0]["r"][0].__setitem__(1, -1.0), "negative radius"),
     (lambda p: p["pieces"][0]["checkpoints"][0]["m"].pop(), "checkpoints\\[0\\].m: a list of 6"),
     (lambda p: p["pieces"][0]["checkpoints"][0]["A"][0].__setitem__(0, float("nan")),
@@ -215,7 +221,7 @@ def test_checker_shares_only_the_case_parser():
            "proofread.py")
     mods = certification_imports(*own)
     allowed = {"__future__", "hashlib", "json", "math", "dataclasses", "fractions", "pathlib",
-               "flint", "numpy", "casadi", "..data.load", "..errors",
+               "functools", "flint", "numpy", "casadi", "..data.load", "..errors",
                "..concurrency"} | {                 # CasADi's global build lock only
         "." + n.removesuffix(".py") for n in own}
     assert mods <= allowed, mods - allowed

@@ -38,10 +38,12 @@ from ..errors import SymdflError
 from .cctplant import PREC_BITS, CctRejected
 from .dflplant import parameters
 from .dflregion import SmoothLoop, check_region
-from .dfltube import Flow, a_priori, exact_ball, hull, integrate
+from .dfltube import Flow, arc, contained, integrate
 from .proofread import case_sha256, read_proof
 
 FORMAT = "symdfl-cct-dfl-v1"
+#: The longest fault duration or width a piece may have (s): the simulator's limit.
+MAX_SECONDS = 600.0
 #: The shortest fault duration a proof may leave out (s): the pieces must start at or below it
 #: (a fault needs a duration; the verdict states where the durations start).
 D_START_MAX = Fraction(1, 10 ** 6)
@@ -91,55 +93,21 @@ def _set(cp, N: int, where: str) -> tuple:
     return m, A, r
 
 
-def _contained(inner: tuple, outer: tuple) -> bool:
-    """Whether the parallelepiped ``inner`` lies in ``outer`` (each (m, A, r)):
-    A_o⁻¹ (m_i − m_o) + (A_o⁻¹ A_i) r_i ⊆ r_o, in balls."""
-    (mi, Ai, ri), (mo, Ao, ro) = inner, outer
-    try:
-        Aoi = arb_mat(Ao.tolist()).inv()
-    except ZeroDivisionError:
-        return False
-    dm = arb_mat([[arb(float(a)) - arb(float(b))] for a, b in zip(mi, mo)])
-    y = Aoi * dm + (Aoi * arb_mat(Ai.tolist())) * arb_mat([[v] for v in ri])
-    return all(o.contains(y[i, 0]) for i, o in enumerate(ro))
-
-
-def _arc(flow: Flow, S: tuple, w: Fraction):
-    """The set {φ(τ, x): x ∈ S, 0 ≤ τ ≤ w} as a parallelepiped with one edge along f (the
-    module docstring's step 4): x(τ) = x + τ f(x) + (τ²/2)(J f)(ξ), ξ in the a-priori box."""
-    m, A, r = S
-    N = flow.N
-    X = hull(m, A, r)
-    wb = exact_ball(w)
-    tau = arb(0, 1) * wb / 2 + wb / 2                          # [0, w]
-    Y = a_priori(flow, X, tau)
-    if Y is None:
-        return None
-    c = np.array([float(v.mid()) for v in r])
-    xhat = m + A @ c
-    fx, _ = flow.f([arb(float(v)) for v in xhat], flow.q)
-    g = np.array([float(v.mid()) for v in fx]) * float(w) / 2
-    JX, _ = flow.mat(flow.J, X)
-    JY, _ = flow.mat(flow.J, Y)
-    FY, _ = flow.f(Y, flow.q)
-    dx = arb_mat(A.tolist()) * arb_mat([[v - float(ci)] for v, ci in zip(r, c)])
-    df, JfY = JX * dx, JY * arb_mat([[v] for v in FY])
-    one_rho = arb(1, 1)                                        # 1 + ρ, ρ ∈ [−1, 1]
-    # x(τ) − (x̂ + g) = dx + (1 + ρ)(w/2 f(x̂) − g) + ρ g + τ (f(x) − f(x̂)) + τ²/2 J f
-    e = [dx[i, 0] + one_rho * (wb / 2 * fx[i] - float(g[i])) + tau * df[i, 0]
-         + tau * tau / 2 * JfY[i, 0] for i in range(N)]
-    Q, _ = np.linalg.qr(np.column_stack([g, A]))
-    B = np.column_stack([g, Q[:, 1:N]])
-    y = arb_mat(B.tolist()).inv() * arb_mat([[v] for v in e])
-    return xhat + g, B, [y[0, 0] + arb(0, 1)] + [y[i, 0] for i in range(1, N)]
-
-
 def _segments(duration: Fraction, every: Fraction) -> list:
     out, t = [], Fraction(0)
     while t < duration:
         out.append(min(every, duration - t))
         t += out[-1]
     return out
+
+
+def _plan_length(ctx: dict, d: Fraction, w: Fraction) -> int:
+    """How many segments :func:`_plan` gives, without building them."""
+    f, every = ctx["case"].scenario(ctx["scenario"]).fault, ctx["every"]
+    n = math.ceil(d / every) + (w > 0)
+    if f.t_reclose is not None:
+        n += math.ceil((Fraction(f.t_reclose) - Fraction(f.t_open)) / every)
+    return n
 
 
 def _plan(case, scenario: str, d: Fraction, w: Fraction, every: Fraction) -> list:
@@ -156,16 +124,14 @@ def _plan(case, scenario: str, d: Fraction, w: Fraction, every: Fraction) -> lis
 def _piece(k: int, piece, ctx: dict) -> int:
     """Verify piece k (module docstring, step 4); return its steps."""
     where = f"pieces[{k}]"
-    if not isinstance(piece, dict):
-        raise CctRejected(f"malformed: {where}: an object expected")
-    d, w = Fraction(_pos(piece.get("d"), f"{where}.d")), Fraction(_num(piece.get("w"), f"{where}.w"))
+    d, w = _dw(piece, where)
     cps = piece.get("checkpoints")
     if not isinstance(cps, list) or not cps:
         raise CctRejected(f"malformed: {where}.checkpoints: a non-empty list expected")
+    if _plan_length(ctx, d, w) >= len(cps):            # before building the plan
+        raise CctRejected(f"{where}: the checkpoints end before the final network")
     plan = _plan(ctx["case"], ctx["scenario"], d, w, ctx["every"])
     final = ctx["final"]
-    if len(cps) <= len(plan):
-        raise CctRejected(f"{where}: the checkpoints end before the final network")
     plan += [(final, ctx["every"])] * (len(cps) - len(plan))
     N, steps, S = ctx["N"], 0, ctx["start"]
     for j, ((stage, dt), cp) in enumerate(zip(plan, cps)):
@@ -177,13 +143,13 @@ def _piece(k: int, piece, ctx: dict) -> int:
                               f"file has {got!r}")
         target = _set(cp, N, at)
         if stage == "arc":
-            got = _arc(ctx["flows"]["fault"], S, dt)
+            got = arc(ctx["flows"]["fault"], S, dt)
             if got is None:
                 raise CctRejected(f"{at}: no a-priori enclosure over the arc of durations")
         else:
             m, A, r, n = integrate(ctx["flows"][stage], *S, dt, ctx["h"], ctx["h_switch"], where=at)
             steps, got = steps + n, (m, A, r)
-        if not _contained(got, target):
+        if not contained(got, target):
             raise CctRejected(f"{at}: the enclosure of the {stage} segment is not inside the "
                               f"checkpoint's set")
         S = target
@@ -233,6 +199,17 @@ def _case(proof, case_path):
     return case, sha
 
 
+def _method(meth: dict) -> tuple:
+    """(h, h_switch, check_every, r0), each within what the checker will run: steps in
+    [1e-7, 0.01] s, h_switch <= h, checkpoints every [max(h, 1 ms), 1 s], r0 in (0, 1e-3]."""
+    h, hs, ce, r0 = (_pos(meth.get(k), f"method.{k}") for k in ("h", "h_switch", "check_every", "r0"))
+    for name, v, lo, hi in (("h", h, 1e-7, 0.01), ("h_switch", hs, 1e-7, h),
+                            ("check_every", ce, max(h, 1e-3), 1.0), ("r0", r0, 0.0, 1e-3)):
+        if not lo <= v <= hi:
+            raise CctRejected(f"malformed: method.{name}: {v!r} outside [{lo:g}, {hi:g}]")
+    return Fraction(h), Fraction(hs), Fraction(ce), r0
+
+
 def _context(proof, case) -> dict:
     """Everything the pieces need, verified: the plant, the region, the starting ball."""
     n, N = case.n, 3 * case.n
@@ -257,7 +234,7 @@ def _context(proof, case) -> dict:
     region |= check_region(SmoothLoop(n, par[final]), flows[final], region["x_star"],
                            region["P"], region["c"], region["q"])
     x0 = _vec(proof["operating_point"].get("x0"), N, "operating_point.x0")
-    r0 = _pos(meth.get("r0"), "method.r0")
+    h, h_switch, every, r0 = _method(meth)
     op = par["op"]
     x_op = list(op["delta0"]) + [arb(0)] * n + list(op["Eq_p0"])
     if not all(arb(float(c), r0).contains(v) for c, v in zip(x0, x_op)):
@@ -265,11 +242,21 @@ def _context(proof, case) -> dict:
                           f"{r0:g} of x0")
     if not all(v.contains(0) for v in flows["prefault"].f(x_op, flows["prefault"].q)[0]):
         raise CctRejected("operating point: not an equilibrium of the pre-fault closed loop")
-    h, h_switch = (Fraction(_pos(meth.get(k), f"method.{k}")) for k in ("h", "h_switch"))
     return {"case": case, "scenario": proof["scenario"], "N": N, "flows": flows,
             "final": final, "region": region, "h": h, "h_switch": h_switch,
-            "every": Fraction(_pos(meth.get("check_every"), "method.check_every")),
+            "every": every,
             "start": (x0, np.eye(N), [arb(0, r0)] * N), "K": K}
+
+
+def _dw(piece, where: str) -> tuple:
+    """(d, w) of a piece, exactly, within the simulator's limit of seconds."""
+    if not isinstance(piece, dict):
+        raise CctRejected(f"malformed: {where}: an object expected")
+    d, w = _num(piece.get("d"), f"{where}.d"), _num(piece.get("w"), f"{where}.w")
+    if not (0 < d <= MAX_SECONDS and 0 <= w <= MAX_SECONDS):
+        raise CctRejected(f"malformed: {where}: d in (0, {MAX_SECONDS:g}] s and w in [0, "
+                          f"{MAX_SECONDS:g}] s expected, got {d!r} and {w!r}")
+    return Fraction(d), Fraction(w)
 
 
 def _union(pieces: list) -> tuple:
@@ -277,12 +264,7 @@ def _union(pieces: list) -> tuple:
     lo = hi = None
     for k, piece in enumerate(pieces):
         where = f"pieces[{k}]"
-        if not isinstance(piece, dict):
-            raise CctRejected(f"malformed: {where}: an object expected")
-        d = Fraction(_pos(piece.get("d"), f"{where}.d"))
-        w = Fraction(_num(piece.get("w"), f"{where}.w"))
-        if w < 0:
-            raise CctRejected(f"malformed: {where}.w: a width >= 0 expected")
+        d, w = _dw(piece, where)
         if lo is None:
             lo, hi = d, d + w
         elif not lo <= d <= hi:

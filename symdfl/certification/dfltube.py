@@ -17,11 +17,14 @@ of length h (an exact rational, as a ball) from X, for the flow of one network s
    with B⁻¹ enclosed in ball arithmetic.
 
 Every box on which |I_q| may fall below the law's guard, or E'_q may reach 0, makes the step
-fail (the checker's closed loop has no guard: :mod:`.dflplant`).
+fail (the checker's closed loop has no guard: :mod:`.dflplant`).  Also here: the arc of fault
+durations {φ(τ, x): 0 ≤ τ ≤ w} as a parallelepiped (:func:`arc`) and the containment of one
+parallelepiped in another (:func:`contained`).
 """
 
 from __future__ import annotations
 
+import functools
 from fractions import Fraction
 
 import casadi as ca
@@ -49,6 +52,20 @@ def exact_ball(q: Fraction) -> arb:
     return arb(fmpq(q.numerator, q.denominator))
 
 
+@functools.lru_cache(maxsize=8)
+def _functions(n: int) -> tuple:
+    """(f, J, G, the guard's signals) of n machines as BallFunctions; the stage enters only
+    through the parameter balls, so one build serves every stage and proof."""
+    with BUILD_LOCK:                     # CasADi's graph building is not thread-safe
+        x, qs, xdot, sig = closed_loop(n)
+        J = ca.jacobian(sig["xdot_d"], x)                # the selector form: module dflplant
+        G = ca.jacobian(ca.mtimes(J, sig["xdot_d"]), x)
+        return (BallFunction(ca.Function("f", [x, qs], [xdot])),
+                BallFunction(ca.Function("J", [x, qs], [ca.densify(J)])),
+                BallFunction(ca.Function("G", [x, qs], [ca.densify(G)])),
+                BallFunction(ca.Function("sig", [x, qs], [ca.vertcat(sig["Iq"], sig["Eq_p"])])))
+
+
 class Flow:
     """One stage's closed loop for the checker: f, J, G = ∂(J f)/∂x and the guard's signals,
     replayed in balls with the stage's parameter balls ``q``.
@@ -62,15 +79,7 @@ class Flow:
     """
 
     def __init__(self, n: int, q: list):
-        with BUILD_LOCK:                 # CasADi's graph building is not thread-safe
-            x, qs, xdot, sig = closed_loop(n)
-            J = ca.jacobian(sig["xdot_d"], x)            # the selector form: module dflplant
-            G = ca.jacobian(ca.mtimes(J, sig["xdot_d"]), x)
-            self.f = BallFunction(ca.Function("f", [x, qs], [xdot]))
-            self.J = BallFunction(ca.Function("J", [x, qs], [ca.densify(J)]))
-            self.G = BallFunction(ca.Function("G", [x, qs], [ca.densify(G)]))
-            self.sig = BallFunction(ca.Function("sig", [x, qs],
-                                                [ca.vertcat(sig["Iq"], sig["Eq_p"])]))
+        self.f, self.J, self.G, self.sig = _functions(n)     # one build per n, every stage
         self.N, self.q, self.n = 3 * n, q, n
 
     def safe(self, X: list) -> bool:
@@ -247,3 +256,63 @@ def integrate(flow: Flow, m, A, r, duration: Fraction, h: Fraction, h_switch: Fr
         t += hs
         steps += 1
     return m, A, r, steps
+
+
+def contained(inner: tuple, outer: tuple) -> bool:
+    """Whether the parallelepiped ``inner`` lies in ``outer`` (each (m, A, r)):
+    A_o⁻¹ (m_i − m_o) + (A_o⁻¹ A_i) r_i ⊆ r_o, in balls.
+
+    Parameters
+    ----------
+    inner, outer : tuple
+        (m, A, r) each.
+    """
+    (mi, Ai, ri), (mo, Ao, ro) = inner, outer
+    try:
+        Aoi = arb_mat(Ao.tolist()).inv()
+    except ZeroDivisionError:
+        return False
+    dm = arb_mat([[arb(float(a)) - arb(float(b))] for a, b in zip(mi, mo)])
+    y = Aoi * dm + (Aoi * arb_mat(Ai.tolist())) * arb_mat([[v] for v in ri])
+    return all(o.contains(y[i, 0]) for i, o in enumerate(ro))
+
+
+def arc(flow: Flow, S: tuple, w: Fraction):
+    """The set {φ(τ, x): x ∈ S, 0 ≤ τ ≤ w} as a parallelepiped (m, A, r) with one edge along f,
+    or None when no a-priori box holds over [0, w]: x(τ) = x + τ f(x) + (τ²/2)(J f)(ξ), ξ in
+    the a-priori box.
+
+    Parameters
+    ----------
+    flow : Flow
+        The fault-on stage.
+    S : tuple
+        (m, A, r) at the shortest duration.
+    w : Fraction
+        The width of the range of durations (s).
+    """
+    m, A, r = S
+    N = flow.N
+    X = hull(m, A, r)
+    wb = exact_ball(w)
+    tau = arb(0, 1) * wb / 2 + wb / 2                          # [0, w]
+    Y = a_priori(flow, X, tau)
+    if Y is None:
+        return None
+    c = np.array([float(v.mid()) for v in r])
+    xhat = m + A @ c
+    fx, _ = flow.f([arb(float(v)) for v in xhat], flow.q)
+    g = np.array([float(v.mid()) for v in fx]) * float(w) / 2
+    JX, _ = flow.mat(flow.J, X)
+    JY, _ = flow.mat(flow.J, Y)
+    FY, _ = flow.f(Y, flow.q)
+    dx = arb_mat(A.tolist()) * arb_mat([[v - float(ci)] for v, ci in zip(r, c)])
+    df, JfY = JX * dx, JY * arb_mat([[v] for v in FY])
+    one_rho = arb(1, 1)                                        # 1 + ρ, ρ ∈ [−1, 1]
+    # x(τ) − (x̂ + g) = dx + (1 + ρ)(w/2 f(x̂) − g) + ρ g + τ (f(x) − f(x̂)) + τ²/2 J f
+    e = [dx[i, 0] + one_rho * (wb / 2 * fx[i] - float(g[i])) + tau * df[i, 0]
+         + tau * tau / 2 * JfY[i, 0] for i in range(N)]
+    Q, _ = np.linalg.qr(np.column_stack([g, A]))
+    B = np.column_stack([g, Q[:, 1:N]])
+    y = arb_mat(B.tolist()).inv() * arb_mat([[v] for v in e])
+    return xhat + g, B, [y[0, 0] + arb(0, 1)] + [y[i, 0] for i in range(1, N)]
