@@ -214,8 +214,8 @@ def _no_proof_file(proof_path, e: float, case: Case) -> None:      # what dflche
     if proof_path is not None and e > 0:
         raise DataError("--out: the DFL proof files and their checker cover the nominal plant; "
                         "with --robust (every T'd0 in the case's box) no proof file is written")
-    if proof_path is not None and (not_covered(case) or case_file(case) is None):
-        why = not_covered(case) or "not read from a file, and a proof names its case file"
+    if why := proof_path is not None and (not_covered(case) or case_file(case) is None and
+                                          "not read from a file; a proof names its case file"):
         raise DataError(f"--out: {case.source}: {why}; no proof file is written")
 
 

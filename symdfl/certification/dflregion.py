@@ -25,6 +25,7 @@ So {V ≤ c} is positively invariant and every trajectory in it reaches {√V �
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
@@ -63,6 +64,22 @@ def positive_definite(S: arb_mat) -> bool:
     return True
 
 
+@functools.lru_cache(maxsize=8)
+def _smooth_functions(n: int) -> tuple:
+    """(f, J, the Hessians, E_f^raw, its gradient) of the smooth loop as BallFunctions."""
+    with BUILD_LOCK:                     # CasADi's graph building is not thread-safe
+        x, qs, f, sig = closed_loop(n, limiter=False)
+        N = 3 * n
+        # H_i[j, k] = ∂J_ij/∂x_k: row j of H_i is row i + N j of DJ, the Jacobian of vec J
+        # (which encloses tighter in balls than CasADi's hessian here: case 1, κ 84 vs 142)
+        DJ = ca.jacobian(ca.vec(ca.jacobian(f, x)), x)
+        H = [ca.vertcat(*[DJ[i + N * j, :].T for j in range(N)]) for i in range(N)]
+        outs = {"fs": f, "Js": ca.densify(ca.jacobian(f, x)),
+                "Hs": ca.densify(ca.vertcat(*[ca.vec(h) for h in H])),
+                "Ef": sig["Ef_raw"], "gE": ca.vec(ca.densify(ca.jacobian(sig["Ef_raw"], x)))}
+        return tuple(BallFunction(ca.Function(k, [x, qs], [v])) for k, v in outs.items())
+
+
 class SmoothLoop:
     """The final network's smooth closed loop (no limiter) for the region: f, J, the Hessians
     of every f_i, and ∇E_f^raw, replayed in balls.
@@ -76,26 +93,8 @@ class SmoothLoop:
     """
 
     def __init__(self, n: int, q: list):
-        with BUILD_LOCK:                 # CasADi's graph building is not thread-safe
-            self._build(n, q)
-
-    def _build(self, n: int, q: list) -> None:
-        x, qs, f, sig = closed_loop(n, limiter=False)
-        N = 3 * n
-        self.n, self.N, self.q = n, N, q
-        self.f = BallFunction(ca.Function("fs", [x, qs], [f]))
-        self.J = BallFunction(ca.Function("Js", [x, qs], [ca.densify(ca.jacobian(f, x))]))
-        # H_i[j, k] = ∂J_ij/∂x_k: row j of H_i is row i + N j of DJ (the Jacobian of vec J,
-        # the producer-independent analogue of differentiating J again, which encloses more
-        # tightly in balls than CasADi's hessian on these formulas: case 1, kappa 84 vs 142)
-        Jf = ca.jacobian(f, x)
-        DJ = ca.jacobian(ca.vec(Jf), x)               # (N*N) x N, row i + N j: ∂J_ij/∂x
-        H = [ca.vertcat(*[DJ[i + N * j, :].T for j in range(N)]) for i in range(N)]
-        self.H = BallFunction(ca.Function("Hs", [x, qs], [ca.densify(ca.vertcat(
-            *[ca.vec(ca.reshape(h, N, N)) for h in H]))]))
-        self.Ef = BallFunction(ca.Function("Ef", [x, qs], [sig["Ef_raw"]]))
-        self.gE = BallFunction(ca.Function("gE", [x, qs], [ca.vec(ca.densify(
-            ca.jacobian(sig["Ef_raw"], x)))]))
+        self.f, self.J, self.H, self.Ef, self.gE = _smooth_functions(n)   # one build per n
+        self.n, self.N, self.q = n, 3 * n, q
 
     def matrix(self, vals: list, k: int = 0) -> arb_mat:
         """The k-th N x N column-major block of ``vals`` as a matrix.
