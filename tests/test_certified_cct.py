@@ -283,9 +283,9 @@ def test_cli_all_and_flag_errors(work):
     assert [(x["scenario"], x["controller"]) for x in rows] == [("bolted", "none")]
     for args, msg in ((["--robust"], "--robust, --budget, --gains, --structure, --pieces: only with --certified"),
                       (["--certified", "--gains", "paper"], "--gains: with a DFL controller"),
-                      (["--certified", "--budget", "nan"], "budget_s: a positive number"),
-                      (["--certified", "--budget", "-1"], "budget_s: a positive number"),
-                      (["--certified", "--pieces", "0"], "pieces: a whole number"),
+                      (["--certified", "--budget", "nan"], "--budget: a positive number of seconds"),
+                      (["--certified", "--budget", "-1"], "--budget: a positive number of seconds"),
+                      (["--certified", "--pieces", "0"], "--pieces: a whole number"),
                       (["--certified", "--all", "--pieces", "2"], "--gains, --pieces: with --certified"),
                       (["--certified", "--out", "/nonexistent/dir/p.json"], "--out: directory")):
         r = subprocess.run([sys.executable, "-m", "symdfl.cli", "cct", str(work / "smib.toml"),

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 import sys
 
-from ..analysis.certified import certifiable, certified_batch, certified_cct
+from ..analysis.certified import MAX_BUDGET_S, certifiable, certified_batch, certified_cct
 from ..control.controllers import CONTROLLERS, KIND, resolve_gains
 from ..errors import DataError
 from ..outputs import check_output_file, json_text
@@ -43,6 +43,11 @@ def cmd_cct_certified(args, case, controllers) -> int:
         With ``--all``: the controllers asked for (``--controllers``), or every applicable one,
         of which those with a certified CCT are run.
     """
+    if not 0 < args.budget <= MAX_BUDGET_S:          # NaN fails too; named as typed
+        raise DataError(f"--budget: a positive number of seconds up to {MAX_BUDGET_S:g}, got "
+                        f"{args.budget!r}")
+    if args.pieces is not None and not 1 <= args.pieces <= 4096:
+        raise DataError(f"--pieces: a whole number in [1, 4096], got {args.pieces}")
     kw = {"robust": args.robust, "budget_s": args.budget, "structure": args.structure}
     if args.all:
         if args.gains or args.pieces:

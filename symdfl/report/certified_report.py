@@ -49,10 +49,12 @@ def certified_section(rows: list[dict], cct: dict, skipped: str = "") -> list[st
     if any(r["certified_cct_s"] is None for r in rows):
         out += ["", "'not run': the DFL tube is not run by the main job (measured on case 1 with "
                 "the printed gains: ~19 s of wall time per 1e-4 s of fault durations near d = 0, "
-                "~100 s per 1e-5 s near the CCT; 300 s certify 0.003 s against a simulated "
-                "0.25 s). Run it with `symdfl cct CASE --scenario S --controller C --certified "
-                "--budget SECONDS`. A region c of 0 means no level was certified (the reason is "
-                "in `symdfl cct --certified --json`)."]
+                "~100 s per 1e-5 s near the CCT; a 300 s budget certified 0.001-0.003 s against "
+                "a simulated 0.25 s, README). Run it with `symdfl cct CASE --scenario S "
+                "--controller C --certified --budget SECONDS`; add `--out PROOF.json` for the "
+                "proof file, which `symdfl check-proof PROOF.json` re-verifies with its own code "
+                "(cases without loads or classical machines). A region c of 0 means no level was "
+                "certified (the reason is in `symdfl cct --certified --json`)."]
     if any(r["certified_cct_s"] is not None and cct.get((r["scenario"], r["controller"]))
            and r["certified_cct_s"] > cct[(r["scenario"], r["controller"])] for r in rows):
         out += ["", "A ratio above 1: the simulated CCT is the bisection's stable end floored to "
