@@ -51,9 +51,17 @@ class SimOptions:
     rodas_max_attempts : int
         An adaptive run gives up (SolverError) after this many attempts in one run.
     rodas_max_n : int
-        ``method="auto"`` uses Rodas4 (where RK4 is stiff) up to this many machines; its dense
-        2n x 2n part grows like n^3 (per output sample 1.0 ms at n = 39, 14 ms at n = 100,
-        where RK4 took 8.9 s for the 5 s run and Rodas4 9.6 s: benchmarks/bench_sim_scale.py).
+        ``method="auto"`` uses Rodas4 (where RK4 is stiff) up to this many machines.  With the
+        sparse network solve (``sparse_min_n``) Rodas4 was faster than RK4 at every n measured
+        on the robust design's 5 s run: 0.23 / 1.78 s at n = 39, 1.85 / 14.4 s at n = 100,
+        6.9 / 78.7 s at n = 200 (2026-12-22, benchmarks/bench_sim_scale.py); with the dense
+        solve it had been 9.6 s against RK4's 8.9 s at n = 100, hence the former limit of 60.
+    sparse_min_n : int
+        Above ``sx_max_n`` machines, from this many on Rodas4's linear solve goes through the
+        unreduced network's sparse matrix (:func:`symdfl.sim.netsolve.sparse_network_solver`);
+        below, through the reduced network's dense 2n x 2n inverse (set it above any n for
+        that reference everywhere).  Measured against the dense solve (the 5 s robust run):
+        equal at n = 13 and 16, 1.6 x faster at 20, 3.1 x at 39, 7.7 x at 100.
     rk4_auto_max_steps : int
         Above ``rodas_max_n`` machines ``auto`` still uses Rodas4 where RK4 would need more steps
         than this (the 45-machine NPCC grid's 10 s run: 655,000).
@@ -90,7 +98,8 @@ class SimOptions:
     rodas_h_min: float = 1.0e-10
     rodas_roll: int = 128
     rodas_max_attempts: int = 1_000_000
-    rodas_max_n: int = 60
+    rodas_max_n: int = 1000
+    sparse_min_n: int = 13
     rk4_auto_max_steps: int = 200_000
     chunks: tuple[int, ...] = (400, 40)
     sx_max_n: int = 12

@@ -70,7 +70,7 @@ def test_qr_variant_takes_the_same_step():
     a = [np.asarray(v) for v in R.rodas4_attempt(f)(s0, 0.0, [1.0, 1e-6, 1e-6, 1.0])]
     b = [np.asarray(v) for v in R.rodas4_attempt(f, lu="qr")(s0, 0.0, [1.0, 1e-6, 1e-6, 1.0])]
     np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-14)
-    with pytest.raises(ValueError, match="lu: 'sx', 'qr' or 'network'"):
+    with pytest.raises(ValueError, match="lu: 'sx', 'qr', 'network' or 'sparse'"):
         R.rodas4_attempt(f, lu="lapack")
 
 

@@ -144,9 +144,23 @@ def kron_reduce(Y: np.ndarray, keep: list[int], *, what: str = "network") -> np.
     return Ykk - Y[np.ix_(keep, elim)] @ np.linalg.solve(Yee, Y[np.ix_(elim, keep)])
 
 
-def _reduce(case: Case, lines: tuple[Line, ...], shunts: dict[str, complex],
-            grounded: set[str], what: str) -> np.ndarray:
-    """Full network with internal machine nodes, grounded buses removed, reduced."""
+def internal_node_network(case: Case, lines: tuple[Line, ...], shunts: dict[str, complex],
+                          grounded: set[str]) -> tuple[np.ndarray, list[int]]:
+    """The bus network with an internal node behind x'_d per machine, grounded buses removed:
+    (Y, keep), ``keep`` the positions of the machines' internal nodes and then the infinite
+    bus (the nodes a Kron reduction keeps); the other positions are the buses left.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    lines : tuple of Line
+        The lines in service.
+    shunts : dict
+        Shunt admittance per bus id.
+    grounded : set of str
+        Buses at zero voltage (a bus fault).
+    """
     Yb = ybus(case, lines, shunts)
     nb, n = Yb.shape[0], case.n
     idx = bus_index(case)
@@ -160,9 +174,15 @@ def _reduce(case: Case, lines: tuple[Line, ...], shunts: dict[str, complex],
         Y[a, k] -= y
         Y[k, a] -= y
     alive = [k for k in range(nb + n) if k >= nb or case.buses[k].id not in grounded]
-    Y = Y[np.ix_(alive, alive)]
     pos = {k: p for p, k in enumerate(alive)}
     keep = [pos[nb + i] for i in range(n)] + [pos[idx[case.infinite_bus.bus]]]
+    return Y[np.ix_(alive, alive)], keep
+
+
+def _reduce(case: Case, lines: tuple[Line, ...], shunts: dict[str, complex],
+            grounded: set[str], what: str) -> np.ndarray:
+    """Full network with internal machine nodes, grounded buses removed, reduced."""
+    Y, keep = internal_node_network(case, lines, shunts, grounded)
     return kron_reduce(Y, keep, what=what)
 
 
@@ -183,9 +203,9 @@ def load_shunts(case: Case, V: np.ndarray) -> dict[str, complex]:
     return out
 
 
-def stage_networks(case: Case, scenario: Scenario, V: np.ndarray,
-                   base_line_x: tuple[tuple[str, float], ...] = ()) -> tuple[ReducedNetwork, ...]:
-    """Reduced networks of the stages of ``scenario``.
+def stage_definitions(case: Case, scenario: Scenario, V: np.ndarray,
+                      base_line_x: tuple[tuple[str, float], ...] = ()) -> tuple[tuple, ...]:
+    """What each stage's network is made of: (name, t_start, lines, shunts, grounded buses).
 
     Parameters
     ----------
@@ -198,16 +218,14 @@ def stage_networks(case: Case, scenario: Scenario, V: np.ndarray,
 
     Returns
     -------
-    tuple of ReducedNetwork
-        ``prefault`` (t = 0), ``fault`` (t_fault), ``open`` (t_open) and, if the
-        line recloses, ``reclosed`` (t_reclose).
+    tuple of (str, float, tuple of Line, dict, set)
+        ``prefault`` (t = 0), ``fault`` (t_fault), ``open`` (t_open) and, if the line
+        recloses, ``reclosed`` (t_reclose).
     """
     f = scenario.fault
     lx = tuple(base_line_x) + tuple(scenario.line_x)
     lines = effective_lines(case, lx, scenario.lines_out)
     shunts = load_shunts(case, V)
-    what = f"scenario {scenario.name!r}"
-    pre = _reduce(case, lines, shunts, set(), f"{what}, pre-fault stage")
     faulted = next(ln for ln in lines if ln.name == f.line)
     others = tuple(ln for ln in lines if ln.name != f.line)
     lam = f.location
@@ -228,17 +246,47 @@ def stage_networks(case: Case, scenario: Scenario, V: np.ndarray,
                         f"the infinite bus {case.infinite_bus.bus!r} is not defined (its voltage "
                         f"is fixed)")
     # a bus fault keeps the faulted line: its far end sees the grounded bus through it
-    fault_lines = lines if grounded else others
-    fault = _reduce(case, fault_lines, sh, grounded, f"{what}, fault stage")
-    opened = _reduce(case, others, shunts, set(), f"{what}, line-open stage")
-    stages = [ReducedNetwork("prefault", 0.0, pre.real.copy(), pre.imag.copy()),
-              ReducedNetwork("fault", f.t_fault, fault.real.copy(), fault.imag.copy()),
-              ReducedNetwork("open", f.t_open, opened.real.copy(), opened.imag.copy())]
+    out = [("prefault", 0.0, lines, shunts, set()),
+           ("fault", f.t_fault, lines if grounded else others, sh, grounded),
+           ("open", f.t_open, others, shunts, set())]
     if f.t_reclose is not None:
-        stages.append(ReducedNetwork("reclosed", f.t_reclose, pre.real.copy(), pre.imag.copy()))
-    for s in stages:
-        s.G.setflags(write=False)
-        s.B.setflags(write=False)
+        out.append(("reclosed", f.t_reclose, lines, shunts, set()))
+    return tuple(out)
+
+
+def stage_networks(case: Case, scenario: Scenario, V: np.ndarray,
+                   base_line_x: tuple[tuple[str, float], ...] = ()) -> tuple[ReducedNetwork, ...]:
+    """Reduced networks of the stages of ``scenario`` (:func:`stage_definitions`).
+
+    Parameters
+    ----------
+    case, scenario
+        The case and one of its scenarios.
+    V : ndarray of complex
+        Bus voltages of the operating point (for the load admittances).
+    base_line_x
+        The operating point's reactance overrides (the scenario's own apply on top).
+
+    Returns
+    -------
+    tuple of ReducedNetwork
+        ``prefault`` (t = 0), ``fault`` (t_fault), ``open`` (t_open) and, if the line
+        recloses, ``reclosed`` (t_reclose).
+    """
+    what = f"scenario {scenario.name!r}"
+    labels = {"prefault": "pre-fault", "fault": "fault", "open": "line-open"}
+    reduced = {}
+    stages = []
+    for name, t0, lines, shunts, grounded in stage_definitions(case, scenario, V, base_line_x):
+        if name == "reclosed":                       # the pre-fault network again
+            Y = reduced["prefault"]
+        else:
+            Y = reduced[name] = _reduce(case, lines, shunts, grounded,
+                                        f"{what}, {labels[name]} stage")
+        G, B = Y.real.copy(), Y.imag.copy()
+        G.setflags(write=False)
+        B.setflags(write=False)
+        stages.append(ReducedNetwork(name, t0, G, B))
     return tuple(stages)
 
 

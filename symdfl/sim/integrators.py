@@ -14,6 +14,7 @@ from functools import cached_property
 import casadi as ca
 
 from ..concurrency import locked_cache
+from ..errors import DataError
 from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout, closed_loop, closed_loop_jacobian_factors
 from ..symbolic.codegen import Compiled, compile_functions, numpy_call
@@ -157,6 +158,11 @@ class AdaptiveIntegrator:
         return self.roll.native() or numpy_call(self.roll.function)
 
     @cached_property
+    def n_p(self) -> int:
+        """Length of the loop's parameters (the roll-out's p may carry more after them)."""
+        return self.f.function.size1_in(1)
+
+    @cached_property
     def f_call(self):
         """(x, p) -> [xdot, y, sw] as numpy arrays."""
         return self.f.native() or numpy_call(self.f.function)
@@ -164,11 +170,12 @@ class AdaptiveIntegrator:
 
 @locked_cache(maxsize=32)
 def _adaptive_integrator(method: str, n: int, kind: str, options: SimOptions,
-                         backend: str) -> AdaptiveIntegrator:
+                         backend: str, network: tuple | None = None) -> AdaptiveIntegrator:
     f = _switched_rhs(n, kind, options)
     if method == "rodas4":
-        att = rosenbrock.rodas4_attempt(f, lu="sx" if n <= options.sx_max_n else "network",
-                                        jac=_rodas_jacobian(n, kind, options))
+        lu = "sx" if n <= options.sx_max_n else "network" if network is None else "sparse"
+        att = rosenbrock.rodas4_attempt(f, lu=lu, jac=_rodas_jacobian(n, kind, options),
+                                        pattern=network)
     else:
         att = dopri5_attempt(f)
     roll = attempt_roll(att, options.rodas_roll_for(n))
@@ -179,7 +186,8 @@ def _adaptive_integrator(method: str, n: int, kind: str, options: SimOptions,
 
 
 def rodas_integrator(n: int, kind: str, *, backend: str = "c",
-                     options: SimOptions = DEFAULT_OPTIONS) -> AdaptiveIntegrator:
+                     options: SimOptions = DEFAULT_OPTIONS,
+                     network: tuple | None = None) -> AdaptiveIntegrator:
     """Rodas4 attempts for ``n`` machines and a compiled kind, rolled out
     ``options.rodas_roll_for(n)`` at a time.
 
@@ -193,12 +201,20 @@ def rodas_integrator(n: int, kind: str, *, backend: str = "c",
         Generated C or CasADi's virtual machine.
     options : SimOptions
         The baked tunables.
+    network : tuple, optional
+        Above ``options.sx_max_n`` machines: the unreduced network's pattern
+        (:attr:`symdfl.grid.busnetwork.BusNetworks.pattern`) for the sparse linear solve; the
+        roll-out's p is then the loop's parameters followed by the stage's network values.
+        Without it, the reduced network's dense solve.
 
     Returns
     -------
     AdaptiveIntegrator
     """
-    return _adaptive_integrator("rodas4", n, kind, options, backend)
+    if network is not None and n <= options.sx_max_n:
+        raise DataError(f"network: the sparse solve is for more than {options.sx_max_n} "
+                        f"machines (sx_max_n), not {n}")
+    return _adaptive_integrator("rodas4", n, kind, options, backend, network)
 
 
 def dopri_integrator(n: int, kind: str, *, backend: str = "c",

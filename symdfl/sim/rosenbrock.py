@@ -32,7 +32,7 @@ import casadi as ca
 
 from ..errors import DataError
 from .adaptive import attempt, start_and_stage
-from .netsolve import network_solver
+from .netsolve import network_solver, sparse_network_solver
 
 #: Rodas4: stage weights A (row-wise strictly lower), C, solution M, error E, gamma.
 GAMMA = 0.25
@@ -106,17 +106,22 @@ def lu_functions(sp: ca.Sparsity, name: str) -> tuple[ca.Function, ca.Function]:
     return factor, solve
 
 
-def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None) -> ca.Function:
+def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None,
+                 pattern: tuple | None = None) -> ca.Function:
     """(x, p, h) -> [x_new; error estimate; switching functions at the stage points; bad (the
-    LU's residual too large); y_x; f0]: the six stages of one Rodas4 step with W = I/(h gamma) - J."""
+    LU's residual too large); y_x; f0]: the six stages of one Rodas4 step with W = I/(h gamma) - J.
+    With ``lu="sparse"`` p is f's parameters followed by the stage's sparse network values."""
     nx, n_p = f.size1_in(0), f.size1_in(1)
-    x, p, h = ca.MX.sym("x", nx), ca.MX.sym("p", n_p), ca.MX.sym("h")
-    if lu not in ("sx", "qr", "network"):
-        raise DataError(f"lu: 'sx', 'qr' or 'network', got {lu!r}")
-    if lu == "network":                         # jac gives J's factors (module netsolve)
+    if lu not in ("sx", "qr", "network", "sparse"):
+        raise DataError(f"lu: 'sx', 'qr', 'network' or 'sparse', got {lu!r}")
+    n_q = 2 * len(pattern[1]) + 4 * len(pattern[3]) if lu == "sparse" else 0
+    x, p_all, h = ca.MX.sym("x", nx), ca.MX.sym("p", n_p + n_q), ca.MX.sym("h")
+    p = p_all[:n_p] if n_q else p_all
+    if lu in ("network", "sparse"):             # jac gives J's factors (module netsolve)
         start, stage = start_and_stage(f, with_jacobian=False)
         f0, y_x, sw0 = start(x, p)
-        solve, apply = network_solver(*jac(x, p), 1 / (h * GAMMA))
+        solve, apply = (network_solver(*jac(x, p), 1 / (h * GAMMA)) if lu == "network" else
+                        sparse_network_solver(*jac(x, p), 1 / (h * GAMMA), p_all[n_p:], pattern))
     else:
         start, stage = start_and_stage(f, jac)
         f0, y_x, sw0, J = start(x, p)
@@ -142,11 +147,12 @@ def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None) -> ca.
     bad = 1 - (res <= LU_RESIDUAL)             # NaN (a zero pivot) counts as bad
     x_new = x + sum(m * k for m, k in zip(_M, K, strict=True) if m != 0.0)
     err_v = sum(e * k for e, k in zip(_E, K, strict=True) if e != 0.0)
-    return ca.Function(f"{f.name()}_rodas4_core", [x, p, h],
+    return ca.Function(f"{f.name()}_rodas4_core", [x, p_all, h],
                        [ca.vertcat(x_new, err_v, *(sw_st[i] for i in _SW_STAGES), bad, y_x, f0)])
 
 
-def rodas4_attempt(f: ca.Function, *, lu: str = "sx", jac: ca.Function | None = None) -> ca.Function:
+def rodas4_attempt(f: ca.Function, *, lu: str = "sx", jac: ca.Function | None = None,
+                   pattern: tuple | None = None) -> ca.Function:
     """(s, p, c) -> (s_next, y): one Rodas4 step attempt (:func:`symdfl.sim.adaptive.attempt`).
 
     Parameters
@@ -154,13 +160,20 @@ def rodas4_attempt(f: ca.Function, *, lu: str = "sx", jac: ca.Function | None = 
     f : casadi.Function
         The closed loop ``f(x, p) -> (xdot, y_x, sw)``: its outputs at x and its switching
         functions (its Jacobian in x is CasADi's unless ``jac`` is given).
-    lu : {"sx", "qr", "network"}
+    lu : {"sx", "qr", "network", "sparse"}
         The linear solve: LU written out in SX, CasADi's sparse QR, or through the network's
-        structure (:mod:`.netsolve`; then ``jac`` gives J's factors).
+        structure (:mod:`.netsolve`; then ``jac`` gives J's factors): the reduced network's
+        dense 2n x 2n matrix inverted, or the unreduced network's sparse one factorized.
     jac : casadi.Function, optional
-        J(x, p) = d xdot / dx (default CasADi's Jacobian of f), or with ``lu="network"``
-        (x, p) -> (Jx, JI, De, G, B).
+        J(x, p) = d xdot / dx (default CasADi's Jacobian of f), or with ``lu="network"`` or
+        ``"sparse"`` (x, p) -> (Jx, JI, De, G, B).
+    pattern : tuple, optional
+        With ``lu="sparse"``: the network's pattern
+        (:attr:`symdfl.grid.busnetwork.BusNetworks.pattern`); the attempt's p is then f's
+        parameters followed by the stage's values (:func:`.netsolve.sparse_network_solver`).
     """
-    return attempt(_rodas4_core(f, lu, jac), nx=f.size1_in(0), ny=f.size1_out(1),
+    if (lu == "sparse") != (pattern is not None):
+        raise DataError("pattern: given with lu='sparse', and only then")
+    return attempt(_rodas4_core(f, lu, jac, pattern), nx=f.size1_in(0), ny=f.size1_out(1),
                    nsw=f.size1_out(2), alpha=[_ALPHA[i] for i in _SW_STAGES], order=ORDER_EST,
                    name=f"{f.name()}_rodas4")

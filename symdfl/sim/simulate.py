@@ -45,6 +45,7 @@ from ..concurrency import locked_cache
 from ..data.types import Case
 from ..control.controllers import KIND, check_controller, closed_loop_parameters, linearize
 from ..errors import DataError, SolverError
+from ..grid.busnetwork import bus_networks, sparse_values
 from ..grid.stages import PreparedScenario, prepare
 from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout
@@ -135,7 +136,12 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     method = _sized(method, asked, bounds, h_max, x0.size + 3 * n + 1, opt)
     packed = [lay.pack(G=st.G, B=st.B, v0=v0, **common) for st in stages[:len(bounds) - 1]]
     factory = {"rodas4": rodas_integrator, "dopri5": dopri_integrator}.get(method, integrator)
-    integ = factory(n, kind, backend=backend, options=opt)       # compiled (or loaded) untimed
+    extra = {}
+    if method == "rodas4" and n > opt.sx_max_n and n >= opt.sparse_min_n:
+        net = bus_networks(case, sc, op.V, case.operating_point(sc.operating_point).line_x)
+        packed = [np.concatenate([p, sparse_values(net, k)]) for k, p in enumerate(packed)]
+        extra = {"network": net.pattern}
+    integ = factory(n, kind, backend=backend, options=opt, **extra)   # compiled (or loaded) untimed
     t0 = time.perf_counter()
     if method == "rk4":
         run = _run_rk4(integ, x0, bounds, packed, n, e_inf, h_max, opt)
@@ -314,7 +320,7 @@ def _run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, 
                                   f"t = {s[nx]:.6f} s (stage {k + 1} of {len(packed)}): the error "
                                   f"test keeps failing there")
         x, h = s[:nx], s[nx + 1]
-        f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p))
+        f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p[:integ.n_p]))
         t_pts = np.concatenate([*T, s[nx:nx + 1]])
         X_pts, Y_pts = np.column_stack([*X, x]), np.column_stack([*Yo, y_end])
         if integ.ndense:
