@@ -13,7 +13,6 @@ interpolated).
 """
 
 import os
-import sys
 import tempfile
 import time
 
