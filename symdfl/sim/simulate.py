@@ -24,7 +24,9 @@ Integration, per stage (every event lands on a stage boundary), by one of:
   take more than ``options.rk4_auto_max_steps`` steps; else ``rk4``.  Above
   ``options.sx_max_n`` machines Rodas4's Jacobian is assembled by the chain rule from one
   machine's derivatives (:func:`symdfl.symbolic.closedloop.closed_loop_jacobian`) and W is
-  factorized by CasADi's QR.
+  solved through the network's structure (:mod:`.netsolve`): from ``options.sparse_min_n``
+  machines through the unreduced network's sparse matrix (:mod:`symdfl.grid.busnetwork`,
+  its values appended to each stage's parameters), below through the reduced network.
 
 Rodas4's samples are its accepted steps, with cubic Hermite points (``options.rodas_dt_out``)
 inside longer steps; RK4's are its steps.  Every tunable is a field of
