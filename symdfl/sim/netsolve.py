@@ -121,7 +121,7 @@ def _real_pattern(pattern) -> tuple[ca.Sparsity, ca.DM, ca.DM, ca.DM]:
     """The real form H = [[G, -B], [B, G]] of the bus pattern, with a 2 x 2 block at every
     bus: (sparsity, T_g, T_b, T_u) such that H's nonzeros are T_g g + T_b b + T_u u for the
     pattern's conductances g, susceptances b and the machines' 2 x 2 updates u (4 per
-    machine, column-major, added at their buses), and the bus-machine incidence."""
+    machine, column-major, added at their buses); the T are sparse (±1 entries)."""
     nb, rows, cols, machine_bus = pattern
     n = len(machine_bus)
     src = {}                                  # (row, col) -> list of (kind, index, sign)
@@ -136,11 +136,20 @@ def _real_pattern(pattern) -> tuple[ca.Sparsity, ca.DM, ca.DM, ca.DM]:
     colind = np.searchsorted([c for _, c in keys], np.arange(2 * nb + 1))
     sp = ca.Sparsity(2 * nb, 2 * nb, colind.tolist(), [r for r, _ in keys])
     sizes = {"g": len(rows), "b": len(rows), "u": 4 * n}
-    T = {kind: np.zeros((len(keys), m)) for kind, m in sizes.items()}
+    trip = {kind: ([], [], []) for kind in sizes}            # (row, col, value) per kind
     for p, key in enumerate(keys):
         for kind, k, sign in src[key]:
-            T[kind][p, k] += sign
-    return sp, *(ca.DM(ca.sparsify(ca.DM(T[kind]))) for kind in ("g", "b", "u"))
+            for lst, v in zip(trip[kind], (p, k, float(sign))):
+                lst.append(v)
+    return sp, *(ca.DM(ca.Sparsity.triplet(len(keys), sizes[kind], trip[kind][0], trip[kind][1]),
+                       _in_column_order(trip[kind])) for kind in ("g", "b", "u"))
+
+
+def _in_column_order(trip) -> list:
+    """The values of (rows, cols, values) triplets (no duplicates) in CasADi's column-major
+    nonzero order."""
+    r, c, v = (np.asarray(a) for a in trip)
+    return v[np.lexsort((r, c))].tolist()
 
 
 def _block_apply(A, xr, xi):
@@ -192,9 +201,8 @@ def sparse_network_solver(Jx, JI, De, G, B, c, q, pattern):
     D1inv, Q, P, U = _sparse_local(n)(M, ca.vertcat(yk_re.T, yk_im.T), ca.vertcat(yc_re.T, yc_im.T))
     sp, Tg, Tb, Tu = _real_pattern(pattern)
     H = ca.MX(sp, ca.mtimes(Tg, g) + ca.mtimes(Tb, b) + ca.mtimes(Tu, ca.vec(U)))
-    inc = np.zeros((nb, n))
-    inc[list(machine_bus), range(n)] = 1.0
-    inc = ca.DM(ca.sparsify(ca.DM(inc)))                  # bus x machine incidence
+    inc = ca.DM(ca.Sparsity.triplet(nb, n, list(machine_bus), list(range(n))),
+                _in_column_order((list(machine_bus), list(range(n)), [1.0] * n)))  # bus x machine
     block = _apply_block(k, n)
 
     def to_cols(v):
