@@ -52,6 +52,19 @@ def _apply_block(k: int, n: int) -> ca.Function:
     return ca.Function("wood_block", [A, b], [ca.mtimes(ca.reshape(A, k, k), b)]).map(n)
 
 
+def _emf(De, Z):
+    """R Z per machine (columns): the (re, im) of the EMF change from the states' columns at
+    delta (0) and E'_q (2)."""
+    return De[0, :] * Z[0, :] + De[2, :] * Z[2, :], De[1, :] * Z[0, :] + De[3, :] * Z[2, :]
+
+
+def _back(Y, DinvL, w_re, w_im, k: int, n: int):
+    """z = Y + Dw^-1 L w as the state-major column vector (w: the network's current change
+    per machine, row vectors)."""
+    return ca.reshape((Y + DinvL[:k, :] * ca.repmat(w_re, k, 1)
+                       + DinvL[k:, :] * ca.repmat(w_im, k, 1)).T, k * n, 1)
+
+
 def _network(G, B, re, im):
     """Yhat [re; im] = [G re - B im; B re + G im] (column vectors)."""
     return ca.mtimes(G, re) - ca.mtimes(B, im), ca.mtimes(B, re) + ca.mtimes(G, im)
@@ -86,11 +99,10 @@ def network_solver(Jx, JI, De, G, B, c):
 
     def solve(b):
         Y = block(Dinv, to_cols(b))
-        r_re, r_im = De[0, :] * Y[0, :] + De[2, :] * Y[2, :], De[1, :] * Y[0, :] + De[3, :] * Y[2, :]
+        r_re, r_im = _emf(De, Y)
         u = ca.mtimes(Sinv, ca.vertcat(r_re.T, r_im.T))
         w_re, w_im = _network(G, B, u[:n], u[n:])
-        return ca.reshape((Y + DinvL[:k, :] * ca.repmat(w_re.T, k, 1)
-                           + DinvL[k:, :] * ca.repmat(w_im.T, k, 1)).T, k * n, 1)
+        return _back(Y, DinvL, w_re.T, w_im.T, k, n)
 
     return solve, network_apply(Jx, JI, De, G, B, c)
 
@@ -109,7 +121,7 @@ def network_apply(Jx, JI, De, G, B, c):
 
     def apply(z):
         Z = ca.reshape(z, n, k).T
-        e_re, e_im = De[0, :] * Z[0, :] + De[2, :] * Z[2, :], De[1, :] * Z[0, :] + De[3, :] * Z[2, :]
+        e_re, e_im = _emf(De, Z)
         w_re, w_im = _network(G, B, e_re.T, e_im.T)
         JZ = block(Jx, Z) + JI[:k, :] * ca.repmat(w_re.T, k, 1) + JI[k:, :] * ca.repmat(w_im.T, k, 1)
         return c * z - ca.reshape(JZ.T, k * n, 1)
@@ -141,15 +153,7 @@ def _real_pattern(pattern) -> tuple[ca.Sparsity, ca.DM, ca.DM, ca.DM]:
         for kind, k, sign in src[key]:
             for lst, v in zip(trip[kind], (p, k, float(sign))):
                 lst.append(v)
-    return sp, *(ca.DM(ca.Sparsity.triplet(len(keys), sizes[kind], trip[kind][0], trip[kind][1]),
-                       _in_column_order(trip[kind])) for kind in ("g", "b", "u"))
-
-
-def _in_column_order(trip) -> list:
-    """The values of (rows, cols, values) triplets (no duplicates) in CasADi's column-major
-    nonzero order."""
-    r, c, v = (np.asarray(a) for a in trip)
-    return v[np.lexsort((r, c))].tolist()
+    return sp, *(ca.DM.triplet(*trip[kind], len(keys), sizes[kind]) for kind in ("g", "b", "u"))
 
 
 def _block_apply(A, xr, xi):
@@ -201,8 +205,7 @@ def sparse_network_solver(Jx, JI, De, G, B, c, q, pattern):
     D1inv, Q, P, U = _sparse_local(n)(M, ca.vertcat(yk_re.T, yk_im.T), ca.vertcat(yc_re.T, yc_im.T))
     sp, Tg, Tb, Tu = _real_pattern(pattern)
     H = ca.MX(sp, ca.mtimes(Tg, g) + ca.mtimes(Tb, b) + ca.mtimes(Tu, ca.vec(U)))
-    inc = ca.DM(ca.Sparsity.triplet(nb, n, list(machine_bus), list(range(n))),
-                _in_column_order((list(machine_bus), list(range(n)), [1.0] * n)))  # bus x machine
+    inc = ca.DM.triplet(list(machine_bus), list(range(n)), [1.0] * n, nb, n)  # bus x machine
     block = _apply_block(k, n)
 
     def to_cols(v):
@@ -210,7 +213,7 @@ def sparse_network_solver(Jx, JI, De, G, B, c, q, pattern):
 
     def solve(bv):
         Y = block(Dinv, to_cols(bv))
-        r_re, r_im = De[0, :] * Y[0, :] + De[2, :] * Y[2, :], De[1, :] * Y[0, :] + De[3, :] * Y[2, :]
+        r_re, r_im = _emf(De, Y)
         w_re, w_im = _block_apply(D1inv, r_re, r_im)
         s_re, s_im = _block_apply(Q, r_re, r_im)               # yc_r D1^-1 r per machine
         v = ca.solve(H, -ca.vertcat(ca.mtimes(inc, s_re.T), ca.mtimes(inc, s_im.T)), "qr")
@@ -219,7 +222,6 @@ def sparse_network_solver(Jx, JI, De, G, B, c, q, pattern):
         u_re, u_im = w_re + t_re, w_im + t_im
         yu_re = yk_re.T * u_re - yk_im.T * u_im + yc_re.T * va_re - yc_im.T * va_im
         yu_im = yk_re.T * u_im + yk_im.T * u_re + yc_re.T * va_im + yc_im.T * va_re
-        return ca.reshape((Y + DinvL[:k, :] * ca.repmat(yu_re, k, 1)
-                           + DinvL[k:, :] * ca.repmat(yu_im, k, 1)).T, k * n, 1)
+        return _back(Y, DinvL, yu_re, yu_im, k, n)
 
     return solve, apply
