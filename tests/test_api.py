@@ -60,7 +60,7 @@ def test_errors_come_from_one_hierarchy(tmp_path):
 def test_options_are_validated_and_part_of_the_cache_key():
     with pytest.raises(symdfl.DataError, match="options: h_max: must be finite and > 0"):
         symdfl.SimOptions(h_max=float("nan"))
-    for field in ("rodas_max_n", "rk4_auto_max_steps", "dopri_tol"):
+    for field in ("rodas_max_n", "rk4_auto_max_steps", "dopri_tol", "sparse_min_n"):
         for bad in (float("nan"), float("inf"), 0, -1):
             with pytest.raises(symdfl.DataError, match=f"options: {field}: must be finite and > 0"):
                 symdfl.SimOptions(**{field: bad})

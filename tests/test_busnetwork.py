@@ -138,6 +138,10 @@ def test_pattern_is_asked_for_where_it_applies():
     from symdfl.sim.rosenbrock import rodas4_attempt
     with pytest.raises(DataError, match="network: the sparse solve is for more than 12"):
         rodas_integrator(3, "dfl", network=(1, (0,), (0,), (0, 0, 0)))
+    for bad in ((1,), (2, (0,), (0, 1), tuple(range(13))), (20, (0,), (0,), (5,) * 13),
+                (20, (0,), (0,), tuple(range(12))), (2, (0,), (0,), tuple(range(13)))):
+        with pytest.raises(DataError, match="network: .buses, rows, cols, machine_bus."):
+            rodas_integrator(13, "dfl", network=bad)
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
     f = ca.Function("f", [x, p], [x, x[0], ca.SX(1)])
     with pytest.raises(DataError, match="pattern: given with lu='sparse'"):

@@ -214,7 +214,23 @@ def rodas_integrator(n: int, kind: str, *, backend: str = "c",
     if network is not None and n <= options.sx_max_n:
         raise DataError(f"network: the sparse solve is for more than {options.sx_max_n} "
                         f"machines (sx_max_n), not {n}")
+    if network is not None and not _pattern_ok(network, n):
+        raise DataError(f"network: (buses, rows, cols, machine_bus) of BusNetworks.pattern "
+                        f"expected, with {n} machine buses and every index below the bus "
+                        f"count")
     return _adaptive_integrator("rodas4", n, kind, options, backend, network)
+
+
+def _pattern_ok(network, n: int) -> bool:
+    """Whether ``network`` is a sparse pattern for n machines (the shape of
+    :attr:`symdfl.grid.busnetwork.BusNetworks.pattern`)."""
+    try:
+        nb, rows, cols, mb = network
+        idx = [*rows, *cols, *mb]
+        return (len(rows) == len(cols) and len(mb) == n and len(set(mb)) == n
+                and all(isinstance(v, int) and 0 <= v < nb for v in idx))
+    except (TypeError, ValueError):
+        return False
 
 
 def dopri_integrator(n: int, kind: str, *, backend: str = "c",
