@@ -48,6 +48,10 @@ class SimOptions:
         Output spacing of adaptive runs (s): longer steps get cubic Hermite samples in between.
     rodas_roll : int
         Adaptive step attempts per compiled roll-out (baked into generated code).
+    rodas_stages : int
+        Network stages an adaptive roll-out carries, up to ``sx_max_n`` machines (one above: the
+        roll-out copies every stage's parameters, with the n x n network, into each attempt),
+        so a run of up to this many stages is one call into the generated code (baked).
     rodas_max_attempts : int
         An adaptive run gives up (SolverError) after this many attempts in one run.
     rodas_max_n : int
@@ -96,7 +100,8 @@ class SimOptions:
     rodas_dt_out: float = 0.02
     rodas_h0: float = 1.0e-4
     rodas_h_min: float = 1.0e-10
-    rodas_roll: int = 128
+    rodas_roll: int = 256
+    rodas_stages: int = 4
     rodas_max_attempts: int = 1_000_000
     rodas_max_n: int = 1000
     sparse_min_n: int = 13
@@ -111,7 +116,7 @@ class SimOptions:
     max_output_values: int = 50_000_000
 
     #: The fields that generated code depends on.
-    CODEGEN_FIELDS = ("rodas_roll", "chunks", "sx_max_n", "switch_iter", "switch_depth",
+    CODEGEN_FIELDS = ("rodas_roll", "rodas_stages", "chunks", "sx_max_n", "switch_iter", "switch_depth",
                       "iq_guard")
 
     def __post_init__(self):
@@ -141,8 +146,8 @@ class SimOptions:
 
     def rodas_roll_for(self, n: int) -> int:
         """Adaptive step attempts per roll-out for ``n`` machines: ``rodas_roll`` up to
-        ``sx_max_n`` machines, at most 16 above (the roll-out repeats the parameter vector, which
-        holds the n x n network, once per attempt; one attempt there costs far more than a call).
+        ``sx_max_n`` machines, at most 16 above (one attempt there costs far more than a call,
+        and a run that ends early would leave the rest of a long roll-out's outputs unused).
 
         Parameters
         ----------
@@ -150,6 +155,16 @@ class SimOptions:
             Machines.
         """
         return self.rodas_roll if n <= self.sx_max_n else min(self.rodas_roll, 16)
+
+    def stages_for(self, n: int) -> int:
+        """Network stages per adaptive roll-out for ``n`` machines (``rodas_stages``).
+
+        Parameters
+        ----------
+        n : int
+            Machines.
+        """
+        return self.rodas_stages if n <= self.sx_max_n else 1
 
     def switch_depth_for(self, n: int) -> int:
         """Limiter switches located per RK4 step for ``n`` machines.

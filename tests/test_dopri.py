@@ -28,7 +28,7 @@ def _linear_attempt(M: np.ndarray, sw_row=None):
 
 
 def _one_step(att, x0, h):
-    S, Y = att(np.r_[x0, 0.0, h, 0.0, 0.0], 0.0, [h, 1e3, 1e3, 1.0])   # always accepted
+    S, Y = att(np.r_[x0, 0.0, h, 0.0, 0.0, 0.0], 0.0, [h, 1e3, 1e3, 1.0, h])   # always accepted
     Y = np.asarray(Y).ravel()
     assert Y[-3] == 1.0
     return np.asarray(S).ravel()[:x0.size], Y
@@ -78,7 +78,7 @@ def test_kink_is_straddled_by_at_most_h_kink():
     most H_KINK past it, after at least one retry."""
     M = np.array([[0.0, 1.0], [-1.0, 0.0]])
     att = _linear_attempt(M, sw_row=[1.0, 0.0])
-    S, Y = AD.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5])
+    S, Y = AD.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5, 0.1])
     Y = np.asarray(Y)
     ok = Y[-3] > 0.5
     t0, h = Y[-2, ok], Y[-1, ok]

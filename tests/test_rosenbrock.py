@@ -29,8 +29,8 @@ def _linear_attempt(A: np.ndarray, sw_row=None):
 
 
 def _one_step(att, x0, h):
-    s = np.r_[x0, 0.0, h, 0.0, 0.0]
-    S, Y = att(s, 0.0, [h, 1e3, 1e3, 1.0])        # loose tolerance: always accepted
+    s = np.r_[x0, 0.0, h, 0.0, 0.0, 0.0]
+    S, Y = att(s, 0.0, [h, 1e3, 1e3, 1.0, h])        # loose tolerance: always accepted
     assert float(Y[-3]) == 1.0
     return np.asarray(S).ravel()[:x0.size]
 
@@ -66,9 +66,9 @@ def test_qr_variant_takes_the_same_step():
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
     xdot = ca.vertcat(x[1], -ca.sin(x[0]) - 0.1 * x[1] + x[2], -50 * (x[2] - 0.1 * x[0] ** 2))
     f = ca.Function("pend", [x, p], [xdot, x[0], ca.SX(1)])
-    s0 = np.r_[0.5, 0.0, 0.0, 0.0, 0.05, 0.0, 0.0]
-    a = [np.asarray(v) for v in R.rodas4_attempt(f)(s0, 0.0, [1.0, 1e-6, 1e-6, 1.0])]
-    b = [np.asarray(v) for v in R.rodas4_attempt(f, lu="qr")(s0, 0.0, [1.0, 1e-6, 1e-6, 1.0])]
+    s0 = np.r_[0.5, 0.0, 0.0, 0.0, 0.05, 0.0, 0.0, 0.0]
+    a = [np.asarray(v) for v in R.rodas4_attempt(f)(s0, 0.0, [1.0, 1e-6, 1e-6, 1.0, 0.05])]
+    b = [np.asarray(v) for v in R.rodas4_attempt(f, lu="qr")(s0, 0.0, [1.0, 1e-6, 1e-6, 1.0, 0.05])]
     np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-14)
     with pytest.raises(ValueError, match="lu: 'sx', 'qr', 'network' or 'sparse'"):
         R.rodas4_attempt(f, lu="lapack")
@@ -93,7 +93,7 @@ def test_zero_pivot_is_rejected_and_recovered():
     J = np.array([[1.0 / R.GAMMA, 1.0], [1.0, -3.0]])
     att = _linear_attempt(J)
     x0 = np.array([1.0, -1.0])
-    s, c = np.r_[x0, 0.0, 1.0, 0.0, 0.0], [1.5, 1e-8, 1e-8, 1.0]
+    s, c = np.r_[x0, 0.0, 1.0, 0.0, 0.0, 0.0], [1.5, 1e-8, 1e-8, 1.0, 1.0]
     S, Y = att(s, 0.0, c)
     assert float(Y[-3]) == 0.0                       # the first attempt is rejected
     S, Y = AD.roll(att, 1000)(s, 0.0, c)
@@ -109,7 +109,7 @@ def test_kink_is_straddled_by_at_most_h_kink():
     hair past the crossing undetected)."""
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])          # x = (cos t, -sin t)
     att = _linear_attempt(A, sw_row=[1.0, 0.0])
-    S, Y = AD.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5])
+    S, Y = AD.roll(att, 400)(np.r_[1.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0], 0.0, [3.0, 1e-6, 1e-6, 0.5, 0.1])
     S, Y = np.asarray(S), np.asarray(Y)
     ok = Y[-3] > 0.5
     t0, h = Y[-2, ok], Y[-1, ok]
@@ -123,7 +123,7 @@ def test_collapsing_step_is_reported():
     the time, not in a silent stop or a NaN trajectory.  x2' = -1 + sqrt(x2 - 0.5) from
     x2 = 1 reaches 0.5 at t = 2 (ln(1 / (1 - u)) - u), u = sqrt(0.5): 1.04168 s."""
     from symdfl.sim.integrators import AdaptiveIntegrator
-    from symdfl.sim.simulate import _run_adaptive
+    from symdfl.sim.runs import run_adaptive
     from symdfl.symbolic.codegen import Compiled
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
     xdot = ca.vertcat(0, 0, -1 + ca.sqrt(x[2] - 0.5))             # NaN once x2 < 0.5
@@ -132,7 +132,7 @@ def test_collapsing_step_is_reported():
     integ = AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
                             Compiled(f, "vm", None, False, 0.0, 0))
     with pytest.raises(SolverError, match=r"Rodas4: step size .* at t = 1\.04\d+ s \(stage 1 of 1\)"):
-        _run_adaptive(integ, np.array([0.0, 0.0, 1.0]), [0.0, 2.0], [np.zeros(1)], 1,
+        run_adaptive(integ, np.array([0.0, 0.0, 1.0]), [0.0, 2.0], [np.zeros(1)], 1,
                     np.array([1.0, 0.0]), DEFAULT_OPTIONS)
     u = np.sqrt(0.5)
     assert 2 * (np.log(1 / (1 - u)) - u) == pytest.approx(1.04168, abs=1e-5)
@@ -197,8 +197,11 @@ def test_kink_retry_makes_progress():
 
 
 def test_attempt_cap_is_reported(case, monkeypatch):
-    opts = SimOptions(rodas_max_attempts=2 * DEFAULT_OPTIONS.rodas_roll)
-    with pytest.raises(SolverError, match=r"Rodas4: no end after 256 step attempts, at t = "):
+    """At rtol 1e-10 the run needs more than one roll-out's attempts: a limit of one stops it
+    after the first, at a time inside the run."""
+    opts = SimOptions(rodas_max_attempts=DEFAULT_OPTIONS.rodas_roll, rodas_tol=1e-10)
+    with pytest.raises(SolverError, match=r"Rodas4: no end after 256 step attempts \(the limit is "
+                                          r"256\), at t = [0-4]\.\d+ s"):
         simulate(case, "case1", "robust", method="rodas4", options=opts)
 
 

@@ -5,8 +5,15 @@ A method supplies its *core*, ``(x, p, h) -> [x_new; error estimate; switching f
 its stage points, in time order; bad; y_x; f0; dense]`` (``bad`` = 1 rejects the step whatever
 its error, e.g. an unpivoted LU that failed; ``dense``: the coefficients of the method's own
 dense output, if it has one, for :func:`polynomial_fill`).  :func:`attempt` wraps it into one step attempt on
-the carried state ``s = [x; t; h; h_mem; rejected]``, so a roll-out of attempts is a
-``mapaccum``; an attempt at the end of the stage (t = t_b) does nothing.
+the carried state ``s = [x; t; h; h_mem; rejected; k]``, so a roll-out of attempts is a chain
+of calls (:func:`roll`); an attempt after the end of the last stage is skipped.
+
+Stages: an attempt holds the parameters of ``stages`` consecutive network stages (k: the one
+being integrated).  The attempt that reaches the end of stage k < stages − 1 goes on to stage
+k + 1 with its first step min(h, h0), as a new stage starts (no kink memory, no rejection), so
+a whole run of up to ``stages`` stages is one call of the roll-out (the small systems, where the
+calls from Python cost as much as the steps).  Only stage k's core runs (a switch on k), and
+the parameters are not copied per attempt, so the stages cost nothing while unused.
 
 Step control (as in KPP / Hairer's RODAS and DOPRI5): h_new = h min(FAC_MAX, max(FAC_MIN,
 SAFETY err^(-1/q))) with q the local order of the error estimate, h_new <= h after a rejection
@@ -63,9 +70,11 @@ def start_and_stage(f: ca.Function, jac: ca.Function | None = None, *,
     x, p = sym("x", f.size1_in(0)), sym("p", f.size1_in(1))
     xdot, y_x, sw = f(x, p)
     J = [ca.jacobian(xdot, x) if jac is None else jac(x, p)] if with_jacobian else []
-    start = ca.Function(f"{f.name()}_start", [x, p], [xdot, y_x, sw, *J])
-    stage = ca.Function(f"{f.name()}_stage", [x, p], [xdot, sw])
-    return start, stage
+    start, stage = [xdot, y_x, sw, *J], [xdot, sw]
+    if sym is ca.SX.sym:        # the same sin, cos and quotients once (the law repeats the plant's)
+        start, stage = ca.cse(start), ca.cse(stage)
+    return (ca.Function(f"{f.name()}_start", [x, p], start),
+            ca.Function(f"{f.name()}_stage", [x, p], stage))
 
 
 def _kink(sw, alpha, h_use, nsw: int):
@@ -84,14 +93,16 @@ def _kink(sw, alpha, h_use, nsw: int):
 
 
 def attempt(core: ca.Function, *, nx: int, ny: int, nsw: int, alpha, order: float,
-            name: str, ndense: int = 0) -> ca.Function:
+            name: str, ndense: int = 0, stages: int = 1) -> ca.Function:
     """(s, p, c) -> (s_next, y): one step attempt of a method given by its core.
 
-    ``s = [x; t; h; h_mem; rejected]`` (h_mem: the step the error control wanted before a kink
-    shortened it, 0 if none; rejected: 1 after an attempt that failed the error test);
-    ``c = [t_b, rtol, atol, h_max]``.  ``y = [y_x; xdot; dense; accepted; t; h_used]`` at the
-    attempt's start (accepted = 1 if the step was taken, 0 if it was rejected; all zero once
-    the stage is done, t = t_b; dense: the method's dense-output coefficients, if any).
+    ``s = [x; t; h; h_mem; rejected; k]`` (h_mem: the step the error control wanted before a
+    kink shortened it, 0 if none; rejected: 1 after an attempt that failed the error test; k:
+    the stage, 0 .. stages − 1); ``p = [p_0; ...; p_{stages-1}]`` the stages' parameters;
+    ``c = [t_b(0) .. t_b(stages-1); rtol; atol; h_max; h0]`` with t_b the stages' ends.
+    ``y = [y_x; xdot; dense; k; accepted; t; h_used]`` at the attempt's start (accepted = 1 if
+    the step was taken, 0 if it was rejected; all zero but k once the run is done; dense: the
+    method's dense-output coefficients, if any).
 
     Parameters
     ----------
@@ -109,21 +120,57 @@ def attempt(core: ca.Function, *, nx: int, ny: int, nsw: int, alpha, order: floa
         The Function's name.
     ndense : int
         Length of the dense-output coefficients the core returns last (0: none).
+    stages : int
+        Network stages per call (module docstring).
     """
-    n_out = core.size1_out(0)
-    p = ca.MX.sym("p", core.size1_in(1))
-    s, c = ca.MX.sym("s", nx + 4), ca.MX.sym("c", 4)
-    h_use = ca.fmin(s[nx + 1], c[0] - s[nx])
-    # nothing is evaluated once the stage is done (short-circuited)
-    out = ca.if_else(h_use > 1e-13, core(s[:nx], p, h_use), ca.MX.zeros(n_out), True)
+    n_out, n_p = core.size1_out(0), core.size1_in(1)
+    p = ca.MX.sym("p", n_p * stages)
+    s, c = ca.MX.sym("s", nx + 5), ca.MX.sym("c", stages + 4)
+    k = s[nx + 4]
+    t_b = _select(k, [c[j] for j in range(stages)])
+    h_use = ca.fmin(s[nx + 1], t_b - s[nx])
+    # nothing is evaluated once the stage is done (short-circuited); only stage k's core runs
+    out = ca.if_else(h_use > 1e-13, _staged(core, stages)(k, s[:nx], p, h_use),
+                     ca.MX.zeros(n_out), True)
     # the step control: one flat SX function for small systems (as MX operations it cost about
     # 0.6 us per attempt on the three-machine example, half a step's work), MX operations on
     # vectors for large ones (flat, 100 machines gave an 18,000-line C function that doubled
     # gcc's time)
     ctl = _control(nx=nx, ny=ny, nsw=nsw, alpha=alpha, order=order, name=f"{name}_ctl",
                    ndense=ndense, n_out=n_out, sym=ca.SX.sym if nx <= FLAT_MAX_STATES else ca.MX.sym)
-    s_next, y = ctl(s, c, out)
+    s_next, y = ctl(s[:nx + 4], ca.vertcat(t_b, c[stages:stages + 3]), out)
+    # the end of stage k: on to the next, as a new stage starts
+    on = (s_next[nx] >= t_b) * (k < stages - 1)
+    s_next = ca.vertcat(s_next[:nx + 1], ca.if_else(on, ca.fmin(s_next[nx + 1], c[stages + 3]),
+                                                    s_next[nx + 1]),
+                        ca.if_else(on, ca.MX.zeros(2), s_next[nx + 2:nx + 4]), k + on)
+    y = ca.vertcat(y[:-3], k, y[-3:])
+    # once the last stage is done the whole attempt is skipped (a roll-out's tail costs ~nothing)
+    live = ca.Function(f"{name}_live", [s, p, c], [s_next, y])
+    idle = ca.Function(f"{name}_idle", [s, p, c],
+                       [s, ca.vertcat(ca.MX.zeros(y.size1() - 4), k, 0, s[nx], 0)])
+    done = (h_use <= 1e-13) * (k >= stages - 1)
+    s_next, y = ca.Function.conditional(f"{name}_skip", [live], idle)(done, s, p, c)
     return ca.Function(name, [s, p, c], [s_next, y], ["s", "p", "c"], ["s_next", "y"])
+
+
+def _staged(core: ca.Function, stages: int):
+    """(k, x, p, h) -> the core on stage k's slice of p (a switch: only that case runs)."""
+    if stages == 1:
+        return lambda k, x, p, h: core(x, p, h)
+    n_p = core.size1_in(1)
+    x, p, h = ca.MX.sym("x", core.size1_in(0)), ca.MX.sym("p", n_p * stages), ca.MX.sym("h")
+    cases = [ca.Function(f"{core.name()}_{j}", [x, p, h], [core(x, p[j * n_p:(j + 1) * n_p], h)])
+             for j in range(stages)]
+    return ca.Function.conditional(f"{core.name()}_staged", cases[:-1], cases[-1])
+
+
+def _select(k, items: list):
+    """items[k] for a symbolic stage index k (exact: a chain of if_else, no arithmetic)."""
+    out = items[-1]
+    for j in reversed(range(len(items) - 1)):
+        out = ca.if_else(k == j, items[j], out)
+    return out
 
 
 def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, ndense: int,
@@ -162,7 +209,9 @@ def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, nden
 
 
 def roll(attempt: ca.Function, count: int) -> ca.Function:
-    """``count`` attempts (mapaccum), p and c shared: (s0, p, c) -> (S, Y).
+    """``count`` attempts chained, p and c shared: (s0, p, c) -> (S, Y).  (Not a mapaccum,
+    which copies p and c once per attempt: with the stages' parameters that cost as much as
+    an attempt on the three-machine example.)
 
     Parameters
     ----------
@@ -171,17 +220,20 @@ def roll(attempt: ca.Function, count: int) -> ca.Function:
     count : int
         Attempts per roll-out.
     """
-    acc = attempt.mapaccum(f"{attempt.name()}_acc{count}", count)
     s0 = ca.MX.sym("s0", attempt.size1_in(0))
-    p, c = ca.MX.sym("p", attempt.size1_in(1)), ca.MX.sym("c", 4)
-    S, Y = acc(s0, ca.repmat(p, 1, count), ca.repmat(c, 1, count))
-    return ca.Function(f"{attempt.name()}_roll{count}", [s0, p, c], [S, Y],
+    p, c = ca.MX.sym("p", attempt.size1_in(1)), ca.MX.sym("c", attempt.size1_in(2))
+    S, Y, s = [], [], s0
+    for _ in range(count):
+        s, y = attempt(s, p, c)
+        S.append(s)
+        Y.append(y)
+    return ca.Function(f"{attempt.name()}_roll{count}", [s0, p, c], [ca.horzcat(*S), ca.horzcat(*Y)],
                        ["s0", "p", "c"], ["s", "y"])
 
 
 def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int, ndense: int = 0):
-    """Of a roll-out's columns, the accepted attempts: (t, x, y_x, xdot, dense) at each one's
-    start.
+    """Of a roll-out's columns, the accepted attempts: (t, x, y_x, xdot, dense, stage) at each
+    one's start.
 
     Parameters
     ----------
@@ -196,8 +248,9 @@ def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int, nd
     """
     ok = Y[-3] > 0.5
     starts = np.column_stack([s_start, S[:, :-1]])[:, ok]
-    d0 = Y.shape[0] - 3 - ndense
-    return Y[-2, ok], starts[:nx], Y[:d0 - nx, ok], Y[d0 - nx:d0, ok], Y[d0:d0 + ndense, ok]
+    d0 = Y.shape[0] - 4 - ndense
+    return (Y[-2, ok], starts[:nx], Y[:d0 - nx, ok], Y[d0 - nx:d0, ok], Y[d0:d0 + ndense, ok],
+            Y[-4, ok].astype(int))
 
 
 def hermite_basis(s):

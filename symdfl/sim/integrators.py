@@ -151,11 +151,16 @@ class AdaptiveIntegrator:
     def ndense(self) -> int:
         """Length of the dense-output coefficients in the roll-out's outputs (0: none)."""
         return self.roll.function.size1_out(1) - self.f.function.size1_out(1) - \
-            self.f.function.size1_in(0) - 3
+            self.f.function.size1_in(0) - 4
 
     @cached_property
     def call(self):
         return self.roll.native() or numpy_call(self.roll.function)
+
+    @cached_property
+    def stages(self) -> int:
+        """Network stages one call of the roll-out carries (:func:`.adaptive.attempt`)."""
+        return self.roll.function.size1_in(2) - 4
 
     @cached_property
     def n_p(self) -> int:
@@ -175,9 +180,9 @@ def _adaptive_integrator(method: str, n: int, kind: str, options: SimOptions,
     if method == "rodas4":
         lu = "sx" if n <= options.sx_max_n else "network" if network is None else "sparse"
         att = rosenbrock.rodas4_attempt(f, lu=lu, jac=_rodas_jacobian(n, kind, options),
-                                        pattern=network)
+                                        pattern=network, stages=options.stages_for(n))
     else:
-        att = dopri5_attempt(f)
+        att = dopri5_attempt(f, stages=options.stages_for(n))
     roll = attempt_roll(att, options.rodas_roll_for(n))
     if backend == "vm":
         return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),

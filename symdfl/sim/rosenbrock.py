@@ -10,8 +10,9 @@ solution: its step is set by the accuracy asked for, not by the fast mode.
 One *attempt* is one CasADi Function, generated to C: the Jacobian of the closed loop
 (CasADi's, exact, with the limiter clipped at x), W = I/(h gamma) - J factorized once, six
 stages, the error estimate and the step-size update.  The state carried from attempt to
-attempt is [x; t; h; h_mem; rejected], so a roll-out of attempts is a ``mapaccum`` like the
-RK4 one; an attempt at the end of the stage (t = t_b) does nothing.
+attempt is [x; t; h; h_mem; rejected; stage], so a roll-out of attempts is a chain of calls
+(:func:`.adaptive.roll`), through up to ``SimOptions.rodas_stages`` network stages; an attempt
+after the end of the last stage does nothing.
 
 Factorization: for small systems (``lu="sx"``) an LU without pivoting written out in SX on
 the sparsity of W (27 x 27 with 360 entries on the 39-bus case: 5263 instructions, each solve
@@ -152,7 +153,7 @@ def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None,
 
 
 def rodas4_attempt(f: ca.Function, *, lu: str = "sx", jac: ca.Function | None = None,
-                   pattern: tuple | None = None) -> ca.Function:
+                   pattern: tuple | None = None, stages: int = 1) -> ca.Function:
     """(s, p, c) -> (s_next, y): one Rodas4 step attempt (:func:`symdfl.sim.adaptive.attempt`).
 
     Parameters
@@ -171,9 +172,11 @@ def rodas4_attempt(f: ca.Function, *, lu: str = "sx", jac: ca.Function | None = 
         With ``lu="sparse"``: the network's pattern
         (:attr:`symdfl.grid.busnetwork.BusNetworks.pattern`); the attempt's p is then f's
         parameters followed by the stage's values (:func:`.netsolve.sparse_network_solver`).
+    stages : int
+        Network stages per call (:func:`symdfl.sim.adaptive.attempt`).
     """
     if (lu == "sparse") != (pattern is not None):
         raise DataError("pattern: given with lu='sparse', and only then")
     return attempt(_rodas4_core(f, lu, jac, pattern), nx=f.size1_in(0), ny=f.size1_out(1),
                    nsw=f.size1_out(2), alpha=[_ALPHA[i] for i in _SW_STAGES], order=ORDER_EST,
-                   name=f"{f.name()}_rodas4")
+                   name=f"{f.name()}_rodas4", stages=stages)

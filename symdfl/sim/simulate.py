@@ -46,16 +46,15 @@ import numpy as np
 from ..concurrency import locked_cache
 from ..data.types import Case
 from ..control.controllers import KIND, check_controller, closed_loop_parameters, linearize
-from ..errors import DataError, SolverError
+from ..errors import DataError
 from ..grid.busnetwork import bus_networks, sparse_values
 from ..grid.stages import PreparedScenario, prepare
 from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout
 from ..symbolic.dfl import derive_law, linear_matrices
 from ..symbolic.model import infinite_bus_phasor
-from .integrators import (AdaptiveIntegrator, Integrator, dopri_integrator, integrator,
-                          rodas_integrator)
-from .adaptive import accepted_rows, hermite_fill, polynomial_fill
+from .integrators import dopri_integrator, integrator, rodas_integrator
+from .runs import judged, run_adaptive, run_rk4
 from .trajectory import Trajectory
 
 #: The adaptive integrators: the name in messages and the SimOptions field of their tolerance.
@@ -146,15 +145,15 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     integ = factory(n, kind, backend=backend, options=opt, **extra)   # compiled (or loaded) untimed
     t0 = time.perf_counter()
     if method == "rk4":
-        run = _run_rk4(integ, x0, bounds, packed, n, e_inf, h_max, opt)
+        run = run_rk4(integ, x0, bounds, packed, n, e_inf, h_max, opt)
     else:
-        run = _run_adaptive(integ, x0, bounds, packed, n, e_inf, opt, *ADAPTIVE[method])
+        run = run_adaptive(integ, x0, bounds, packed, n, e_inf, opt, *ADAPTIVE[method])
     ts, xs, ys, stable, reason, guard = run
     wall = time.perf_counter() - t0
     t = np.concatenate(ts)
     X = np.hstack(xs).T
     Y = np.hstack(ys).T
-    t, X, Y, stable, reason = _judged(t, X, Y, stable, reason, n, e_inf, opt.los_deg)
+    t, X, Y, stable, reason = judged(t, X, Y, stable, reason, n, e_inf, opt.los_deg)
     return Trajectory(case.name, sc.name, controller, t, X[:, :n], X[:, n:2 * n], X[:, 2 * n:],
                       Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:3 * n], case.machine_names, stable,
                       reason, guard, float(t[-1]), wall, integ.backend, v0,
@@ -243,146 +242,9 @@ def _fastest_mode(n: int, K_bytes: bytes, K_shape, mach_bytes: bytes, mach_shape
     return float(rho)
 
 
-def _run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float,
-             opt: SimOptions):
-    """Fixed-step RK4 over the stages: (t, x, y chunks, stable, reason, guard events)."""
-    calls = integ.calls
-    big, small = max(calls), min(calls)
-    ts, xs, ys = [], [], []
-    x = x0.copy()
-    stable, reason, guard = True, "stable to t_end", 0
-    for k, p in enumerate(packed):
-        ta, tb = bounds[k], bounds[k + 1]
-        N = max(1, math.ceil((tb - ta) / h_max - 1e-9))
-        h = (tb - ta) / N
-        done = 0
-        while done < N:
-            size = big if N - done >= big else small
-            m = min(size, N - done)
-            hv = np.zeros((1, size))
-            hv[0, :m] = h
-            X, Y = calls[size](x, hv, p)
-            X, Y = X[:, :m], Y[:, :m]
-            ts.append(ta + h * np.arange(done, done + m))
-            xs.append(np.column_stack([x, X[:, :-1]]))
-            ys.append(Y)
-            guard += int(Y[-1].sum())
-            x = X[:, -1]
-            done += m
-            bad = _lost(xs[-1], n, e_inf, opt.los_deg)
-            if bad:
-                stable, reason = False, bad
-                break
-        if not stable:
-            break
-    # the last state reached (t_end, or where the run stopped)
-    ts.append(np.array([ta + h * done]))
-    xs.append(x[:, None])
-    ys.append(integ.step_call(x, 0.0, p)[1].ravel()[:, None])
-    return ts, xs, ys, stable, reason, guard
-
-
-def _run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, opt: SimOptions,
-                  name: str = "Rodas4", tol_field: str = "rodas_tol"):
-    """Adaptive steps (Rodas4 or Dormand-Prince) over the stages: (t, x, y chunks, stable,
-    reason, guard events).
-
-    The samples are the accepted steps' starts, with points added where a step is longer than
-    ``opt.rodas_dt_out`` (the method's dense output, or cubic Hermite; the last sample of a
-    stage closes its last step).
-    Raises SolverError if the step size collapses (below ``opt.rodas_h_min``) or the run does
-    not end."""
-    nx, roll_size = x0.size, integ.roll.function.size2_out(0)
-    ts, xs, ys = [], [], []
-    x, h = x0.copy(), opt.rodas_h0
-    stable, reason, guard, attempts = True, "stable to t_end", 0, 0
-    for k, p in enumerate(packed):
-        ta, tb = bounds[k], bounds[k + 1]
-        s = np.concatenate([x, (ta, min(h, opt.rodas_h0), 0.0, 0.0)])
-        tol = getattr(opt, tol_field)
-        c = np.array([tb, tol, tol, opt.rodas_h_max])
-        T, X, Yo, F, Q = [], [], [], [], []
-        while s[nx] < tb:
-            attempts += roll_size
-            if attempts > opt.rodas_max_attempts:
-                raise SolverError(f"{name}: no end after {opt.rodas_max_attempts:,} step attempts, at "
-                                  f"t = {s[nx]:.6f} s with h = {s[nx + 1]:.3g} s (stage {k + 1} of "
-                                  f"{len(packed)})")
-            S, Y = integ.call(s, p, c)
-            for lst, v in zip((T, X, Yo, F, Q), accepted_rows(S, Y, s, nx, integ.ndense), strict=True):
-                lst.append(v)
-            guard += int(Yo[-1][-1].sum())
-            s = S[:, -1]
-            bad = _lost(np.column_stack([X[-1], s[:nx]]), n, e_inf, opt.los_deg)
-            if bad:
-                stable, reason = False, bad
-                break
-            if not s[nx + 1] >= opt.rodas_h_min:
-                raise SolverError(f"{name}: step size {s[nx + 1]:.3g} s below {opt.rodas_h_min:g} s at "
-                                  f"t = {s[nx]:.6f} s (stage {k + 1} of {len(packed)}): the error "
-                                  f"test keeps failing there")
-        x, h = s[:nx], s[nx + 1]
-        f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p[:integ.n_p]))
-        t_pts = np.concatenate([*T, s[nx:nx + 1]])
-        X_pts, Y_pts = np.column_stack([*X, x]), np.column_stack([*Yo, y_end])
-        if integ.ndense:
-            t, Xs, Ys, real = polynomial_fill(t_pts, X_pts, np.column_stack(Q), Y_pts,
-                                              opt.rodas_dt_out)
-        else:
-            t, Xs, Ys, real = hermite_fill(t_pts, X_pts, np.column_stack([*F, f_end]), Y_pts,
-                                           opt.rodas_dt_out)
-        Ys[-1][~real] = 0.0                         # the guard flag: only at real steps
-        last = not stable or k == len(packed) - 1   # a stage's end is the next one's start
-        ts.append(t if last else t[:-1])
-        xs.append(Xs if last else Xs[:, :-1])
-        ys.append(Ys if last else Ys[:, :-1])
-        if not stable:
-            break
-    return ts, xs, ys, stable, reason, guard
-
-
 @locked_cache(maxsize=64)
 def _linear_fastest_mode(case: Case, controller: str, K: tuple) -> float:
     """|fastest eigenvalue| of the closed loop linearized at the design point (cached: a CCT
     bisection runs the same loop a dozen times)."""
     A, _, _ = linearize(case, controller, K=np.array(K))
     return max(np.abs(np.linalg.eigvals(A)).max(), 1e-9)
-
-
-def _spread_deg(delta_rows: np.ndarray, e_inf: np.ndarray, axis: int = 1) -> np.ndarray:
-    """Largest angle between two internal nodes (machines and infinite bus), per row (deg;
-    per column with ``axis=0``)."""
-    a = math.atan2(e_inf[1], e_inf[0])
-    return np.degrees(np.maximum(delta_rows.max(axis=axis), a) - np.minimum(delta_rows.min(axis=axis), a))
-
-
-def _lost(Xcols: np.ndarray, n: int, e_inf: np.ndarray, los_deg: float) -> str:
-    if not np.isfinite(Xcols).all():
-        return "integration produced a non-finite state (run stopped)"
-    spread = _spread_deg(Xcols[:n], e_inf, axis=0)
-    if spread.max() > los_deg:
-        k = int(np.argmax(spread > los_deg))
-        return f"loss of synchronism: angle spread {spread[k]:.0f} deg > {los_deg:.0f} deg"
-    return ""
-
-
-def _judged(t, X, Y, stable: bool, reason: str, n: int, e_inf, los_deg: float):
-    """(t, X, Y, stable, reason) with the verdict checked on every returned sample (RK4's last
-    state and the dense-output samples are in no test during the run) and a lost run cut at
-    the first sample past the threshold."""
-    if stable:
-        bad = _lost(X.T, n, e_inf, los_deg)
-        if bad:
-            stable, reason = False, bad
-    if not stable:
-        k = _first_lost_index(X, n, e_inf, los_deg)
-        t, X, Y = t[:k + 1], X[:k + 1], Y[:k + 1]
-    return t, X, Y, stable, reason
-
-
-def _first_lost_index(X: np.ndarray, n: int, e_inf: np.ndarray, los_deg: float) -> int:
-    spread = _spread_deg(X[:, :n], e_inf)
-    bad = ~np.isfinite(spread) | (spread > los_deg)
-    return int(np.argmax(bad)) if bad.any() else X.shape[0] - 1
-
-
