@@ -186,3 +186,19 @@ def test_one_library_for_several_functions_and_its_bad_input(tmp_path, monkeypat
             codegen.compile_functions(bad)
     with pytest.raises(DataError, match="n: a model needs at least one machine"):
         derive_law(0)
+
+
+@pytest.mark.parametrize("method,controller", [("rodas4", "robust"), ("dopri5", "avr_pss"),
+                                               ("rodas4", "none")])
+def test_stages_in_one_call_change_nothing(case, method, controller):
+    """The adaptive roll-out carrying all four stages of case 1 in one call gives, to the bit,
+    the run of one stage per call (each stage started from the state and step the one before
+    left), its samples, outputs, verdict and guard count; also for a run that loses
+    synchronism (no control)."""
+    one = SimOptions(rodas_stages=1)
+    a = simulate(case, "case1", controller, method=method)
+    b = simulate(case, "case1", controller, method=method, options=one)
+    assert a.stable == b.stable and a.reason == b.reason and a.guard_events == b.guard_events
+    assert (controller == "none") == (not a.stable)
+    for name in ("t", "delta", "omega", "Eq_p", "Pe", "Vt", "Ef"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
