@@ -184,6 +184,10 @@ class IntervalFunction:
     def __init__(self, f: ca.Function):
         if not f.is_a("SXFunction"):
             f = f.expand()
+        # each common subexpression once (the law repeats the plant's sin, cos and quotients):
+        # the same enclosures, measured on case 1's stage flow with 1.4-1.8x fewer instructions
+        ins = f.sx_in()
+        f = ca.Function(f.name(), ins, ca.cse(f.call(ins)), f.name_in(), f.name_out())
         self.name = f.name()
         self.n_in = [f.nnz_in(i) for i in range(f.n_in())]
         self.n_out = [f.nnz_out(i) for i in range(f.n_out())]
@@ -201,6 +205,7 @@ class IntervalFunction:
             self.program.append((op, tuple(f.instruction_input(k)),
                                  tuple(f.instruction_output(k)), const))
         self.work = f.sz_w()
+        self._run = _compiled(self.program, max(self.work, 1), self.n_out)
 
     def __call__(self, *inputs) -> list[list[arb]]:
         """Enclosures of every output nonzero.
@@ -241,29 +246,45 @@ class IntervalFunction:
             if len(x) != n:
                 raise IntervalError(f"{self.name}: input {i} has {n} entries, got {len(x)}")
             args.append(x)
-        out = [[arb(0)] * n for n in self.n_out]
-        w = [arb(0)] * max(self.work, 1)
-        smooth = True
-        for op, i, o, const in self.program:
-            if op == ca.OP_INPUT:
-                w[o[0]] = args[i[0]][i[1]]
-            elif op == ca.OP_OUTPUT:
-                out[o[0]][o[1]] = w[i[0]]
-            elif op == ca.OP_CONST:
-                w[o[0]] = arb(const)
-            elif op in _UNARY:
-                if smooth and op in _KINKED_UNARY and _at_kink(op, w[i[0]]):
-                    smooth = False
-                w[o[0]] = _UNARY[op](w[i[0]])
-            else:
-                a, b = w[i[0]], w[i[1]]
-                if smooth and (op in (ca.OP_FMIN, ca.OP_FMAX) and a.overlaps(b)
-                               or op == ca.OP_IF_ELSE_ZERO and not (a == 0 or not a.contains(0))):
-                    smooth = False
-                w[o[0]] = _BINARY[op](a, b)
-                if smooth and op in _COMPARISONS and not w[o[0]].is_exact():
-                    smooth = False
-        return out, smooth
+        return self._run(args)
+
+
+def _compiled(program: list, n_work: int, n_out: list):
+    """The program as one Python function (args) -> (outputs, smooth): a line per instruction,
+    each operation the same function of the tables above and the same smoothness tests as
+    :meth:`IntervalFunction.evaluate` documents (an interpretive loop cost ~3 times the
+    arithmetic)."""
+    env = {"_zero": arb(0), "_at_kink": _at_kink}
+    lines = [f"out{j} = [_zero] * {m}" for j, m in enumerate(n_out)]
+    lines.append(" = ".join(f"w{r}" for r in range(n_work)) + " = _zero")
+    for k, (op, i, o, const) in enumerate(program):
+        if op == ca.OP_INPUT:
+            lines.append(f"w{o[0]} = args[{i[0]}][{i[1]}]")
+        elif op == ca.OP_OUTPUT:
+            lines.append(f"out{o[0]}[{o[1]}] = w{i[0]}")
+        elif op == ca.OP_CONST:
+            env[f"_c{k}"] = arb(const)
+            lines.append(f"w{o[0]} = _c{k}")
+        elif op in _UNARY:
+            env[f"_f{k}"] = _UNARY[op]
+            if op in _KINKED_UNARY:
+                lines.append(f"if smooth and _at_kink({op}, w{i[0]}): smooth = False")
+            lines.append(f"w{o[0]} = _f{k}(w{i[0]})")
+        else:
+            env[f"_f{k}"] = _BINARY[op]
+            a, b = f"w{i[0]}", f"w{i[1]}"
+            if op in (ca.OP_FMIN, ca.OP_FMAX):
+                lines.append(f"if smooth and {a}.overlaps({b}): smooth = False")
+            elif op == ca.OP_IF_ELSE_ZERO:
+                lines.append(f"if smooth and not ({a} == 0 or not {a}.contains(0)): smooth = False")
+            lines.append(f"w{o[0]} = _f{k}({a}, {b})")
+            if op in _COMPARISONS:
+                lines.append(f"if smooth and not w{o[0]}.is_exact(): smooth = False")
+    outs = ", ".join(f"out{j}" for j in range(len(n_out)))
+    src = "\n".join(["def run(args):", "    smooth = True"] + ["    " + ln for ln in lines]
+                     + [f"    return [{outs}], smooth"])
+    exec(compile(src, "<interval>", "exec"), env)     # noqa: S102 -- our own instruction list
+    return env["run"]
 
 
 def box(mid, rad) -> list[arb]:
