@@ -213,6 +213,56 @@ def test_the_checkers_plant_is_the_pipelines():
             np.testing.assert_allclose(mine, theirs, atol=1e-11, err_msg=st.name)
 
 
+def _ball_replayed(F, x, q):
+    """The checker's instruction list replayed one operation at a time (its tables): the
+    reference for BallFunction's generated replay."""
+    import casadi as ca
+    from flint import arb
+    w, out, dec = [arb(0)] * F.n_work, [arb(0)] * F.n_out, True
+    for op, o, a in F.code:
+        if op == ca.OP_CONST:
+            w[o] = a
+        elif op == ca.OP_INPUT:
+            w[o] = (x, q)[a[0]][a[1]]
+        elif op == ca.OP_OUTPUT:
+            out[o] = w[a]
+        elif op == ca.OP_ASSIGN:
+            w[o] = w[a]
+        elif len(a) == 3:
+            u, v = w[a[1]], w[a[2]]
+            w[o] = a[0](u, v)
+            dec &= not (op in (ca.OP_LT, ca.OP_LE) and w[o].rad() > 0 or
+                        op in (ca.OP_FMIN, ca.OP_FMAX) and not (u <= v or v <= u))
+        else:
+            w[o] = a[0](w[a[1]])
+    return out, dec
+
+
+def test_generated_ball_replay_equals_the_instruction_loop():
+    """The checker's BallFunction runs its instruction list as one generated Python function:
+    the same balls (midpoints and radii, exactly) and the same verdict on the comparisons as
+    the operations replayed one by one, for its f, J and G = d(J f)/dx of case 1 on every
+    stage, on a point, a small box and a box that straddles the limiter."""
+    from flint import arb
+    from symdfl.certification import dflplant
+    from symdfl.certification.dfltube import _functions
+    from symdfl.control.controllers import controller_gains
+    case = symdfl.load_case()
+    par = dflplant.parameters(case, "case1", controller_gains(case, "paper").tolist())
+    x0 = [float(v.mid()) for v in par["op"]["delta0"]] + [0.0, 0.0] + \
+        [float(v.mid()) for v in par["op"]["Eq_p0"]]
+    verdicts = set()
+    for F in _functions(case.n)[:3]:
+        for stage in ("prefault", "fault"):
+            for rad in (0.0, 1e-6, 0.05):
+                X = [arb(v, rad) for v in x0]
+                got, ref = F(X, par[stage]), _ball_replayed(F, X, par[stage])
+                assert got[1] == ref[1]
+                verdicts.add(got[1])
+                assert [(v.mid(), v.rad()) for v in got[0]] == [(v.mid(), v.rad()) for v in ref[0]]
+    assert verdicts == {True, False}
+
+
 def test_checker_shares_only_the_case_parser():
     """The DFL checker's modules import the standard library, numpy, python-flint, CasADi (its
     differentiation engine, over its own formulas), the case parser, the error classes and each

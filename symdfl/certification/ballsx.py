@@ -84,6 +84,7 @@ class BallFunction:
                 self.code.append((op, o[0], (_UNARY[op], i[0])))
             else:
                 raise TypeError(f"BallFunction: CasADi operation {op} is not replayed")
+        self._run = _compiled(self.code, self.n_work, self.n_out)
 
     def __call__(self, x: list, q: list) -> tuple[list, bool]:
         """(outputs, decided): the output balls (column-major), and whether every comparison
@@ -94,25 +95,38 @@ class BallFunction:
         x, q : list of arb
             The state and parameter balls.
         """
-        w = [arb(0)] * self.n_work
-        out = [arb(0)] * self.n_out
-        inputs = (x, q)
-        decided = True
-        for op, o, a in self.code:
-            if op == ca.OP_CONST:
-                w[o] = a
-            elif op == ca.OP_INPUT:
-                w[o] = inputs[a[0]][a[1]]
-            elif op == ca.OP_OUTPUT:
-                out[o] = w[a]
-            elif op == ca.OP_ASSIGN:
-                w[o] = w[a]
-            elif len(a) == 3:
-                u, v = w[a[1]], w[a[2]]
-                w[o] = a[0](u, v)
-                if (op in (ca.OP_LT, ca.OP_LE) and w[o].rad() > 0
-                        or op in (ca.OP_FMIN, ca.OP_FMAX) and not (u <= v or v <= u)):
-                    decided = False
-            else:
-                w[o] = a[0](w[a[1]])
-        return out, decided
+        return self._run(x, q)
+
+
+def _compiled(code: list, n_work: int, n_out: int):
+    """The instruction list as one Python function (x, q) -> (outputs, decided): a line per
+    instruction, each operation the same function of the table above (the interpretive loop
+    cost ~3 times the arithmetic)."""
+    env, lines = {"_zero": arb(0)}, []
+    for k, (op, o, a) in enumerate(code):
+        if op == ca.OP_CONST:
+            env[f"_c{k}"] = a
+            lines.append(f"w{o} = _c{k}")
+        elif op == ca.OP_INPUT:
+            lines.append(f"w{o} = {'xq'[a[0]]}[{a[1]}]")
+        elif op == ca.OP_OUTPUT:
+            lines.append(f"out[{o}] = w{a}")
+        elif op == ca.OP_ASSIGN:
+            lines.append(f"w{o} = w{a}")
+        elif len(a) == 3:
+            env[f"_f{op}"] = a[0]
+            u, v = f"w{a[1]}", f"w{a[2]}"
+            if op in (ca.OP_FMIN, ca.OP_FMAX):
+                lines.append(f"if not ({u} <= {v} or {v} <= {u}): dec = False")
+            lines.append(f"w{o} = _f{op}({u}, {v})")
+            if op in (ca.OP_LT, ca.OP_LE):
+                lines.append(f"if w{o}.rad() > 0: dec = False")
+        else:
+            env[f"_f{op}"] = a[0]
+            lines.append(f"w{o} = _f{op}(w{a[1]})")
+    head = ["def run(x, q):", "    dec = True", f"    out = [_zero] * {n_out}"]
+    if n_work:
+        head.append("    " + " = ".join(f"w{i}" for i in range(n_work)) + " = _zero")
+    src = "\n".join(head + ["    " + ln for ln in lines] + ["    return out, dec"])
+    exec(compile(src, "<ballsx>", "exec"), env)       # noqa: S102 -- our own instruction list
+    return env["run"]

@@ -60,10 +60,10 @@ def _functions(n: int) -> tuple:
         x, qs, xdot, sig = closed_loop(n)
         J = ca.jacobian(sig["xdot_d"], x)                # the selector form: module dflplant
         G = ca.jacobian(ca.mtimes(J, sig["xdot_d"]), x)
-        return (BallFunction(ca.Function("f", [x, qs], [xdot])),
-                BallFunction(ca.Function("J", [x, qs], [ca.densify(J)])),
-                BallFunction(ca.Function("G", [x, qs], [ca.densify(G)])),
-                BallFunction(ca.Function("sig", [x, qs], [ca.vertcat(sig["Iq"], sig["Eq_p"])])))
+        # each common subexpression once (CasADi's cse: the same expressions, shared)
+        return tuple(BallFunction(ca.Function(name, [x, qs], [ca.cse(e)])) for name, e in (
+            ("f", xdot), ("J", ca.densify(J)), ("G", ca.densify(G)),
+            ("sig", ca.vertcat(sig["Iq"], sig["Eq_p"]))))
 
 
 class Flow:
