@@ -12,9 +12,9 @@ Two methods, chosen by the case:
   (:func:`symdfl.certification.clearing.certify_fault`) for consecutive pieces
   [d, d + w] of durations from d = ``D_START`` (w doubled after a proof, quartered after a
   failure), while a wall-time budget lasts.  Measured on case 1 with the printed gains: near
-  d = 0 a piece of 1e-4 s is proved in ~19 s and one of 1e-3 s is not (its enclosure is lost in
-  the open-line stage); near d = 0.15 s a piece of 1e-5 s takes ~100 s.  So a budget of minutes
-  covers about a millisecond of durations, and the certified CCT is 0 or 1 ms against a
+  d = 0 a piece of 1e-4 s is proved in ~10 s and one of 1e-3 s is not (its enclosure is lost in
+  the open-line stage); near d = 0.15 s a piece of 1e-5 s takes ~54 s.  So a budget of minutes
+  covers a few milliseconds of durations, and the certified CCT is a few ms against a
   simulated 0.25 s — reported as such, with the range covered and why it stopped.
 
 Beside either, the **fast estimate**: the last time of the (simulated) fault-on trajectory that

@@ -107,7 +107,9 @@ def _add_cct(sub, case_help: str) -> None:
                    help="with --certified: the DFL terminal region's P (default full)")
     s.add_argument("--budget", type=float, default=DEFAULT_BUDGET_S, metavar="SECONDS",
                    help=f"with --certified: wall-time budget of the DFL tube (default "
-                        f"{DEFAULT_BUDGET_S:g} s)")
+                        f"{DEFAULT_BUDGET_S:g} s; checked between batches of pieces, so the last "
+                        f"batch may run past it; with --out the independent re-check comes "
+                        f"after, about as long again)")
     s.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on a Dask cluster (default $DASK_SCHEDULER_ADDRESS, else local processes)")
     s.set_defaults(func=cmd_cct)
