@@ -119,13 +119,25 @@ class SimOptions:
     CODEGEN_FIELDS = ("rodas_roll", "rodas_stages", "chunks", "sx_max_n", "switch_iter", "switch_depth",
                       "iq_guard")
 
+    #: Upper bounds of the baked counts: the generated code grows linearly with each (a
+    #: roll-out of 512 attempts of 12 machines took 23.6 s to compile, 2026-12-22), so a larger
+    #: value is refused rather than left to a build that runs for many minutes.
+    BAKED_MAX = {"rodas_roll": 2048, "rodas_stages": 16, "chunks": 4000, "switch_iter": 50,
+                 "switch_depth": 64}
+
     def __post_init__(self):
         for f in fields(self):
             v = getattr(self, f.name)
             vals = v if isinstance(v, tuple) else (v,)
-            if not vals or not all(isinstance(x, (int, float)) and x == x and x > 0
-                                   and x != float("inf") for x in vals):
+            if not vals or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                   and x == x and x > 0 and x != float("inf") for x in vals):
                 raise DataError(f"options: {f.name}: must be finite and > 0, got {v!r}")
+            if "int" in str(f.type) and not all(isinstance(x, int) for x in vals):
+                raise DataError(f"options: {f.name}: must be a whole number, got {v!r}")
+            top = self.BAKED_MAX.get(f.name)
+            if top is not None and max(vals) > top:
+                raise DataError(f"options: {f.name}: at most {top} (it is baked into generated "
+                                f"code, which grows with it), got {v!r}")
 
     def codegen_key(self) -> str:
         """The baked fields as text, for the code-cache key."""

@@ -64,6 +64,18 @@ def test_options_are_validated_and_part_of_the_cache_key():
         for bad in (float("nan"), float("inf"), 0, -1):
             with pytest.raises(symdfl.DataError, match=f"options: {field}: must be finite and > 0"):
                 symdfl.SimOptions(**{field: bad})
+    # a count is a whole number (a float reached range() or CasADi's sym deep inside the
+    # build), and a baked count is bounded (the generated code grows with it)
+    for field, bad in (("rodas_roll", 2.5), ("rodas_stages", 2.5), ("chunks", (40.5,)),
+                       ("switch_iter", 1.5), ("rodas_max_attempts", 1e6)):
+        with pytest.raises(symdfl.DataError, match=f"options: {field}: must be a whole number"):
+            symdfl.SimOptions(**{field: bad})
+    with pytest.raises(symdfl.DataError, match="options: rodas_stages: must be finite and > 0"):
+        symdfl.SimOptions(rodas_stages=True)
+    for field, bad in (("rodas_roll", 10 ** 9), ("rodas_stages", 17), ("chunks", (400, 4001))):
+        with pytest.raises(symdfl.DataError, match=f"options: {field}: at most"):
+            symdfl.SimOptions(**{field: bad})
+    assert symdfl.SimOptions(rodas_stages=16, h_max=1).rodas_stages == 16    # int where float
     a, b = symdfl.SimOptions(), symdfl.SimOptions(iq_guard=0.5)
     assert a.codegen_key() != b.codegen_key()
     assert symdfl.SimOptions(h_max=1e-3).codegen_key() == a.codegen_key()   # not baked
