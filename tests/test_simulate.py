@@ -194,11 +194,14 @@ def test_stages_in_one_call_change_nothing(case, method, controller):
     """The adaptive roll-out carrying all four stages of case 1 in one call gives, to the bit,
     the run of one stage per call (each stage started from the state and step the one before
     left), its samples, outputs, verdict and guard count; also for a run that loses
-    synchronism (no control)."""
-    one = SimOptions(rodas_stages=1)
+    synchronism (no control).  Three stages per call too: a window of stages 1-3, then one
+    with stage 4 and its padding."""
     a = simulate(case, "case1", controller, method=method)
-    b = simulate(case, "case1", controller, method=method, options=one)
-    assert a.stable == b.stable and a.reason == b.reason and a.guard_events == b.guard_events
-    assert (controller == "none") == (not a.stable)
-    for name in ("t", "delta", "omega", "Eq_p", "Pe", "Vt", "Ef"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for per_call in (1, 3):
+        b = simulate(case, "case1", controller, method=method,
+                     options=SimOptions(rodas_stages=per_call))
+        assert a.stable == b.stable and a.reason == b.reason and a.guard_events == b.guard_events
+        assert (controller == "none") == (not a.stable)
+        for name in ("t", "delta", "omega", "Eq_p", "Pe", "Vt", "Ef"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name),
+                                          err_msg=f"{name}, {per_call} per call")
