@@ -73,6 +73,37 @@ def test_dense_output_is_accurate_inside_the_step():
     assert err < 1e-5 and err * 10 < np.abs(Xh - exact)[:, ~real].max(), err
 
 
+def test_dense_output_only_of_long_steps_fills_the_same():
+    """The fill from the dense output of only the steps that get points in between (what
+    accepted_rows keeps with dense_min_h) equals the fill from every step's, to the bit; a step
+    that needs points but has no dense output is an error, not a silent sample."""
+    rng = np.random.default_rng(3)
+    nx, dt = 2, 0.02
+    h = np.array([0.001, 0.05, 0.003, 0.02, 0.0201, 0.07, 0.002])   # 0.02 itself: no points
+    t = np.r_[0.0, np.cumsum(h)]
+    X, Q, Yo = rng.normal(size=(nx, t.size)), rng.normal(size=(4 * nx, h.size)), rng.normal(size=(1, t.size))
+    # the accepted steps as a roll-out's columns (y = [y_x; f0; Q; k; ok; t; h]), one rejected
+    ok = np.r_[np.ones(3), 0, np.ones(4)]
+    cols_h = np.insert(h, 3, 0.01)
+    Y = np.vstack([rng.normal(size=(1 + nx, 8)), np.insert(Q, 3, 9.0, axis=1), np.zeros(8), ok,
+                   np.insert(t[:-1], 3, t[3]), cols_h])
+    S = rng.normal(size=(nx + 5, 8))
+    rows = AD.accepted_rows(S, Y, rng.normal(size=nx + 5), nx, 4 * nx, dense_min_h=0.999999 * dt)
+    long_ = np.flatnonzero(h >= 0.999999 * dt)
+    np.testing.assert_array_equal(rows[6], long_)
+    np.testing.assert_array_equal(rows[4], Q[:, long_])
+    cols = np.full(h.size, -1)
+    cols[rows[6]] = np.arange(long_.size)
+    full = AD.polynomial_fill(t, X, Q, Yo, dt)
+    part = AD.polynomial_fill(t, X, rows[4], Yo, dt, cols)
+    assert full[0].size > t.size
+    for a, b in zip(full, part):
+        np.testing.assert_array_equal(a, b)
+    cols[long_[0]] = -1
+    with pytest.raises(ValueError, match="has no dense output"):
+        AD.polynomial_fill(t, X, rows[4], Yo, dt, cols)
+
+
 def test_kink_is_straddled_by_at_most_h_kink():
     """As for Rodas4: the accepted step over the crossing of x1 = 0 (x1 = cos t) reaches at
     most H_KINK past it, after at least one retry."""

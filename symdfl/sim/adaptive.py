@@ -231,9 +231,12 @@ def roll(attempt: ca.Function, count: int) -> ca.Function:
                        ["s0", "p", "c"], ["s", "y"])
 
 
-def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int, ndense: int = 0):
-    """Of a roll-out's columns, the accepted attempts: (t, x, y_x, xdot, dense, stage) at each
-    one's start.
+def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int, ndense: int = 0,
+                  dense_min_h: float = 0.0):
+    """Of a roll-out's columns, the accepted attempts: (t, x, y_x, xdot, dense, stage, dense_at)
+    at each one's start; the dense output only of the steps at least ``dense_min_h`` long,
+    ``dense_at`` their positions among the accepted (shorter steps get no points in between,
+    and the dense part is most of the outputs: 4 nx rows with Dormand-Prince).
 
     Parameters
     ----------
@@ -245,12 +248,15 @@ def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int, nd
         The closed loop's state dimension.
     ndense : int
         Length of the dense-output coefficients in Y.
+    dense_min_h : float
+        The shortest step whose dense output is kept (s).
     """
     ok = Y[-3] > 0.5
     starts = np.column_stack([s_start, S[:, :-1]])[:, ok]
     d0 = Y.shape[0] - 4 - ndense
-    return (Y[-2, ok], starts[:nx], Y[:d0 - nx, ok], Y[d0 - nx:d0, ok], Y[d0:d0 + ndense, ok],
-            Y[-4, ok].astype(int))
+    long_ = ok & (Y[-1] >= dense_min_h)
+    return (Y[-2, ok], starts[:nx], Y[:d0 - nx, ok], Y[d0 - nx:d0, ok], Y[d0:d0 + ndense, long_],
+            Y[-4, ok].astype(int), np.flatnonzero(long_[ok]))
 
 
 def hermite_basis(s):
@@ -288,7 +294,7 @@ def hermite_fill(t, X, F, Yo, dt_out: float):
     return _fill(t, X, Yo, dt_out, states)
 
 
-def polynomial_fill(t, X, Q, Yo, dt_out: float):
+def polynomial_fill(t, X, Q, Yo, dt_out: float, cols=None):
     """As :func:`hermite_fill`, the states from each step's own dense output
     x(t_i + s h_i) = x_i + sum_m Q_m,i s^m (m = 1 .. Q.shape[0] / nx).
 
@@ -304,14 +310,20 @@ def polynomial_fill(t, X, Q, Yo, dt_out: float):
         Outputs (columns).
     dt_out : float
         The largest spacing of the samples (s).
+    cols : ndarray of int, optional
+        Per step, its column of Q (-1: none, for steps that get no points in between); default
+        column i for step i.
     """
     nx = X.shape[0]
 
     def states(i, s, h):
+        q = i if cols is None else cols[i]
+        if q.size and q.min() < 0:
+            raise ValueError("polynomial_fill: a step that gets points in between has no dense output")
         Xa, pw = X[:, i].copy(), np.ones_like(s)
         for m in range(Q.shape[0] // nx):
             pw = pw * s
-            Xa += Q[m * nx:(m + 1) * nx, i] * pw
+            Xa += Q[m * nx:(m + 1) * nx, q] * pw
         return Xa
     return _fill(t, X, Yo, dt_out, states)
 

@@ -76,6 +76,11 @@ def run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float,
     return ts, xs, ys, stable, reason, guard
 
 
+#: Steps shorter than this many output spacings get no points in between, so their dense
+#: output is not kept (a margin below 1 for the rounding of t + h against h).
+DENSE_MIN = 1 - 1e-6
+
+
 def run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, opt: SimOptions,
                   name: str = "Rodas4", tol_field: str = "rodas_tol"):
     """Adaptive steps (Rodas4 or Dormand-Prince) over the stages: (t, x, y chunks, stable,
@@ -143,7 +148,7 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
                               f"{s[nx + 1]:.3g} s (stage {k + 1} of {len(bounds) - 1})")
         run["attempts"] += roll_size
         S, Y = integ.call(s, p, c)
-        rows.append(accepted_rows(S, Y, s, nx, integ.ndense))
+        rows.append(accepted_rows(S, Y, s, nx, integ.ndense, DENSE_MIN * opt.rodas_dt_out))
         run["guard"] += int(rows[-1][2][-1].sum())
         s = S[:, -1]
         bad = _lost(np.column_stack([rows[-1][1], s[:nx]]), n, e_inf, opt.los_deg)
@@ -155,24 +160,31 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
             raise SolverError(f"{name}: step size {s[nx + 1]:.3g} s below {opt.rodas_h_min:g} s at "
                               f"t = {s[nx]:.6f} s (stage {k + 1} of {len(bounds) - 1}): the error "
                               f"test keeps failing there")
-    return [np.concatenate(v, axis=-1) for v in zip(*rows)] if rows else None, s
+    if not rows:
+        return None, s
+    # the dense columns' positions among the accepted, counted over the whole window
+    at = np.concatenate([r[6] + o for r, o in zip(rows, np.cumsum([0] + [r[0].size for r in rows]))])
+    return [np.concatenate(v, axis=-1) for v in list(zip(*rows))[:6]] + [at], s
 
 
 def _stage_points(integ: AdaptiveIntegrator, rows, j: int, s, p, nx: int):
-    """(t, X, F, Q, Y) of the window's stage j: its accepted steps' starts and its end (the next
-    stage's first start, or the state reached), F = dX/dt there, Q the steps' dense output."""
+    """(t, X, F, Q, Y, Q_at) of the window's stage j: its accepted steps' starts and its end
+    (the next stage's first start, or the state reached), F = dX/dt there, Q the dense output
+    of its steps that have one, Q_at their positions.  The stages are in time order, so each
+    is a range of the rows (views, not copies)."""
     if rows is None:                            # a window of stages of no length
         ny = integ.f.function.size1_out(1)
         rows = (np.zeros(0), np.zeros((nx, 0)), np.zeros((ny, 0)), np.zeros((nx, 0)),
-                np.zeros((integ.ndense, 0)), np.zeros(0, int))
-    T, X, Yo, F, Q, k = rows
-    mine = k == j
-    after = np.flatnonzero(k > j)
-    x = X[:, after[0]] if after.size else s[:nx]
-    t_end = T[after[0]] if after.size else s[nx]
+                np.zeros((integ.ndense, 0)), np.zeros(0, int), np.zeros(0, int))
+    T, X, Yo, F, Q, k, at = rows
+    a, b = np.searchsorted(k, j, "left"), np.searchsorted(k, j, "right")
+    x = X[:, b] if b < k.size else s[:nx]
+    t_end = T[b] if b < k.size else s[nx]
+    qa, qb = np.searchsorted(at, a), np.searchsorted(at, b)
     f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p[:integ.n_p]))
-    return (np.concatenate([T[mine], [t_end]]), np.column_stack([X[:, mine], x]),
-            np.column_stack([F[:, mine], f_end]), Q[:, mine], np.column_stack([Yo[:, mine], y_end]))
+    return (np.concatenate([T[a:b], [t_end]]), np.column_stack([X[:, a:b], x]),
+            np.column_stack([F[:, a:b], f_end]), Q[:, qa:qb], np.column_stack([Yo[:, a:b], y_end]),
+            at[qa:qb] - a)
 
 
 def _filled(pieces, ndense: int, dt_out: float):
@@ -182,9 +194,12 @@ def _filled(pieces, ndense: int, dt_out: float):
     t = np.concatenate([pc[0] for pc in pieces])
     X, F, Y = (np.hstack([pc[i] for pc in pieces]) for i in (1, 2, 4))
     ends = np.cumsum([pc[0].size for pc in pieces])[:-1] - 1
-    if ndense:                                  # a dummy step between the stages
-        Q = np.hstack([m for pc in pieces for m in (pc[3], np.zeros((ndense, 1)))][:-1])
-        t, Xs, Ys, real = polynomial_fill(t, X, Q, Y, dt_out)
+    if ndense:                                  # a step's column of Q (none: -1)
+        cols = np.full(t.size - 1, -1)
+        first = np.cumsum([0] + [pc[0].size for pc in pieces])   # each stage's first point
+        cols[np.concatenate([pc[5] + o for pc, o in zip(pieces, first)])] = np.arange(
+            sum(pc[3].shape[1] for pc in pieces))
+        t, Xs, Ys, real = polynomial_fill(t, X, np.hstack([pc[3] for pc in pieces]), Y, dt_out, cols)
     else:
         t, Xs, Ys, real = hermite_fill(t, X, F, Y, dt_out)
     Ys[-1][~real] = 0.0                         # the guard flag: only at real steps
