@@ -2,7 +2,8 @@
 
 Run: python benchmarks/bench_simulation.py              (built-in case 1, 5 s, paper gains)
      python benchmarks/bench_simulation.py --case ieee39 --scenario L16-17@16 --controller robust --no-vm
-     (add --integrator rk4 or rodas4 to force one; the default is simulate()'s auto choice)
+     (add --integrator rk4 or rodas4 to force one; the default is simulate()'s auto choice;
+     --no-ivp for the compiled run alone, e.g. to compare two checkouts with PYTHONPATH)
 All three integrate the same closed loop (plant with saturation, DFL law, printed gains,
 limits).  Accuracy is measured against scipy Radau at rtol = atol = 1e-12 (the reference);
 solve_ivp is timed at the loosest rtol (Radau and RK45 tried; 1e-6 down to 1e-12, three per
@@ -32,6 +33,8 @@ def main():
     ap.add_argument("--controller", default="paper")
     ap.add_argument("--no-vm", dest="vm", action="store_false", help="skip CasADi's VM (slow at large n)")
     ap.add_argument("--integrator", default="auto", choices=("auto", "rk4", "rodas4", "dopri5"))
+    ap.add_argument("--no-ivp", dest="ivp", action="store_false",
+                    help="skip solve_ivp's ladder (the compiled run and its error only)")
     args = ap.parse_args()
     from symdfl.data.load import load_case
     from symdfl.sim.reference import reference_run
@@ -68,7 +71,7 @@ def main():
         err_vm = np.abs(ref[:, :case.n] - tr_vm.delta).max()
 
     rows = []
-    for method in ("Radau", "RK45"):
+    for method in ("Radau", "RK45") if args.ivp else ():
         for rtol in RTOLS:
             dt = float("inf")
             for _ in range(3):            # best of up to 3 (solve_ivp's timing is noisy)
