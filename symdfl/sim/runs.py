@@ -138,7 +138,7 @@ def run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, o
 def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_inf,
             opt: SimOptions, name: str, run: dict):
     """Roll-out calls until the window of stages ``ks`` ends (or the run is lost): the accepted
-    rows (t, x, y_x, xdot, dense, stage) of every call, and the state reached."""
+    rows (t, x, y_x, xdot, dense, stage, dense_at) of every call, and the state reached."""
     rows, roll_size, tb = [], integ.roll.function.size2_out(0), bounds[ks[-1] + 1]
     while s[nx] < tb:
         k = ks[0] + int(s[nx + 4])
