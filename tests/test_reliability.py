@@ -284,6 +284,22 @@ def test_auto_never_picks_a_fixed_step_run_it_would_refuse(case):
     assert symdfl.simulate(case, "case2", "none", t_end=1.0, options=opts).method == "rk4"
 
 
+@pytest.mark.parametrize("method", ["rodas4", "dopri5"])
+def test_a_stage_too_short_to_step_is_passed_over(case, method):
+    """A run ending 1e-14 s after a stage starts (as a float sum of event times can) stalled
+    the adaptive integrators until the attempt limit, 1,000,000 attempts, then a SolverError; a
+    run of 2e-13 s was refused ("step size 1.2e-12 s below 1e-10 s") after its last step.  The
+    stage's remainder cannot move the state: the run ends there, at the state the stage began."""
+    a = symdfl.simulate(case, "case1", "paper", method=method, t_end=0.1)
+    b = symdfl.simulate(case, "case1", "paper", method=method, t_end=0.1 + 1e-14)
+    assert b.stable and b.t[-1] == 0.1 + 1e-14
+    np.testing.assert_array_equal(b.t[:-1], a.t[:-1])
+    np.testing.assert_array_equal(b.delta[-1], a.delta[-1])
+    np.testing.assert_array_equal(b.Eq_p[-1], a.Eq_p[-1])
+    short = symdfl.simulate(case, "case1", "paper", method=method, t_end=2e-13)
+    assert short.stable and short.t[-1] == 2e-13
+
+
 # ---------------------------------------------------------------------------- case values
 
 @pytest.mark.parametrize("old, new, field", [

@@ -118,17 +118,20 @@ def test_kink_is_straddled_by_at_most_h_kink():
     assert (~ok & (Y[-1] > 0)).sum() >= 1               # at least one retry
 
 
-def test_collapsing_step_is_reported():
+@pytest.mark.parametrize("stages", [1, 4])
+def test_collapsing_step_is_reported(stages):
     """A right-hand side that turns NaN (every later step fails) ends in a SolverError naming
     the time, not in a silent stop or a NaN trajectory.  x2' = -1 + sqrt(x2 - 0.5) from
-    x2 = 1 reaches 0.5 at t = 2 (ln(1 / (1 - u)) - u), u = sqrt(0.5): 1.04168 s."""
+    x2 = 1 reaches 0.5 at t = 2 (ln(1 / (1 - u)) - u), u = sqrt(0.5): 1.04168 s.  Also with
+    the roll-out carrying four stages (a step collapsed below 1e-13 s once ran on to t_end,
+    "stable", when the end of a stage was taken from h instead of the remainder)."""
     from symdfl.sim.integrators import AdaptiveIntegrator
     from symdfl.sim.runs import run_adaptive
     from symdfl.symbolic.codegen import Compiled
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 1)
     xdot = ca.vertcat(0, 0, -1 + ca.sqrt(x[2] - 0.5))             # NaN once x2 < 0.5
     f = ca.Function("nanf", [x, p], [xdot, x[0], ca.SX(1)])
-    roll = AD.roll(R.rodas4_attempt(f), 64)
+    roll = AD.roll(R.rodas4_attempt(f, stages=stages), 64)
     integ = AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
                             Compiled(f, "vm", None, False, 0.0, 0))
     with pytest.raises(SolverError, match=r"Rodas4: step size .* at t = 1\.04\d+ s \(stage 1 of 1\)"):

@@ -148,8 +148,9 @@ def attempt(core: ca.Function, *, nx: int, ny: int, nsw: int, alpha, order: floa
     # once the last stage is done the whole attempt is skipped (a roll-out's tail costs ~nothing)
     live = ca.Function(f"{name}_live", [s, p, c], [s_next, y])
     idle = ca.Function(f"{name}_idle", [s, p, c],
-                       [s, ca.vertcat(ca.MX.zeros(y.size1() - 4), k, 0, s[nx], 0)])
-    done = (h_use <= 1e-13) * (k >= stages - 1)
+                       [ca.vertcat(s[:nx], t_b, s[nx + 1:]),
+                        ca.vertcat(ca.MX.zeros(y.size1() - 4), k, 0, s[nx], 0)])
+    done = (t_b - s[nx] <= 1e-13) * (k >= stages - 1)       # the remainder, not h (above)
     s_next, y = ca.Function.conditional(f"{name}_skip", [live], idle)(done, s, p, c)
     return ca.Function(name, [s, p, c], [s_next, y], ["s", "p", "c"], ["s_next", "y"])
 
@@ -201,7 +202,11 @@ def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, nden
     mem_next = ca.if_else(kink, ca.fmax(h_mem, ca.fmin(h_use * fac, h_max)), ca.if_else(ok, 0, h_mem))
     h_next = ca.if_else(bad, h_use * FAC_MIN, h_next)
     h_next = ca.if_else(live, ca.fmin(h_next, h_max), h)
-    t_next = ca.if_else(ok, ca.if_else(h_use >= t_b - t, t_b, t + h_use), t)
+    # a remainder of the stage too short to step (at most 1e-13 s) is passed over: the state
+    # cannot move in it (it had stalled the run until the attempt limit)
+    # (the remainder, not h: a step that collapsed below it must not jump to the end)
+    t_next = ca.if_else(t_b - t > 1e-13, ca.if_else(ok, ca.if_else(h_use >= t_b - t, t_b, t + h_use), t),
+                        t_b)
     err_rejected = ca.if_else(live, (1 - ok) * (1 - kink), rejected)
     s_next = ca.vertcat(ca.if_else(ok, x_new, x), t_next, h_next, ca.if_else(live, mem_next, h_mem),
                         err_rejected)

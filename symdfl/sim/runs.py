@@ -128,7 +128,8 @@ def run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, o
         rows, s = _window(integ, s, p, c, bounds, ks, nx, n, e_inf, opt, name, run)
         x, h = s[:nx], s[nx + 1]
         reached = min(int(s[nx + 4]), len(ks) - 1)     # the window's stage the run is in
-        pieces += [_stage_points(integ, rows, j, s, packed[k], nx) for j, k in enumerate(ks[:reached + 1])]
+        pieces += [_stage_points(integ, rows, j, s, packed[k], nx, bounds[k + 1])
+                   for j, k in enumerate(ks[:reached + 1])]
         if not run["stable"]:
             break
     t, X, Y = _filled(pieces, integ.ndense, opt.rodas_dt_out)
@@ -141,7 +142,7 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
     rows (t, x, y_x, xdot, dense, stage, dense_at) of every call, and the state reached."""
     rows, roll_size, tb = [], integ.roll.function.size2_out(0), bounds[ks[-1] + 1]
     while s[nx] < tb:
-        k = ks[0] + int(s[nx + 4])
+        k = ks[min(int(s[nx + 4]), len(ks) - 1)]
         if run["attempts"] >= opt.rodas_max_attempts:
             raise SolverError(f"{name}: no end after {run['attempts']:,} step attempts (the limit "
                               f"is {opt.rodas_max_attempts:,}), at t = {s[nx]:.6f} s with h = "
@@ -155,8 +156,10 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
         if bad:
             run["stable"], run["reason"] = False, bad
             break
-        if not s[nx + 1] >= opt.rodas_h_min:
-            k = ks[0] + int(s[nx + 4])
+        # a step below h_min while the window has not ended (the next step after the last
+        # one of a stage that short is no collapse)
+        if s[nx] < tb and not s[nx + 1] >= opt.rodas_h_min:
+            k = ks[min(int(s[nx + 4]), len(ks) - 1)]
             raise SolverError(f"{name}: step size {s[nx + 1]:.3g} s below {opt.rodas_h_min:g} s at "
                               f"t = {s[nx]:.6f} s (stage {k + 1} of {len(bounds) - 1}): the error "
                               f"test keeps failing there")
@@ -167,9 +170,10 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
     return [np.concatenate(v, axis=-1) for v in list(zip(*rows))[:6]] + [at], s
 
 
-def _stage_points(integ: AdaptiveIntegrator, rows, j: int, s, p, nx: int):
-    """(t, X, F, Q, Y, Q_at) of the window's stage j: its accepted steps' starts and its end
-    (the next stage's first start, or the state reached), F = dX/dt there, Q the dense output
+def _stage_points(integ: AdaptiveIntegrator, rows, j: int, s, p, nx: int, t_b: float):
+    """(t, X, F, Q, Y, Q_at) of the window's stage j (ending at t_b): its accepted steps' starts
+    and its end (the next stage's first start, or the state reached; at t_b if the stages after
+    it were too short to step), F = dX/dt there, Q the dense output
     of its steps that have one, Q_at their positions.  The stages are in time order, so each
     is a range of the rows (views, not copies)."""
     if rows is None:                            # a window of stages of no length
@@ -179,7 +183,7 @@ def _stage_points(integ: AdaptiveIntegrator, rows, j: int, s, p, nx: int):
     T, X, Yo, F, Q, k, at = rows
     a, b = np.searchsorted(k, j, "left"), np.searchsorted(k, j, "right")
     x = X[:, b] if b < k.size else s[:nx]
-    t_end = T[b] if b < k.size else s[nx]
+    t_end = T[b] if b < k.size else min(s[nx], t_b)
     qa, qb = np.searchsorted(at, a), np.searchsorted(at, b)
     f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p[:integ.n_p]))
     return (np.concatenate([T[a:b], [t_end]]), np.column_stack([X[:, a:b], x]),
