@@ -141,12 +141,13 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
     """Roll-out calls until the window of stages ``ks`` ends (or the run is lost): the accepted
     rows (t, x, y_x, xdot, dense, stage, dense_at) of every call, and the state reached."""
     rows, roll_size, tb = [], integ.roll.function.size2_out(0), bounds[ks[-1] + 1]
+    def stage(s):                               # the stage s is in, for messages
+        return f"stage {ks[min(int(s[nx + 4]), len(ks) - 1)] + 1} of {len(bounds) - 1}"
     while s[nx] < tb:
-        k = ks[min(int(s[nx + 4]), len(ks) - 1)]
         if run["attempts"] >= opt.rodas_max_attempts:
             raise SolverError(f"{name}: no end after {run['attempts']:,} step attempts (the limit "
                               f"is {opt.rodas_max_attempts:,}), at t = {s[nx]:.6f} s with h = "
-                              f"{s[nx + 1]:.3g} s (stage {k + 1} of {len(bounds) - 1})")
+                              f"{s[nx + 1]:.3g} s ({stage(s)})")
         run["attempts"] += roll_size
         S, Y = integ.call(s, p, c)
         rows.append(accepted_rows(S, Y, s, nx, integ.ndense, DENSE_MIN * opt.rodas_dt_out))
@@ -159,15 +160,18 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
         # a step below h_min while the window has not ended (the next step after the last
         # one of a stage that short is no collapse)
         if s[nx] < tb and not s[nx + 1] >= opt.rodas_h_min:
-            k = ks[min(int(s[nx + 4]), len(ks) - 1)]
             raise SolverError(f"{name}: step size {s[nx + 1]:.3g} s below {opt.rodas_h_min:g} s at "
-                              f"t = {s[nx]:.6f} s (stage {k + 1} of {len(bounds) - 1}): the error "
-                              f"test keeps failing there")
+                              f"t = {s[nx]:.6f} s ({stage(s)}): the error test keeps failing there")
     if not rows:
         return None, s
     # the dense columns' positions among the accepted, counted over the whole window
-    at = np.concatenate([r[6] + o for r, o in zip(rows, np.cumsum([0] + [r[0].size for r in rows]))])
+    at = _positions([r[6] for r in rows], [r[0].size for r in rows])
     return [np.concatenate(v, axis=-1) for v in list(zip(*rows))[:6]] + [at], s
+
+
+def _positions(parts, sizes):
+    """Positions within consecutive blocks (of these sizes) as positions in their concatenation."""
+    return np.concatenate([q + o for q, o in zip(parts, np.cumsum([0] + list(sizes[:-1])))])
 
 
 def _stage_points(integ: AdaptiveIntegrator, rows, j: int, s, p, nx: int, t_b: float):
@@ -196,16 +200,16 @@ def _filled(pieces, ndense: int, dt_out: float):
     start are a step of length 0: nothing is added there), each stage's end dropped but the
     last's."""
     t = np.concatenate([pc[0] for pc in pieces])
-    X, F, Y = (np.hstack([pc[i] for pc in pieces]) for i in (1, 2, 4))
-    ends = np.cumsum([pc[0].size for pc in pieces])[:-1] - 1
+    X, Y = (np.hstack([pc[i] for pc in pieces]) for i in (1, 4))
+    sizes = [pc[0].size for pc in pieces]
+    ends = np.cumsum(sizes)[:-1] - 1
     if ndense:                                  # a step's column of Q (none: -1)
+        Q = np.hstack([pc[3] for pc in pieces])
         cols = np.full(t.size - 1, -1)
-        first = np.cumsum([0] + [pc[0].size for pc in pieces])   # each stage's first point
-        cols[np.concatenate([pc[5] + o for pc, o in zip(pieces, first)])] = np.arange(
-            sum(pc[3].shape[1] for pc in pieces))
-        t, Xs, Ys, real = polynomial_fill(t, X, np.hstack([pc[3] for pc in pieces]), Y, dt_out, cols)
+        cols[_positions([pc[5] for pc in pieces], sizes)] = np.arange(Q.shape[1])
+        t, Xs, Ys, real = polynomial_fill(t, X, Q, Y, dt_out, cols)
     else:
-        t, Xs, Ys, real = hermite_fill(t, X, F, Y, dt_out)
+        t, Xs, Ys, real = hermite_fill(t, X, np.hstack([pc[2] for pc in pieces]), Y, dt_out)
     Ys[-1][~real] = 0.0                         # the guard flag: only at real steps
     drop = np.flatnonzero(real)[ends]
     return np.delete(t, drop), np.delete(Xs, drop, axis=1), np.delete(Ys, drop, axis=1)
