@@ -300,6 +300,28 @@ def test_a_stage_too_short_to_step_is_passed_over(case, method):
     assert short.stable and short.t[-1] == 2e-13
 
 
+
+@pytest.mark.parametrize("method", ["rodas4", "dopri5"])
+def test_a_stage_shorter_than_h_min_is_no_collapse(case, method):
+    """A fault stage of 1e-12 s (cleared that long after it began) is stepped in one step of
+    1e-12 s, and the next stage starts from a step of ~6e-12 s.  Where a roll-out call ended
+    just there (every attempt with ``rodas_roll=1``; one call in 16 above 12 machines), that
+    step was taken for a collapse ("step size 6e-12 s below 1e-10 s ... the error test keeps
+    failing there").  The run must be the same whatever the calls' length."""
+    import dataclasses
+    from symdfl.grid.stages import prepare
+    from symdfl.options import SimOptions
+    sc = case.scenario("case1")
+    f = sc.fault
+    prep = prepare(case, dataclasses.replace(sc, fault=dataclasses.replace(f, t_open=f.t_fault + 1e-12)))
+    runs = [symdfl.simulate(case, "case1", "paper", prepared=prep, method=method, t_end=0.3,
+                            options=SimOptions(rodas_roll=r)) for r in (256, 1, 3)]
+    for tr in runs:
+        assert tr.stable and tr.t[-1] == 0.3
+        np.testing.assert_array_equal(tr.t, runs[0].t)
+        np.testing.assert_array_equal(tr.delta, runs[0].delta)
+    assert 0 < prep.stages[2].t_start - prep.stages[1].t_start < 2e-12    # the short stage is run
+
 # ---------------------------------------------------------------------------- case values
 
 @pytest.mark.parametrize("old, new, field", [

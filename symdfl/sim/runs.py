@@ -157,9 +157,10 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
         if bad:
             run["stable"], run["reason"] = False, bad
             break
-        # a step below h_min while the window has not ended (the next step after the last
-        # one of a stage that short is no collapse)
-        if s[nx] < tb and not s[nx + 1] >= opt.rodas_h_min:
+        # a step below h_min while the window has not ended; not after an accepted step that
+        # short (the last of a stage shorter than h_min: its successor starts from it)
+        last_ok_short = Y[-3, -1] > 0.5 and Y[-1, -1] < opt.rodas_h_min
+        if s[nx] < tb and not s[nx + 1] >= opt.rodas_h_min and not last_ok_short:
             raise SolverError(f"{name}: step size {s[nx + 1]:.3g} s below {opt.rodas_h_min:g} s at "
                               f"t = {s[nx]:.6f} s ({stage(s)}): the error test keeps failing there")
     if not rows:
