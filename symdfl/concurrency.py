@@ -4,7 +4,7 @@ Building CasADi expressions and Functions is not safe from several threads at on
 threads asking for the same cached build would both build it.  :data:`BUILD_LOCK` (re-entrant)
 serializes every such build; :func:`locked_cache` is ``functools.lru_cache`` whose misses are
 computed under it.  Evaluating a finished compiled Function is not serialized (its C work
-buffers are per thread: :class:`symdfl.symbolic.codegen.NativeCall`).
+buffers are per thread: :class:`symdfl.symbolic.nativecall.NativeCall`).
 """
 
 from __future__ import annotations

@@ -17,10 +17,12 @@ from ..concurrency import locked_cache
 from ..errors import DataError
 from ..options import DEFAULT_OPTIONS, SimOptions
 from ..symbolic.closedloop import Layout, closed_loop, closed_loop_jacobian_factors
-from ..symbolic.codegen import Compiled, compile_functions, numpy_call
+from ..symbolic.codegen import Compiled, compile_functions
+from ..symbolic.nativecall import numpy_call
 from . import rosenbrock
 from .adaptive import roll as attempt_roll
 from .dopri import dopri5_attempt
+from .netsolve import sparse_kernel
 from .steps import rk4_step, switched_step
 
 #: Kinds whose E_f can reach its limits (their steps locate limiter switches).
@@ -187,7 +189,9 @@ def _adaptive_integrator(method: str, n: int, kind: str, options: SimOptions,
     if backend == "vm":
         return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),
                                   Compiled(f, "vm", None, False, 0.0, 0))
-    return AdaptiveIntegrator(*compile_functions([roll, f], key_extra=options.codegen_key()))
+    kernel = sparse_kernel(network) if method == "rodas4" and network is not None else None
+    return AdaptiveIntegrator(*compile_functions([roll, f], key_extra=options.codegen_key(),
+                                                 sources=(kernel.source,) if kernel else ()))
 
 
 def rodas_integrator(n: int, kind: str, *, backend: str = "c",

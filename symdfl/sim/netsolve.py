@@ -16,11 +16,14 @@ inverse of n small k x k blocks, written out in SX and mapped over the machines.
 S is dense because the reduced network Yhat is; the network before the reduction is as sparse
 as the grid.  :func:`sparse_network_solver` solves S u = r through it
 (:mod:`symdfl.grid.busnetwork`): the bus admittance matrix with a 2 x 2 update at each
-machine's bus, factorized by CasADi's sparse QR at each of the six stages (2 x buses rows;
-measured on the synthetic ring: n = 100, 400 x 400 with 1,528 nonzeros, the six solves
-0.84 ms, against ~14 ms for the dense inverse).  Its pattern is the case's, so the generated
-code is per grid topology (the code cache keys it by its expressions).  An LU written out in
-SX on the same pattern (AMD order) solved in 0.22 ms but took gcc 21 s at n = 100: not used.
+machine's bus (2 x buses rows), factorized once per attempt by a block LU in a minimum-degree
+order (:mod:`.blocklu`, C written for the pattern and loaded as CasADi externals) and solved
+six times.  Until 2026-12-22 CasADi's sparse QR factorized it again at each of the six stages
+(measured on the synthetic ring at n = 100, 400 x 400 with 2,664 nonzeros: the six solves
+0.6-0.84 ms, against ~14 ms for the dense inverse); without a C compiler it still does.  Its
+pattern is the case's, so the generated code is per grid topology (the code cache keys it by
+its expressions).  An LU written out in SX (AMD order, scalar pivots) solved in 0.22 ms but
+took gcc 21 s at n = 100: not used.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..concurrency import locked_cache
+from ..concurrency import BUILD_LOCK, locked_cache
+from .blocklu import BlockLU, block_lu
 
 
 @locked_cache(maxsize=16)
@@ -204,7 +208,14 @@ def sparse_network_solver(Jx, JI, De, G, B, c, q, pattern):
     g, b, yk_re, yk_im, yc_re, yc_im = (q[o[j]:o[j + 1]] for j in range(6))
     D1inv, Q, P, U = _sparse_local(n)(M, ca.vertcat(yk_re.T, yk_im.T), ca.vertcat(yc_re.T, yc_im.T))
     sp, Tg, Tb, Tu = _real_pattern(pattern)
-    H = ca.MX(sp, ca.mtimes(Tg, g) + ca.mtimes(Tb, b) + ca.mtimes(Tu, ca.vec(U)))
+    h_nz = ca.mtimes(Tg, g) + ca.mtimes(Tb, b) + ca.mtimes(Tu, ca.vec(U))
+    blu = sparse_kernel(pattern)
+    if blu is None:                            # no compiler: CasADi's QR at every stage
+        H = ca.MX(sp, h_nz)
+        network = lambda rhs: ca.solve(H, rhs, "qr")      # noqa: E731
+    else:                                      # factorized once, six solves
+        factors = blu.factor(h_nz)
+        network = lambda rhs: blu.solve(factors, rhs)     # noqa: E731
     inc = ca.DM.triplet(list(machine_bus), list(range(n)), [1.0] * n, nb, n)  # bus x machine
     block = _apply_block(k, n)
 
@@ -216,7 +227,7 @@ def sparse_network_solver(Jx, JI, De, G, B, c, q, pattern):
         r_re, r_im = _emf(De, Y)
         w_re, w_im = _block_apply(D1inv, r_re, r_im)
         s_re, s_im = _block_apply(Q, r_re, r_im)               # yc_r D1^-1 r per machine
-        v = ca.solve(H, -ca.vertcat(ca.mtimes(inc, s_re.T), ca.mtimes(inc, s_im.T)), "qr")
+        v = network(-ca.vertcat(ca.mtimes(inc, s_re.T), ca.mtimes(inc, s_im.T)))
         va_re, va_im = ca.mtimes(inc.T, v[:nb]).T, ca.mtimes(inc.T, v[nb:]).T
         t_re, t_im = _block_apply(P, va_re, va_im)              # D1^-1 M yc_r v_a
         u_re, u_im = w_re + t_re, w_im + t_im
@@ -225,3 +236,30 @@ def sparse_network_solver(Jx, JI, De, G, B, c, q, pattern):
         return _back(Y, DinvL, yu_re, yu_im, k, n)
 
     return solve, apply
+
+
+def sparse_kernel(pattern) -> BlockLU | None:
+    """The block LU (:mod:`.blocklu`) of the sparse solve's matrix for ``pattern``
+    (:attr:`symdfl.grid.busnetwork.BusNetworks.pattern`); None without a C compiler.
+
+    Parameters
+    ----------
+    pattern : tuple
+        The network's pattern.
+    """
+    with BUILD_LOCK:                           # CasADi builds are not thread-safe
+        sp = matrix_pattern(pattern)
+        return block_lu(pattern[0], (tuple(sp.row()), tuple(sp.colind())))
+
+
+def matrix_pattern(pattern) -> ca.Sparsity:
+    """The sparsity of the sparse solve's matrix H (2 x buses square; its nonzeros in this
+    order are the block LU's input).
+
+    Parameters
+    ----------
+    pattern : tuple
+        The network's pattern (:attr:`symdfl.grid.busnetwork.BusNetworks.pattern`).
+    """
+    with BUILD_LOCK:
+        return _real_pattern(pattern)[0]

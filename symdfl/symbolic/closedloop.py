@@ -20,7 +20,8 @@ import numpy as np
 from ..concurrency import locked_cache
 from ..data.types import Case
 from ..errors import DataError
-from .codegen import compile_function, numpy_call
+from .codegen import compile_function
+from .nativecall import numpy_call
 from .dfl import derive_law
 from .model import MACHINE_FIELDS, build_model, emf_jacobian, infinite_bus_phasor, network_jacobian
 

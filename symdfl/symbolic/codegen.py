@@ -17,7 +17,6 @@ one compiled Function can be called from several threads at once.
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import hashlib
 import logging
@@ -33,9 +32,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
-import numpy as np
 
 from ..errors import CodegenError
+from .nativecall import NativeCall
 
 log = logging.getLogger(__name__)
 
@@ -231,7 +230,7 @@ def compile_function(fun: ca.Function, *, flags: tuple[str, ...] = DEFAULT_FLAGS
 
 
 def compile_functions(funs: list, *, flags: tuple[str, ...] = DEFAULT_FLAGS,
-                      key_extra: str = "") -> list:
+                      key_extra: str = "", sources: tuple[str, ...] = ()) -> list:
     """Generate C for several Functions into one file, compile it once (or reuse the cache) and
     load each.  Roll-outs of one step share its code: an RK4 integrator of 100 machines (two
     roll-outs and the step) took 11.5 s as three libraries.
@@ -244,6 +243,9 @@ def compile_functions(funs: list, *, flags: tuple[str, ...] = DEFAULT_FLAGS,
         Compiler flags (part of the cache key).
     key_extra : str
         More text for the cache key (the simulator's baked options).
+    sources : tuple of str
+        Hand-written C appended to the generated code (hashed with it): the definitions of
+        external Functions the Functions call (:mod:`symdfl.sim.blocklu`).
 
     Returns
     -------
@@ -265,13 +267,45 @@ def compile_functions(funs: list, *, flags: tuple[str, ...] = DEFAULT_FLAGS,
                            "generated functions in CasADi's virtual machine, which is much slower")
         return [Compiled(f, "vm", None, False, 0.0, 0) for f in funs]
     name = funs[0].name()
-    code = generated_code(list(funs))
+    code = generated_code(list(funs)) + "".join(sources)
+    lib, now, dt, size = _build(name, code, cc, flags, key_extra)
+    what = "generated library" if now else "cached library"
+    return [Compiled(_load(f, lib, what), "c", lib, now, dt, size, f) for f in funs]
+
+
+def compile_source(name: str, code: str, *, flags: tuple[str, ...] = DEFAULT_FLAGS) -> Path:
+    """Compile hand-written C (``code``, with CasADi's external entry points) into the cache,
+    or find it there: the library's path, for :func:`casadi.external`.
+
+    Parameters
+    ----------
+    name : str
+        The library's name (a prefix of its file name).
+    code : str
+        The C source.
+    flags : tuple of str
+        Compiler flags (part of the cache key).
+
+    Raises
+    ------
+    CodegenError
+        There is no C compiler, or it failed.
+    """
+    cc = compiler()
+    if cc is None:
+        raise CodegenError(f"compiling {name}: no C compiler found (set CC or install gcc)")
+    return _build(name, code, cc, flags, "source")[0]
+
+
+def _build(name: str, code: str, cc: str, flags: tuple, key_extra: str):
+    """(library, compiled now, seconds, bytes of C) of ``code``, from the cache or compiled
+    into it (written to a temporary name and moved into place, with its checksum)."""
     key = cache_key(code, cc, flags, key_extra)
     root = cache_dir()
     lib = root / f"{name}_{key}.so"
     if _cached_library(lib):
         log.debug("codegen cache hit %s", lib)
-        return [Compiled(_load(f, lib, "cached library"), "c", lib, False, 0.0, 0, f) for f in funs]
+        return lib, False, 0.0, 0
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=root) as tmp:
         csrc = Path(tmp) / f"{name}.c"
@@ -289,7 +323,7 @@ def compile_functions(funs: list, *, flags: tuple[str, ...] = DEFAULT_FLAGS,
         os.replace(tmp_sig, lib.with_name(lib.name + ".sha256"))
     dt = time.perf_counter() - t0
     log.info("compiled %s in %.2f s (%d bytes of C)", name, dt, size)
-    return [Compiled(_load(f, lib, "generated library"), "c", lib, True, dt, size, f) for f in funs]
+    return lib, True, dt, size
 
 
 def _load(fun: ca.Function, lib: Path, what: str) -> ca.Function:
@@ -297,90 +331,3 @@ def _load(fun: ca.Function, lib: Path, what: str) -> ca.Function:
         return ca.external(fun.name(), str(lib))
     except RuntimeError as exc:
         raise CodegenError(f"{what} {lib} does not load: {exc}") from None
-
-
-class NativeCall:
-    """Call a compiled Function through its C entry point with numpy buffers (ctypes).
-
-    ``ca.external`` goes through CasADi's DM types: about 35 us per call plus about 35 ns
-    per output number to convert back to numpy, which dominated short simulations.  Here
-    inputs and outputs are dense column-major numpy arrays passed by pointer.  The work
-    arrays are allocated once per thread (a call from another thread gets its own), so
-    calls from several threads at once do not share them.  Only dense inputs and outputs
-    are supported.
-
-    Parameters
-    ----------
-    library : Path
-        The compiled library.
-    fun : casadi.Function
-        The Function it was generated from (its name and shapes).
-    """
-
-    def __init__(self, library: Path, fun: ca.Function):
-        self.lib = ctypes.CDLL(str(library))
-        name = fun.name()
-        self.f = getattr(self.lib, name)
-        self.f.restype = ctypes.c_int
-        szs = [ctypes.c_longlong() for _ in range(4)]
-        getattr(self.lib, f"{name}_work")(*[ctypes.byref(s) for s in szs])
-        self.sizes = tuple(int(s.value) for s in szs)
-        if hasattr(self.lib, f"{name}_incref"):
-            getattr(self.lib, f"{name}_incref")()
-        self._checkout = getattr(self.lib, f"{name}_checkout", None)
-        self.shape_in = [fun.size_in(i) for i in range(fun.n_in())]
-        self.shape_out = [fun.size_out(i) for i in range(fun.n_out())]
-        for i in range(fun.n_in()):
-            if not fun.sparsity_in(i).is_dense():
-                raise CodegenError(f"{name}: input {i} is sparse; NativeCall needs dense inputs")
-        for i in range(fun.n_out()):
-            if not fun.sparsity_out(i).is_dense():
-                raise CodegenError(f"{name}: output {i} is sparse; NativeCall needs dense outputs")
-        self.name = name
-        self._local = threading.local()
-
-    def _buffers(self):
-        b = getattr(self._local, "b", None)
-        if b is None:
-            n_arg, n_res, n_iw, n_w = self.sizes
-            with _LOCK:
-                mem = int(self._checkout()) if self._checkout is not None else 0
-            iw, w = np.zeros(max(n_iw, 1), dtype=np.int64), np.zeros(max(n_w, 1))
-            b = (iw, w, (ctypes.c_void_p * max(n_arg, 1))(), (ctypes.c_void_p * max(n_res, 1))(),
-                 ctypes.c_int(mem), ctypes.c_void_p(iw.ctypes.data), ctypes.c_void_p(w.ctypes.data))
-            self._local.b = b
-        return b
-
-    def __call__(self, *inputs):
-        _, _, arg, res, mem, iw_p, w_p = self._buffers()
-        keep = []
-        for i, (a, shp) in enumerate(zip(inputs, self.shape_in, strict=True)):
-            if not (type(a) is np.ndarray and a.dtype == np.float64 and a.flags.f_contiguous
-                    and a.size == shp[0] * shp[1]):
-                # anything else: as a column-major array of this shape (a wrong size raises)
-                a = np.asfortranarray(np.asarray(a, dtype=float).reshape(shp, order="F"))
-                keep.append(a)
-            arg[i] = a.ctypes.data
-        outs = [np.empty(shp, order="F") for shp in self.shape_out]
-        for i, o in enumerate(outs):
-            res[i] = o.ctypes.data
-        rc = self.f(arg, res, iw_p, w_p, mem)
-        if rc != 0:
-            raise CodegenError(f"{self.name}: generated code returned {rc}")
-        return outs
-
-
-def numpy_call(f: ca.Function):
-    """``f`` called with numpy arguments, returning a list of numpy arrays (the VM backend).
-
-    Parameters
-    ----------
-    f : casadi.Function
-        The Function.
-    """
-    single = f.n_out() == 1
-
-    def call(*args):
-        out = f(*args)
-        return [np.asarray(out)] if single else [np.asarray(v) for v in out]
-    return call
