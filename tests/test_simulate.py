@@ -188,6 +188,30 @@ def test_one_library_for_several_functions_and_its_bad_input(tmp_path, monkeypat
         derive_law(0)
 
 
+def test_direct_call_is_casadis_evaluation(tmp_path, monkeypatch):
+    """NativeCall against CasADi's own evaluation: outputs of several shapes (a matrix, an
+    empty one) returned as views of one block, each its own array (writing one leaves the
+    others); inputs read-only, F-ordered 2-D, C-ordered 2-D or lists (copied as needed)."""
+    import casadi as ca
+    monkeypatch.setenv("SYMDFL_CACHE", str(tmp_path))
+    x, M = ca.SX.sym("x", 3), ca.SX.sym("M", 2, 3)
+    f = ca.Function("nc_f", [x, M], [ca.mtimes(M, x), ca.sin(M) * 2, ca.SX(0, 1), ca.sum1(x)])
+    call = codegen.compile_function(f).native()
+    xv, Mv = np.array([0.3, -1.2, 2.0]), np.arange(6.0).reshape(2, 3)
+    ref = [np.asarray(v) for v in f(xv, Mv)]
+    ro = xv.copy()
+    ro.flags.writeable = False
+    for args in ((xv, Mv), (ro, np.asfortranarray(Mv)), (list(xv), Mv.tolist())):
+        out = call(*args)
+        assert [o.shape for o in out] == [r.shape for r in ref]
+        for o, r in zip(out, ref):
+            np.testing.assert_array_equal(o, r)
+    out = call(xv, Mv)
+    out[0][:] = 7.0
+    np.testing.assert_array_equal(out[1], ref[1])
+    np.testing.assert_array_equal(out[3], ref[3])
+
+
 @pytest.mark.parametrize("method,controller", [("rodas4", "robust"), ("dopri5", "avr_pss"),
                                                ("rodas4", "none")])
 def test_stages_in_one_call_change_nothing(case, method, controller):

@@ -67,6 +67,11 @@ class NativeCall:
                 raise CodegenError(f"{name}: output {i} is sparse; NativeCall needs dense outputs")
         self.name = name
         self._local = threading.local()
+        self._n_in = [r * c for r, c in self.shape_in]
+        sizes = [r * c for r, c in self.shape_out]
+        self._out = [(int(o), int(o) + sz, shp) for o, sz, shp in
+                     zip(np.cumsum([0] + sizes[:-1]), sizes, self.shape_out)]
+        self._out_total = max(sum(sizes), 1)
 
     def _buffers(self):
         b = getattr(self._local, "b", None)
@@ -83,20 +88,31 @@ class NativeCall:
     def __call__(self, *inputs):
         _, _, arg, res, mem, iw_p, w_p = self._buffers()
         keep = []
-        for i, (a, shp) in enumerate(zip(inputs, self.shape_in, strict=True)):
+        for i, (a, size) in enumerate(zip(inputs, self._n_in, strict=True)):
             if not (type(a) is np.ndarray and a.dtype == np.float64 and a.flags.f_contiguous
-                    and a.size == shp[0] * shp[1]):
+                    and a.size == size):
                 # anything else: as a column-major array of this shape (a wrong size raises)
-                a = np.asfortranarray(np.asarray(a, dtype=float).reshape(shp, order="F"))
+                a = np.asfortranarray(np.asarray(a, dtype=float).reshape(self.shape_in[i], order="F"))
                 keep.append(a)
-            arg[i] = a.ctypes.data
-        outs = [np.empty(shp, order="F") for shp in self.shape_out]
-        for i, o in enumerate(outs):
-            res[i] = o.ctypes.data
+            arg[i] = _address(a)
+        block = np.empty(self._out_total)           # the outputs: views of one block
+        base = _address(block)
+        for i, (o, _, _) in enumerate(self._out):
+            res[i] = base + 8 * o
         rc = self.f(arg, res, iw_p, w_p, mem)
         if rc != 0:
             raise CodegenError(f"{self.name}: generated code returned {rc}")
-        return outs
+        return [block[o:e].reshape(shp, order="F") for o, e, shp in self._out]
+
+
+def _address(a: np.ndarray) -> int:
+    """The address of a contiguous array's data (through the buffer protocol: ``a.ctypes.data``
+    costs 1.4 us, a third of a small Function's call; read-only, empty or F-ordered 2-D
+    arrays take that way)."""
+    try:
+        return ctypes.addressof(ctypes.c_char.from_buffer(a))
+    except (TypeError, ValueError, BufferError):
+        return a.ctypes.data
 
 
 def numpy_call(f: ca.Function):
