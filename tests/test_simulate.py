@@ -229,3 +229,18 @@ def test_stages_in_one_call_change_nothing(case, method, controller):
         for name in ("t", "delta", "omega", "Eq_p", "Pe", "Vt", "Ef"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name),
                                           err_msg=f"{name}, {per_call} per call")
+
+
+def test_pack_stages_is_pack_per_stage():
+    """Layout.pack_stages (the shared blocks packed once) gives, for each stage, exactly the
+    vector Layout.pack gives with that stage's network."""
+    from symdfl.symbolic.model import MACHINE_FIELDS
+    n, rng = 3, np.random.default_rng(4)
+    lay = Layout(n)
+    vals = {name: rng.normal(size=shp) for name, shp in lay.parts if name not in ("G", "B")}
+    nets = [(rng.normal(size=(n + 1, n + 1)), rng.normal(size=(n + 1, n + 1))) for _ in range(3)]
+    packed = lay.pack_stages(nets, **vals)
+    assert len(packed) == 3 and vals["mach"].shape == (n, len(MACHINE_FIELDS)) and \
+        vals["exc"].shape == (n, len(EXC_FIELDS))
+    for (G, B), p in zip(nets, packed):
+        np.testing.assert_array_equal(p, lay.pack(G=G, B=B, **vals))

@@ -44,7 +44,7 @@ def controller_states0(case: Case, op, kind: str) -> np.ndarray:
     k = EXTRA_STATES[kind]
     if k == 0:
         return np.zeros(0)
-    return np.r_[np.asarray(op.Vt, dtype=float), np.zeros((k - 1) * case.n)]
+    return np.concatenate([np.asarray(op.Vt, dtype=float), np.zeros((k - 1) * case.n)])
 
 
 def loop_parameters(case: Case, op, prefault, kind: str, K: np.ndarray, exc: np.ndarray, *,
@@ -87,7 +87,8 @@ def loop_parameters(case: Case, op, prefault, kind: str, K: np.ndarray, exc: np.
                   Ef_min=[max(m.Ef_min, -CLASSICAL_EF_LIMIT) for m in case.machines],
                   Ef_max=[min(m.Ef_max, CLASSICAL_EF_LIMIT) for m in case.machines],
                   exc=exc)
-    x0 = np.r_[op.delta0, np.zeros(n), op.Eq_p0, controller_states0(case, op, kind)]
+    x0 = np.concatenate([np.asarray(v, dtype=float) for v in
+                         (op.delta0, np.zeros(n), op.Eq_p0, controller_states0(case, op, kind))])
     v0 = (bumpless_v0(case, op, prefault, mach_law, x0[:3 * n], sx_max_n=sx_max_n)
           if kind == "dfl" else np.zeros(n))
     return common, x0, v0

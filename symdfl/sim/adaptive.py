@@ -257,7 +257,9 @@ def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int, nd
         The shortest step whose dense output is kept (s).
     """
     ok = Y[-3] > 0.5
-    starts = np.column_stack([s_start, S[:, :-1]])[:, ok]
+    idx = np.flatnonzero(ok)                    # attempt k starts from the state after k - 1
+    starts = np.concatenate([s_start.reshape(-1, 1), S[:, idx[1:] - 1]], axis=1) \
+        if idx.size and idx[0] == 0 else S[:, idx - 1]
     d0 = Y.shape[0] - 4 - ndense
     long_ = ok & (Y[-1] >= dense_min_h)
     return (Y[-2, ok], starts[:nx], Y[:d0 - nx, ok], Y[d0 - nx:d0, ok], Y[d0:d0 + ndense, long_],
@@ -273,8 +275,8 @@ def hermite_basis(s):
     s : float, ndarray or casadi expression
         The position in the step, in [0, 1].
     """
-    return (2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s,
-            -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2)
+    s2, s3 = s ** 2, s ** 3
+    return (2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2)
 
 
 def hermite_fill(t, X, F, Yo, dt_out: float):
@@ -346,12 +348,11 @@ def _fill(t, X, Yo, dt_out: float, states):
     h = gaps[i]
     Xa = states(i, s, h)
     Ya = Yo[:, i] * (1 - s) + Yo[:, i + 1] * s
-    # original point k goes after the points added in the intervals before it
-    pos_orig = np.arange(t.size) + np.r_[0, np.cumsum(m)]
+    # original point k goes after the points added in the intervals before it; added point q
+    # (in interval i) after the i + 1 original points up to its interval and the q added before
+    pos_orig = np.arange(t.size) + np.concatenate(([0], np.cumsum(m)))
+    pos_add = i + 1 + np.arange(i.size)
     N = t.size + i.size
-    is_add = np.ones(N, bool)
-    is_add[pos_orig] = False
-    pos_add = np.flatnonzero(is_add)
     tt, real = np.empty(N), np.zeros(N, bool)
     XX, YY = np.empty((X.shape[0], N)), np.empty((Yo.shape[0], N))
     tt[pos_orig], XX[:, pos_orig], YY[:, pos_orig], real[pos_orig] = t, X, Yo, True

@@ -160,6 +160,11 @@ class AdaptiveIntegrator:
         return self.roll.native() or numpy_call(self.roll.function)
 
     @cached_property
+    def attempts(self) -> int:
+        """Step attempts per call of the roll-out."""
+        return self.roll.function.size2_out(0)
+
+    @cached_property
     def stages(self) -> int:
         """Network stages one call of the roll-out carries (:func:`.adaptive.attempt`)."""
         return self.roll.function.size1_in(2) - 4

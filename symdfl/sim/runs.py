@@ -140,7 +140,7 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
             opt: SimOptions, name: str, run: dict):
     """Roll-out calls until the window of stages ``ks`` ends (or the run is lost): the accepted
     rows (t, x, y_x, xdot, dense, stage, dense_at) of every call, and the state reached."""
-    rows, roll_size, tb = [], integ.roll.function.size2_out(0), bounds[ks[-1] + 1]
+    rows, roll_size, tb = [], integ.attempts, bounds[ks[-1] + 1]
     def stage(s):                               # the stage s is in, for messages
         return f"stage {ks[min(int(s[nx + 4]), len(ks) - 1)] + 1} of {len(bounds) - 1}"
     while s[nx] < tb:
@@ -153,7 +153,7 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
         rows.append(accepted_rows(S, Y, s, nx, integ.ndense, DENSE_MIN * opt.rodas_dt_out))
         run["guard"] += int(rows[-1][2][-1].sum())
         s = S[:, -1]
-        bad = _lost(np.column_stack([rows[-1][1], s[:nx]]), n, e_inf, opt.los_deg)
+        bad = _lost(_with_column(rows[-1][1], s[:nx]), n, e_inf, opt.los_deg)
         if bad:
             run["stable"], run["reason"] = False, bad
             break
@@ -191,9 +191,14 @@ def _stage_points(integ: AdaptiveIntegrator, rows, j: int, s, p, nx: int, t_b: f
     t_end = T[b] if b < k.size else min(s[nx], t_b)
     qa, qb = np.searchsorted(at, a), np.searchsorted(at, b)
     f_end, y_end, _ = (np.asarray(v).ravel() for v in integ.f_call(x, p[:integ.n_p]))
-    return (np.concatenate([T[a:b], [t_end]]), np.column_stack([X[:, a:b], x]),
-            np.column_stack([F[:, a:b], f_end]), Q[:, qa:qb], np.column_stack([Yo[:, a:b], y_end]),
+    return (np.concatenate([T[a:b], [t_end]]), _with_column(X[:, a:b], x),
+            _with_column(F[:, a:b], f_end), Q[:, qa:qb], _with_column(Yo[:, a:b], y_end),
             at[qa:qb] - a)
+
+
+def _with_column(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """[M, v] for a matrix and a column (np.column_stack's general case costs more here)."""
+    return np.concatenate([M, v.reshape(-1, 1)], axis=1)
 
 
 def _filled(pieces, ndense: int, dt_out: float):
@@ -212,8 +217,11 @@ def _filled(pieces, ndense: int, dt_out: float):
     else:
         t, Xs, Ys, real = hermite_fill(t, X, np.hstack([pc[2] for pc in pieces]), Y, dt_out)
     Ys[-1][~real] = 0.0                         # the guard flag: only at real steps
-    drop = np.flatnonzero(real)[ends]
-    return np.delete(t, drop), np.delete(Xs, drop, axis=1), np.delete(Ys, drop, axis=1)
+    if not ends.size:
+        return t, Xs, Ys
+    keep = np.ones(t.size, bool)
+    keep[np.flatnonzero(real)[ends]] = False
+    return t[keep], Xs[:, keep], Ys[:, keep]
 
 
 def _spread_deg(delta_rows: np.ndarray, e_inf: np.ndarray, axis: int = 1) -> np.ndarray:

@@ -135,7 +135,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     e_inf = infinite_bus_phasor(case)
     bounds = [s.t_start for s in stages if s.t_start < t_end] + [t_end]
     method = _sized(method, asked, bounds, h_max, x0.size + 3 * n + 1, opt)
-    packed = [lay.pack(G=st.G, B=st.B, v0=v0, **common) for st in stages[:len(bounds) - 1]]
+    packed = lay.pack_stages([(st.G, st.B) for st in stages[:len(bounds) - 1]], v0=v0, **common)
     factory = {"rodas4": rodas_integrator, "dopri5": dopri_integrator}.get(method, integrator)
     extra = {}
     if method == "rodas4" and n > opt.sx_max_n and n >= opt.sparse_min_n:

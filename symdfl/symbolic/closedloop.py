@@ -108,6 +108,27 @@ class Layout:
             chunks.append(a.reshape(-1, order="F"))     # CasADi is column-major
         return np.concatenate(chunks)
 
+    def pack_stages(self, networks, **vals: np.ndarray) -> list:
+        """``p`` for each stage's network (G, B), the other blocks shared (packed once: the
+        stages of a run differ only in the network).
+
+        Parameters
+        ----------
+        networks : sequence of (ndarray, ndarray)
+            Each stage's G and B, (n + 1) x (n + 1).
+        **vals : ndarray
+            Every other block of :attr:`parts`, by name.
+        """
+        n1 = self.n + 1
+        base = self.pack(G=np.zeros((n1, n1)), B=np.zeros((n1, n1)), **vals)
+        kG, kB, out = self.offset("G"), self.offset("B"), []
+        for G, B in networks:
+            q = base.copy()
+            for k, M in ((kG, G), (kB, B)):
+                q[k:k + n1 * n1] = np.asarray(M, dtype=float).reshape(n1, n1).reshape(-1, order="F")
+            out.append(q)
+        return out
+
 
 def closed_loop(n: int, controller: str, *, iq_guard: float = 1e-3,
                 mapped: bool = False) -> ca.Function:
@@ -342,7 +363,9 @@ def bumpless_v0(case: Case, op, net, mach_law, x0, *, sx_max_n: int = 12) -> np.
         v0 per machine, with u(x0, v0) = E_f0 / k_c.
     """
     law = _law_call(case.n, sx_max_n)
-    args = [x0, None, mach_law, np.asarray(net.G), np.asarray(net.B), infinite_bus_phasor(case)]
+    args = [np.asarray(x0, dtype=float), None,     # column-major once, not in each call
+            *(np.asfortranarray(a, dtype=float) for a in (mach_law, net.G, net.B)),
+            infinite_bus_phasor(case)]
     u_0 = np.asarray(law(args[0], np.zeros(case.n), *args[2:])[0]).ravel()
     u_1 = np.asarray(law(args[0], np.ones(case.n), *args[2:])[0]).ravel()
     kc = np.array([m.kc for m in case.machines])

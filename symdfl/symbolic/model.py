@@ -218,7 +218,8 @@ def machine_params(case: Case, Pm: np.ndarray, *, saturation: bool = True,
         Multiplies each ``T'_d0`` (plant perturbation studies).
     """
     rows = []
-    scale = np.broadcast_to(np.asarray(Td0_scale, dtype=float), (case.n,))
+    scale = np.asarray(Td0_scale, dtype=float)
+    scale = np.full(case.n, float(scale)) if scale.ndim == 0 else np.broadcast_to(scale, (case.n,))
     for i, m in enumerate(case.machines):
         sat = m.saturation if saturation else None
         Td0 = 1.0 if m.classical else m.Td0_p * scale[i]     # unused when flux = 0
