@@ -12,6 +12,7 @@ import pytest
 from scipy.linalg import expm
 
 from symdfl.sim import adaptive as AD
+from symdfl.sim import samples as SM
 from symdfl.sim import dopri as D
 from symdfl.control.controllers import controller_gains
 from symdfl.grid.stages import prepare
@@ -63,12 +64,12 @@ def test_dense_output_is_accurate_inside_the_step():
     x1, Y = _one_step(att, x0, h)
     nx = 2
     Q = Y[1 + nx:1 + nx + 4 * nx]                # y = [y_x; f0; Q; ok; t; h]
-    t, X, _, real = AD.polynomial_fill(np.array([0.0, h]), np.column_stack([x0, x1]), Q[:, None],
+    t, X, _, real = SM.polynomial_fill(np.array([0.0, h]), np.column_stack([x0, x1]), Q[:, None],
                                        np.zeros((1, 2)), h / 10)
     exact = np.column_stack([expm(M * tt) @ x0 for tt in t])
     err = np.abs(X - exact)[:, ~real].max()
     np.testing.assert_allclose(X[:, real], np.column_stack([x0, x1]))
-    _, Xh, _, _ = AD.hermite_fill(np.array([0.0, h]), np.column_stack([x0, x1]),
+    _, Xh, _, _ = SM.hermite_fill(np.array([0.0, h]), np.column_stack([x0, x1]),
                                   np.column_stack([M @ x0, M @ x1]), np.zeros((1, 2)), h / 10)
     assert err < 1e-5 and err * 10 < np.abs(Xh - exact)[:, ~real].max(), err
 
@@ -88,20 +89,20 @@ def test_dense_output_only_of_long_steps_fills_the_same():
     Y = np.vstack([rng.normal(size=(1 + nx, 8)), np.insert(Q, 3, 9.0, axis=1), np.zeros(8), ok,
                    np.insert(t[:-1], 3, t[3]), cols_h])
     S = rng.normal(size=(nx + 5, 8))
-    rows = AD.accepted_rows(S, Y, rng.normal(size=nx + 5), nx, 4 * nx, dense_min_h=0.999999 * dt)
+    rows = SM.accepted_rows(S, Y, rng.normal(size=nx + 5), nx, 4 * nx, dense_min_h=0.999999 * dt)
     long_ = np.flatnonzero(h >= 0.999999 * dt)
     np.testing.assert_array_equal(rows[6], long_)
     np.testing.assert_array_equal(rows[4], Q[:, long_])
     cols = np.full(h.size, -1)
     cols[rows[6]] = np.arange(long_.size)
-    full = AD.polynomial_fill(t, X, Q, Yo, dt)
-    part = AD.polynomial_fill(t, X, rows[4], Yo, dt, cols)
+    full = SM.polynomial_fill(t, X, Q, Yo, dt)
+    part = SM.polynomial_fill(t, X, rows[4], Yo, dt, cols)
     assert full[0].size > t.size
     for a, b in zip(full, part):
         np.testing.assert_array_equal(a, b)
     cols[long_[0]] = -1
     with pytest.raises(ValueError, match="has no dense output"):
-        AD.polynomial_fill(t, X, rows[4], Yo, dt, cols)
+        SM.polynomial_fill(t, X, rows[4], Yo, dt, cols)
 
 
 def test_kink_is_straddled_by_at_most_h_kink():

@@ -8,6 +8,7 @@ import pytest
 from scipy.linalg import expm
 
 from symdfl.sim import adaptive as AD
+from symdfl.sim import samples as SM
 from symdfl.sim import rosenbrock as R
 from symdfl.errors import SolverError
 from symdfl.sim.reference import reference_run
@@ -214,8 +215,59 @@ def test_hermite_fill_is_exact_for_cubics():
     t = np.array([0.0, 0.01, 0.1, 0.13, 0.5])
     x = lambda t: 1 + t - 2 * t ** 2 + 3 * t ** 3           # noqa: E731
     dx = lambda t: 1 - 4 * t + 9 * t ** 2                    # noqa: E731
-    tt, X, Y, real = AD.hermite_fill(t, x(t)[None], dx(t)[None], (2 * t)[None], 0.02)
+    tt, X, Y, real = SM.hermite_fill(t, x(t)[None], dx(t)[None], (2 * t)[None], 0.02)
     assert np.all(np.diff(tt) > 0) and np.diff(tt).max() <= 0.02 + 1e-15
     np.testing.assert_allclose(X[0], x(tt), atol=1e-14)
     np.testing.assert_allclose(Y[0], 2 * tt, atol=1e-14)
     np.testing.assert_array_equal(tt[real], t)
+
+
+def _sliding_roll(guard: bool):
+    """x' = -1 for x > 0, +1 otherwise (from x = 0.1 it reaches 0 at t = 0.1 and stays there:
+    the right-hand side jumps at 0), with a "guard" flag |x| < 1e-3 as y_x's last entry."""
+    x, p = ca.SX.sym("x", 1), ca.SX.sym("p", 1)
+    y = ca.vertcat(x[0], ca.fabs(x[0]) < 1e-3)
+    f = ca.Function("slide", [x, p], [ca.if_else(x[0] > 0, -1.0, 1.0), y, ca.SX(1)])
+    return AD.roll(R.rodas4_attempt(f, guard=guard), 500)
+
+
+@pytest.mark.parametrize("guard", [True, False])
+def test_a_jump_where_the_guard_acts_is_stepped_over(guard):
+    """Where the law's singularity guard acts its divisor's sign flips E_f between its limits:
+    the right-hand side jumps, no step passes the error test, and a run crawled (a 118-bus
+    case: 1,000,000 attempts for 1.03 s, then refused).  There steps of H_GUARD are taken as
+    a fixed-step method takes them: on x' = -sign(x) the run reaches t = 1 in under 20,000
+    attempts and stays within 2 H_GUARD of the solution x = 0; without the guard flag it is
+    still at t ~ 0.1005 after 40,000."""
+    roll = _sliding_roll(guard)
+    s, n, late = np.r_[0.1, 0.0, 1e-3, 0.0, 0.0, 0.0], 0, []
+    while s[1] < 1.0 and n < 40_000:
+        S, Y = (np.asarray(v) for v in roll(s, 0.0, [1.0, 1e-7, 1e-7, 0.05, 1e-3]))
+        s, n = S[:, -1], n + 500
+        ok = (Y[-3] > 0.5) & (Y[-2] > 0.12)
+        late.append(S[0, ok])
+    late = np.concatenate(late)
+    if guard:
+        assert s[1] == 1.0 and n <= 20_000
+        assert late.size and np.abs(late).max() <= 2 * AD.H_GUARD
+    else:
+        assert s[1] < 0.11 and not late.size
+
+
+def test_thinned_samples_where_the_guard_acts():
+    """accepted_rows with thin: of the short accepted steps that start where the guard acts only
+    the first in each `thin` of time and each stage's first are kept (a rejected attempt and
+    the steps outside the band all); guard_steps counts them all."""
+    nx, t = 1, np.r_[0.0, 1e-4, 2e-4, 1.05e-3, 1.1e-3, 1.2e-3, 1.3e-3, 2.5e-3]
+    g = np.r_[1, 1, 1, 1, 1, 0, 1, 1.0]            # guard flag at each attempt's start
+    k = np.r_[0, 0, 0, 0, 1, 1, 1, 1.0]            # stage
+    acc = np.r_[1, 1, 1, 1, 1, 1, 0, 1.0]          # the seventh attempt rejected
+    h = np.r_[1e-4, 1e-4, 8.5e-4, 5e-5, 1e-4, 1e-4, 1e-4, 1e-4]
+    Y = np.vstack([t * 10, g, t * 0, k, acc, t, h])  # y_x = [x, guard]; xdot; k; ok; t; h
+    S = np.vstack([t, t, h, 0 * t, 0 * t, k])
+    rows = SM.accepted_rows(S, Y, np.zeros(6), nx, 0, 0.0, thin=1e-3)
+    # kept: 0 (first), 1.05e-3 (a new ms), 1.1e-3 (stage 1 starts), 1.2e-3 (no guard), 2.5e-3
+    np.testing.assert_array_equal(rows[0], [0.0, 1.05e-3, 1.1e-3, 1.2e-3, 2.5e-3])
+    assert SM.guard_steps(Y, nx) == 6
+    full = SM.accepted_rows(S, Y, np.zeros(6), nx, 0, 0.0)
+    assert full[0].size == 7

@@ -48,6 +48,15 @@ H_KINK = 3e-6
 #: shorter than the rejected step: a retry of the same length was rejected again, forever,
 #: on the 39-bus case).
 KINK_PAST = 0.25
+#: Where the law's singularity guard acts at a step's start (the law's divisor below
+#: ``iq_guard`` in size, its sign kept: the law, and E_f, jump where the divisor crosses 0), a
+#: step of up to this length (s) is taken without the error and kink tests, as a fixed-step
+#: method takes it, and no shorter step is proposed: the right-hand side is discontinuous there,
+#: so the error test could fail at every step size, and the run crawled (MATPOWER's 118-bus
+#: case, typical machines, robust design: after 1,000,000 attempts and 258 s the run had reached
+#: 1.03 s of 5 s, h ~3e-7 s, and was refused; RK4 at its 5.3e-5 s steps had the guard acting in
+#: 60 % of them).  The guard's events are counted in the result.
+H_GUARD = 5e-5
 
 
 def start_and_stage(f: ca.Function, jac: ca.Function | None = None, *,
@@ -93,7 +102,7 @@ def _kink(sw, alpha, h_use, nsw: int):
 
 
 def attempt(core: ca.Function, *, nx: int, ny: int, nsw: int, alpha, order: float,
-            name: str, ndense: int = 0, stages: int = 1) -> ca.Function:
+            name: str, ndense: int = 0, stages: int = 1, guard: bool = False) -> ca.Function:
     """(s, p, c) -> (s_next, y): one step attempt of a method given by its core.
 
     ``s = [x; t; h; h_mem; rejected; k]`` (h_mem: the step the error control wanted before a
@@ -122,6 +131,9 @@ def attempt(core: ca.Function, *, nx: int, ny: int, nsw: int, alpha, order: floa
         Length of the dense-output coefficients the core returns last (0: none).
     stages : int
         Network stages per call (module docstring).
+    guard : bool
+        y_x's last entry is the law's singularity-guard flag: where it is set at a step's
+        start, steps of :data:`H_GUARD` are taken without the error and kink tests.
     """
     n_out, n_p = core.size1_out(0), core.size1_in(1)
     p = ca.MX.sym("p", n_p * stages)
@@ -137,7 +149,8 @@ def attempt(core: ca.Function, *, nx: int, ny: int, nsw: int, alpha, order: floa
     # vectors for large ones (flat, 100 machines gave an 18,000-line C function that doubled
     # gcc's time)
     ctl = _control(nx=nx, ny=ny, nsw=nsw, alpha=alpha, order=order, name=f"{name}_ctl",
-                   ndense=ndense, n_out=n_out, sym=ca.SX.sym if nx <= FLAT_MAX_STATES else ca.MX.sym)
+                   ndense=ndense, n_out=n_out, sym=ca.SX.sym if nx <= FLAT_MAX_STATES else ca.MX.sym,
+                   guard=guard)
     s_next, y = ctl(s[:nx + 4], ca.vertcat(t_b, c[stages:stages + 3]), out)
     # the end of stage k: on to the next, as a new stage starts
     on = (s_next[nx] >= t_b) * (k < stages - 1)
@@ -175,7 +188,7 @@ def _select(k, items: list):
 
 
 def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, ndense: int,
-             n_out: int, sym) -> ca.Function:
+             n_out: int, sym, guard: bool = False) -> ca.Function:
     """(s, c, core output) -> (s_next, y): the error test, the kink test and the next step."""
     s, c, out = sym("s", nx + 4), sym("c", 4), sym("out", n_out)
     x, t, h, h_mem, rejected = s[:nx], s[nx], s[nx + 1], s[nx + 2], s[nx + 3]
@@ -190,7 +203,10 @@ def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, nden
     fac = ca.fmin(FAC_MAX, ca.fmax(FAC_MIN, SAFETY * err ** (-1 / order)))
     kink, tau = _kink([sw_all[j * nsw:(j + 1) * nsw] for j in range(m)], alpha, h_use, nsw)
     bad = 1 - (bad < 0.5)                      # NaN counts as bad
-    ok = live * (err <= 1) * (1 - kink) * (1 - bad)
+    # where the law's guard acts at the start, a step of at most H_GUARD is taken as it is
+    short = (y_x[ny - 1] > 0.5) * (h_use <= H_GUARD * (1 + 1e-9)) if guard else 0
+    kink = kink * (1 - short)
+    ok = live * ca.logic_or(err <= 1, short) * (1 - kink) * (1 - bad)
     # the error control's next step; no growth right after an error rejection (Hairer's
     # RODAS: otherwise a step that failed is retried, passes small and grows back into the
     # failing size, over and over)
@@ -201,6 +217,8 @@ def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, nden
     h_next = ca.if_else(ok * (h_mem > 0), ca.fmax(h_next, h_mem), h_next)
     mem_next = ca.if_else(kink, ca.fmax(h_mem, ca.fmin(h_use * fac, h_max)), ca.if_else(ok, 0, h_mem))
     h_next = ca.if_else(bad, h_use * FAC_MIN, h_next)
+    if guard:                                  # and no shorter step is proposed there
+        h_next = ca.if_else((y_x[ny - 1] > 0.5) * (1 - bad), ca.fmax(h_next, H_GUARD), h_next)
     h_next = ca.if_else(live, ca.fmin(h_next, h_max), h)
     # a remainder of the stage too short to step (at most 1e-13 s) is passed over: the state
     # cannot move in it (it had stalled the run until the attempt limit)
@@ -234,127 +252,3 @@ def roll(attempt: ca.Function, count: int) -> ca.Function:
         Y.append(y)
     return ca.Function(f"{attempt.name()}_roll{count}", [s0, p, c], [ca.horzcat(*S), ca.horzcat(*Y)],
                        ["s0", "p", "c"], ["s", "y"])
-
-
-def accepted_rows(S: np.ndarray, Y: np.ndarray, s_start: np.ndarray, nx: int, ndense: int = 0,
-                  dense_min_h: float = 0.0):
-    """Of a roll-out's columns, the accepted attempts: (t, x, y_x, xdot, dense, stage, dense_at)
-    at each one's start; the dense output only of the steps at least ``dense_min_h`` long,
-    ``dense_at`` their positions among the accepted (shorter steps get no points in between,
-    and the dense part is most of the outputs: 4 nx rows with Dormand-Prince).
-
-    Parameters
-    ----------
-    S, Y : ndarray
-        The roll-out's states and outputs (columns).
-    s_start : ndarray
-        The state before the roll-out.
-    nx : int
-        The closed loop's state dimension.
-    ndense : int
-        Length of the dense-output coefficients in Y.
-    dense_min_h : float
-        The shortest step whose dense output is kept (s).
-    """
-    ok = Y[-3] > 0.5
-    idx = np.flatnonzero(ok)                    # attempt k starts from the state after k - 1
-    starts = np.concatenate([s_start.reshape(-1, 1), S[:, idx[1:] - 1]], axis=1) \
-        if idx.size and idx[0] == 0 else S[:, idx - 1]
-    d0 = Y.shape[0] - 4 - ndense
-    long_ = ok & (Y[-1] >= dense_min_h)
-    return (Y[-2, ok], starts[:nx], Y[:d0 - nx, ok], Y[d0 - nx:d0, ok], Y[d0:d0 + ndense, long_],
-            Y[-4, ok].astype(int), np.flatnonzero(long_[ok]))
-
-
-def hermite_basis(s):
-    """The cubic Hermite basis (h00, h10, h01, h11) at s in [0, 1] (numpy or CasADi):
-    x(s) = h00 x0 + h10 h f0 + h01 x1 + h11 h f1 on a step of length h.
-
-    Parameters
-    ----------
-    s : float, ndarray or casadi expression
-        The position in the step, in [0, 1].
-    """
-    s2, s3 = s ** 2, s ** 3
-    return (2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2)
-
-
-def hermite_fill(t, X, F, Yo, dt_out: float):
-    """Samples at most ``dt_out`` apart: between consecutive points (t, X, F = dX/dt, Yo)
-    (columns), the states by cubic Hermite interpolation, the outputs Yo linearly.
-    Returns (t, X, Yo, real) with ``real`` marking the original points.
-
-    Parameters
-    ----------
-    t : ndarray
-        Times of the points.
-    X, F : ndarray
-        States and their derivatives (columns).
-    Yo : ndarray
-        Outputs (columns).
-    dt_out : float
-        The largest spacing of the samples (s).
-    """
-    def states(i, s, h):
-        h00, h10, h01, h11 = hermite_basis(s)
-        return X[:, i] * h00 + F[:, i] * (h10 * h) + X[:, i + 1] * h01 + F[:, i + 1] * (h11 * h)
-    return _fill(t, X, Yo, dt_out, states)
-
-
-def polynomial_fill(t, X, Q, Yo, dt_out: float, cols=None):
-    """As :func:`hermite_fill`, the states from each step's own dense output
-    x(t_i + s h_i) = x_i + sum_m Q_m,i s^m (m = 1 .. Q.shape[0] / nx).
-
-    Parameters
-    ----------
-    t : ndarray
-        Times of the points.
-    X : ndarray
-        States (columns).
-    Q : ndarray
-        Per step (column; one fewer than the points), the stacked coefficients Q_1 .. Q_M.
-    Yo : ndarray
-        Outputs (columns).
-    dt_out : float
-        The largest spacing of the samples (s).
-    cols : ndarray of int, optional
-        Per step, its column of Q (-1: none, for steps that get no points in between); default
-        column i for step i.
-    """
-    nx = X.shape[0]
-
-    def states(i, s, h):
-        q = i if cols is None else cols[i]
-        if q.size and q.min() < 0:
-            raise ValueError("polynomial_fill: a step that gets points in between has no dense output")
-        Xa, pw = X[:, i].copy(), np.ones_like(s)
-        for m in range(Q.shape[0] // nx):
-            pw = pw * s
-            Xa += Q[m * nx:(m + 1) * nx, q] * pw
-        return Xa
-    return _fill(t, X, Yo, dt_out, states)
-
-
-def _fill(t, X, Yo, dt_out: float, states):
-    """The sample grid of the fills: ``states(i, s, h)`` gives the added points' states (i: the
-    interval, s: the position in it, h: its length)."""
-    gaps = np.diff(t)
-    m = np.maximum(np.ceil(gaps / dt_out - 1e-9).astype(int) - 1, 0)
-    if not m.any():
-        return t, X, Yo, np.ones(t.size, bool)
-    i = np.repeat(np.arange(gaps.size), m)                 # interval of each added point
-    j = np.arange(i.size) - np.repeat(np.cumsum(m) - m, m)  # its index inside the interval
-    s = (j + 1) / (m[i] + 1)
-    h = gaps[i]
-    Xa = states(i, s, h)
-    Ya = Yo[:, i] * (1 - s) + Yo[:, i + 1] * s
-    # original point k goes after the points added in the intervals before it; added point q
-    # (in interval i) after the i + 1 original points up to its interval and the q added before
-    pos_orig = np.arange(t.size) + np.concatenate(([0], np.cumsum(m)))
-    pos_add = i + 1 + np.arange(i.size)
-    N = t.size + i.size
-    tt, real = np.empty(N), np.zeros(N, bool)
-    XX, YY = np.empty((X.shape[0], N)), np.empty((Yo.shape[0], N))
-    tt[pos_orig], XX[:, pos_orig], YY[:, pos_orig], real[pos_orig] = t, X, Yo, True
-    tt[pos_add], XX[:, pos_add], YY[:, pos_add] = t[i] + h * s, Xa, Ya
-    return tt, XX, YY, real

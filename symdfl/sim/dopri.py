@@ -67,7 +67,7 @@ def _core(f: ca.Function) -> ca.Function:
                        [ca.vertcat(x_new, err_v, *(sws[i] for i in SW_STAGES), 0, y0, f0, *Q)])
 
 
-def dopri5_attempt(f: ca.Function, *, stages: int = 1) -> ca.Function:
+def dopri5_attempt(f: ca.Function, *, stages: int = 1, guard: bool = False) -> ca.Function:
     """(s, p, c) -> (s_next, y): one Dormand-Prince 5(4) step attempt
     (:func:`symdfl.sim.adaptive.attempt`).
 
@@ -78,7 +78,9 @@ def dopri5_attempt(f: ca.Function, *, stages: int = 1) -> ca.Function:
         functions.
     stages : int
         Network stages per call (:func:`symdfl.sim.adaptive.attempt`).
+    guard : bool
+        y_x's last entry is the law's guard flag (:func:`symdfl.sim.adaptive.attempt`).
     """
     return attempt(_core(f), nx=f.size1_in(0), ny=f.size1_out(1), nsw=f.size1_out(2),
                    alpha=[C[i] for i in SW_STAGES], order=ORDER_EST, name=f"{f.name()}_dopri5",
-                   ndense=4 * f.size1_in(0), stages=stages)
+                   ndense=4 * f.size1_in(0), stages=stages, guard=guard)

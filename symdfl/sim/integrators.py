@@ -187,9 +187,9 @@ def _adaptive_integrator(method: str, n: int, kind: str, options: SimOptions,
     if method == "rodas4":
         lu = "sx" if n <= options.sx_max_n else "network" if network is None else "sparse"
         att = rosenbrock.rodas4_attempt(f, lu=lu, jac=_rodas_jacobian(n, kind, options),
-                                        pattern=network, stages=options.stages_for(n))
+                                        pattern=network, stages=options.stages_for(n), guard=True)
     else:
-        att = dopri5_attempt(f, stages=options.stages_for(n))
+        att = dopri5_attempt(f, stages=options.stages_for(n), guard=True)
     roll = attempt_roll(att, options.rodas_roll_for(n))
     if backend == "vm":
         return AdaptiveIntegrator(Compiled(roll, "vm", None, False, 0.0, 0),

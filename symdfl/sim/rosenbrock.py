@@ -153,7 +153,7 @@ def _rodas4_core(f: ca.Function, lu: str, jac: ca.Function | None = None,
 
 
 def rodas4_attempt(f: ca.Function, *, lu: str = "sx", jac: ca.Function | None = None,
-                   pattern: tuple | None = None, stages: int = 1) -> ca.Function:
+                   pattern: tuple | None = None, stages: int = 1, guard: bool = False) -> ca.Function:
     """(s, p, c) -> (s_next, y): one Rodas4 step attempt (:func:`symdfl.sim.adaptive.attempt`).
 
     Parameters
@@ -174,9 +174,11 @@ def rodas4_attempt(f: ca.Function, *, lu: str = "sx", jac: ca.Function | None = 
         parameters followed by the stage's values (:func:`.netsolve.sparse_network_solver`).
     stages : int
         Network stages per call (:func:`symdfl.sim.adaptive.attempt`).
+    guard : bool
+        y_x's last entry is the law's guard flag (:func:`symdfl.sim.adaptive.attempt`).
     """
     if (lu == "sparse") != (pattern is not None):
         raise DataError("pattern: given with lu='sparse', and only then")
     return attempt(_rodas4_core(f, lu, jac, pattern), nx=f.size1_in(0), ny=f.size1_out(1),
                    nsw=f.size1_out(2), alpha=[_ALPHA[i] for i in _SW_STAGES], order=ORDER_EST,
-                   name=f"{f.name()}_rodas4", stages=stages)
+                   name=f"{f.name()}_rodas4", stages=stages, guard=guard)

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import SolverError
 from ..options import SimOptions
-from .adaptive import accepted_rows, hermite_fill, polynomial_fill
+from .samples import accepted_rows, guard_steps, hermite_fill, polynomial_fill
 from .integrators import AdaptiveIntegrator, Integrator
 
 
@@ -79,6 +79,9 @@ def run_rk4(integ: Integrator, x0, bounds, packed, n: int, e_inf, h_max: float,
 #: Steps shorter than this many output spacings get no points in between, so their dense
 #: output is not kept (a margin below 1 for the rounding of t + h against h).
 DENSE_MIN = 1 - 1e-6
+#: Where the law's guard acts, one sample per this much time of the short steps there
+#: (:func:`symdfl.sim.adaptive.accepted_rows`).
+GUARD_THIN = 1e-3
 
 
 def run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, opt: SimOptions,
@@ -150,8 +153,9 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
                               f"{s[nx + 1]:.3g} s ({stage(s)})")
         run["attempts"] += roll_size
         S, Y = integ.call(s, p, c)
-        rows.append(accepted_rows(S, Y, s, nx, integ.ndense, DENSE_MIN * opt.rodas_dt_out))
-        run["guard"] += int(rows[-1][2][-1].sum())
+        rows.append(accepted_rows(S, Y, s, nx, integ.ndense, DENSE_MIN * opt.rodas_dt_out,
+                                  thin=GUARD_THIN))
+        run["guard"] += guard_steps(Y, nx, integ.ndense)
         s = S[:, -1]
         bad = _lost(_with_column(rows[-1][1], s[:nx]), n, e_inf, opt.los_deg)
         if bad:

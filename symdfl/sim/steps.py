@@ -11,7 +11,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..symbolic.closedloop import Layout
-from .adaptive import hermite_basis
+from .samples import hermite_basis
 
 
 def _rk4(rhs: ca.Function, x, h, p, m, first=None):
