@@ -96,26 +96,18 @@ def test_sparse_runs_from_four_threads_equal_serial_ones():
     buffers): four threads running the 39-bus case through the sparse solve (sx_max_n lowered
     to 5) at once give the serial runs to the bit."""
     import dataclasses
-    import threading
+    from tests.threads import in_threads
     case = symdfl.load_case("ieee39")
     opt = dataclasses.replace(symdfl.DEFAULT_OPTIONS, sx_max_n=5, sparse_min_n=6)
     jobs = [sc.name for sc in case.scenarios[:8]]
     run = lambda s: symdfl.simulate(case, s, "robust", method="rodas4", options=opt, t_end=2.0)  # noqa: E731
     serial = {s: run(s) for s in jobs}
-    out, errors = {}, []
+    out = {}
 
     def work(k):
-        try:
-            for s in jobs[k::4]:
-                out[s] = run(s)
-        except Exception as exc:          # noqa: BLE001 - the test reports any failure
-            errors.append(repr(exc))
-    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors
+        for s in jobs[k::4]:
+            out[s] = run(s)
+    assert not in_threads(work, 4)
     for s in jobs:
         np.testing.assert_array_equal(out[s].t, serial[s].t)
         np.testing.assert_array_equal(out[s].delta, serial[s].delta)

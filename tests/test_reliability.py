@@ -23,6 +23,7 @@ from symdfl.errors import DataError
 from symdfl.outputs import json_text
 from symdfl.sim import integrators
 from symdfl.symbolic import codegen
+from tests.threads import in_threads
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "symdfl" / "data" / "cases" / "wang1997.toml"
@@ -112,21 +113,13 @@ def test_simulations_from_four_threads_equal_serial_ones(case):
     instead of 1001: the C entry points shared their work buffers."""
     jobs = [(sc.name, c) for sc in case.scenarios[:4] for c in ("paper", "robust", "avr_pss")]
     serial = {j: symdfl.simulate(case, *j) for j in jobs}
-    out, errors = {}, []
+    out = {}
 
     def work(k):
-        try:
-            for j in jobs[k::4]:
-                out[j] = symdfl.simulate(case, *j)
-        except Exception as exc:          # noqa: BLE001 - the test reports any failure
-            errors.append(repr(exc))
+        for j in jobs[k::4]:
+            out[j] = symdfl.simulate(case, *j)
     for _ in range(2):
-        threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        assert not errors
+        assert not in_threads(work, 4)
         for j in jobs:
             assert out[j].t.size == serial[j].t.size, j
             np.testing.assert_array_equal(out[j].delta, serial[j].delta)
@@ -377,20 +370,12 @@ def test_design_and_certify_from_threads_equal_serial(case):
     """The other public calls from several threads at once: design, certify, power flow."""
     serial = (symdfl.design(case).K, symdfl.certify(case, "paper").alpha_star,
               symdfl.solve_power_flow(case, case.operating_points[2]).delta0)
-    out, errors = [None] * 4, []
+    out = [None] * 4
 
     def work(k):
-        try:
-            out[k] = (symdfl.design(case).K, symdfl.certify(case, "paper").alpha_star,
-                      symdfl.solve_power_flow(case, case.operating_points[2]).delta0)
-        except Exception as exc:          # noqa: BLE001
-            errors.append(repr(exc))
-    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors
+        out[k] = (symdfl.design(case).K, symdfl.certify(case, "paper").alpha_star,
+                  symdfl.solve_power_flow(case, case.operating_points[2]).delta0)
+    assert not in_threads(work, 4)
     for r in out:
         np.testing.assert_array_equal(r[0], serial[0])
         assert r[1] == serial[1]
