@@ -421,3 +421,24 @@ def test_casadi_warnings_become_one_line():
     lines = [ln for ln in p.stderr.strip().splitlines() if "CasADi" in ln]
     assert p.returncode == 0 and len(lines) == 1, p.stderr
     assert "test solve: CasADi warned 5 time(s); the first: rf:jac_g_x failed: Inf detected" in lines[0]
+
+
+def test_the_dfl_law_is_refused_where_it_is_singular(tmp_path):
+    """A machine that delivers no active power (a synchronous condenser: MATPOWER's 118-bus
+    case has 35 of 53) has I_q = 0 at the operating point, where the law (15) divides by I_q:
+    the simulator's guard took over, E_f jumped from E_f0 to 0 at t = 0 and a "stable" run
+    showed the guard, not the design.  The DFL controllers are refused there, naming the
+    machine; a controller without the law still runs."""
+    p = tmp_path / "c.toml"
+    text = CASE.read_text()
+    assert "Pm = { G1 = 0.3, G2 = 0.4 }" in text
+    p.write_text(text.replace("Pm = { G1 = 0.3, G2 = 0.4 }", "Pm = { G1 = 0.3, G2 = 0.0 }"))
+    case = symdfl.load_case(p)
+    for ctl in ("paper", "robust"):
+        with pytest.raises(DataError, match=r"the DFL law \(15\) divides by I_q, which is below "
+                                            r"0.001 p.u. at the operating point for 1 machine\(s\): "
+                                            r"G2 \(I_q = 0\)"):
+            symdfl.simulate(case, "case2", ctl, t_end=0.5)
+    assert symdfl.simulate(case, "case2", "avr", t_end=0.5).stable
+    out = cli("simulate", str(p), "--scenario", "case2", "--controller", "paper")
+    assert out.returncode == 2 and out.stderr.strip().count("\n") == 0 and "G2 (I_q = 0)" in out.stderr

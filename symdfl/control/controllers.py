@@ -156,7 +156,8 @@ def applicable_controllers(case: Case) -> list[str]:
 
 
 def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
-                           saturation: bool = True, Td0_scale=1.0, sx_max_n: int = 12):
+                           saturation: bool = True, Td0_scale=1.0, sx_max_n: int = 12,
+                           iq_guard: float = 1e-3):
     """(K, the Layout fields but the network, x0, v0) of a controller's loop at an operating
     point (:func:`symdfl.control.loop.loop_parameters` with the controller's gains and table).
 
@@ -178,6 +179,8 @@ def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
         Plant T'd0 scale.
     sx_max_n : int
         SX expansion limit for the law's v0 evaluation.
+    iq_guard : float
+        The DFL law's guard on |I_q| (p.u.): below it at the operating point the law is refused.
 
     Returns
     -------
@@ -186,7 +189,7 @@ def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
     Kc = controller_gains(case, controller, K)
     common, x0, v0 = loop_parameters(case, op, prefault, KIND[controller], Kc,
                                      exciter_table(case, op, controller), saturation=saturation,
-                                     Td0_scale=Td0_scale, sx_max_n=sx_max_n)
+                                     Td0_scale=Td0_scale, sx_max_n=sx_max_n, iq_guard=iq_guard)
     return Kc, common, x0, v0
 
 

@@ -15,6 +15,7 @@ from ..data.types import Case
 from ..errors import DataError
 from ..grid.network import prefault_network
 from ..grid.powerflow import solve_power_flow
+from ..options import DEFAULT_OPTIONS
 from ..symbolic.closedloop import EXTRA_STATES, Layout, bumpless_v0, closed_loop
 from ..symbolic.model import infinite_bus_phasor, machine_params
 
@@ -48,7 +49,8 @@ def controller_states0(case: Case, op, kind: str) -> np.ndarray:
 
 
 def loop_parameters(case: Case, op, prefault, kind: str, K: np.ndarray, exc: np.ndarray, *,
-                    saturation: bool = True, Td0_scale=1.0, sx_max_n: int = 12):
+                    saturation: bool = True, Td0_scale=1.0, sx_max_n: int = 12,
+                    iq_guard: float = DEFAULT_OPTIONS.iq_guard):
     """(the Layout fields but the network and v0, x0, v0) of a closed loop at an operating point.
 
     ``v0`` makes the start bumpless: the law gives E_f0 at x0 on the pre-fault network.
@@ -73,6 +75,8 @@ def loop_parameters(case: Case, op, prefault, kind: str, K: np.ndarray, exc: np.
         Plant T'd0 scaled by this (the law keeps the nominal values).
     sx_max_n : int
         Up to this many machines the law is expanded to SX for v0.
+    iq_guard : float
+        The DFL law's guard on |I_q| (:func:`check_law_defined`).
 
     Returns
     -------
@@ -87,11 +91,46 @@ def loop_parameters(case: Case, op, prefault, kind: str, K: np.ndarray, exc: np.
                   Ef_min=[max(m.Ef_min, -CLASSICAL_EF_LIMIT) for m in case.machines],
                   Ef_max=[min(m.Ef_max, CLASSICAL_EF_LIMIT) for m in case.machines],
                   exc=exc)
+    if kind == "dfl":
+        check_law_defined(case, op, iq_guard)
     x0 = np.concatenate([np.asarray(v, dtype=float) for v in
                          (op.delta0, np.zeros(n), op.Eq_p0, controller_states0(case, op, kind))])
     v0 = (bumpless_v0(case, op, prefault, mach_law, x0[:3 * n], sx_max_n=sx_max_n)
           if kind == "dfl" else np.zeros(n))
     return common, x0, v0
+
+
+def check_law_defined(case: Case, op, iq_guard: float = DEFAULT_OPTIONS.iq_guard) -> None:
+    """Refuse the DFL law where it is singular at the operating point: (15) divides by I_q,
+    and I_q = P_e / E'_q is 0 for a flux-decay machine that delivers no active power (a
+    synchronous condenser).  There the simulator's guard replaced I_q by ±iq_guard, the start
+    was not bumpless (E_f jumped from E_f0 to 0 at t = 0 on MATPOWER's 118-bus case, whose
+    condensers have P_g = 0) and the run showed the guard, not the design.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    op : OperatingPoint
+        The operating point (P_m0, E'_q0).
+    iq_guard : float
+        The guard's bound on |I_q| (p.u.).
+
+    Raises
+    ------
+    DataError
+        Naming the machines.
+    """
+    Iq = np.asarray(op.Pm0, dtype=float) / np.asarray(op.Eq_p0, dtype=float)
+    bad = [i for i, m in enumerate(case.machines) if not m.classical and not abs(Iq[i]) >= iq_guard]
+    if bad:
+        names = ", ".join(f"{case.machines[i].name} (I_q = {Iq[i]:.3g})" for i in bad[:6])
+        more = f" and {len(bad) - 6} more" if len(bad) > 6 else ""
+        raise DataError(f"controller: the DFL law (15) divides by I_q, which is below {iq_guard:g} "
+                        f"p.u. at the operating point for {len(bad)} machine(s): {names}{more} "
+                        f"(a machine that delivers no active power, such as a synchronous "
+                        f"condenser, has I_q = 0); the law is singular there: use a controller "
+                        f"without it (none, avr, avr_pss, lqr)")
 
 
 def design_point(case: Case, operating_point: str | None = None):

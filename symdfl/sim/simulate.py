@@ -129,7 +129,7 @@ def simulate(case: Case, scenario: str, controller: str, *, K: np.ndarray | None
     n, kind, lay, opt = case.n, KIND[controller], Layout(case.n), options
     Kc, common, x0, v0 = closed_loop_parameters(case, op, stages[0], controller, K=K,
                                                 saturation=saturation, Td0_scale=Td0_scale,
-                                                sx_max_n=opt.sx_max_n)
+                                                sx_max_n=opt.sx_max_n, iq_guard=opt.iq_guard)
     asked = method
     method, h_max = _plan(case, controller, Kc, common["mach_law"], method, opt, t_end)
     e_inf = infinite_bus_phasor(case)
