@@ -195,3 +195,28 @@ def test_ieee39_comes_back_through_the_importer_with_its_machine_data(ieee39, tm
                                rtol=0, atol=1e-9)
     op2 = symdfl.solve_power_flow(c, c.operating_points[0])
     np.testing.assert_allclose(op2.V[perm], op.V, atol=1e-9)
+
+
+def test_design_warns_where_the_dfl_law_is_singular(ieee39, tmp_path):
+    """--design on a grid with a synchronous condenser (a generator at P_g = 0: I_q = 0, where
+    the law (15) divides by I_q) says at import that the DFL controllers cannot run there,
+    naming the machine; simulate then refuses them (MATPOWER's 118-bus case has 35)."""
+    import contextlib
+    import dataclasses
+    import io
+    from symdfl.cli import main
+    case, op = ieee39
+    Pm = np.array(op.Pm0, dtype=float)
+    Pm[3] = 0.0
+    m = write_m(tmp_path / "g.m", case, dataclasses.replace(op, Pm0=Pm))
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = main(["import", str(m), "--typical-machines", "--scenarios", "lines", "--design",
+                   "--out", str(tmp_path / "o.toml")])
+    assert rc == 0, err.getvalue()
+    name = case.machines[3].name
+    assert f"--design: the DFL law (15) divides by I_q, which is below 0.001 p.u. at the " \
+           f"operating point for 1 machine(s): {name} (I_q = 0)" in err.getvalue()
+    imported = symdfl.load_case(tmp_path / "o.toml")
+    with pytest.raises(symdfl.errors.DataError, match=f"{name} \\(I_q = 0\\)"):
+        symdfl.simulate(imported, imported.scenarios[0].name, "robust", t_end=0.2)

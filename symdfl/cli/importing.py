@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..data.load import loads_case
 from ..control.design_rule import generated_design
+from ..control.loop import check_law_defined
 from ..data.dyr import read_dyr
 from ..data.matpower import bus_id, matpower_to_toml, read_matpower
 from ..data.psse import read_raw
@@ -56,6 +57,12 @@ def cmd_import(args) -> int:
     case = loads_case(text, f"{args.source} (as imported)")
     out.write_text(text)
     op = solve_power_flow(case, case.operating_points[0])
+    if args.design:
+        try:
+            check_law_defined(case, op)
+        except DataError as exc:          # condensers: the DFL controllers cannot run
+            warnings.warn(f"{args.source}: --design: {str(exc).removeprefix('controller: ')}",
+                          RuntimeWarning, stacklevel=1)
     stored = {bus_id(b[0]): (b[7], b[8]) for b in mp.bus}
     cmp = compare_stored(case, op, stored)
     if not cmp["within"]:
