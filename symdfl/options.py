@@ -87,7 +87,8 @@ class SimOptions:
         The longest run (s); longer ones are refused (a case file's times are limited the same).
     max_output_values : int
         A fixed-step run whose samples would hold more numbers than this (about 8 bytes each)
-        is refused before it starts, so memory stays bounded.
+        is refused before it starts, an adaptive one as soon as its accepted steps do, so
+        memory stays bounded.
     """
 
     h_max: float = 5.0e-3

@@ -278,6 +278,25 @@ def test_auto_never_picks_a_fixed_step_run_it_would_refuse(case):
 
 
 @pytest.mark.parametrize("method", ["rodas4", "dopri5"])
+def test_an_adaptive_run_beyond_the_output_limit_is_refused(case, method):
+    """RK4's runs are refused before they start where their samples would exceed
+    max_output_values; an adaptive run had no limit (a 118-bus run with the law's guard acting
+    held 187,000 samples, 2.7 GB).  It is refused as soon as its accepted steps exceed it,
+    with the count and the time reached; one just under the limit runs."""
+    from symdfl.options import SimOptions
+    tr = symdfl.simulate(case, "case1", "paper", method=method)
+    per = tr.delta.shape[1] * 3 + tr.Pe.shape[1] * 3 + 1         # states + outputs per sample
+    with pytest.raises(symdfl.errors.SolverError,
+                       match=rf"steps by t = [0-9.]+ s \(stage \d of 4\), {per} numbers each: "
+                             r"the run's output would exceed the limit of 1,000 numbers"):
+        symdfl.simulate(case, "case1", "paper", method=method,
+                        options=SimOptions(max_output_values=1000))
+    ok = symdfl.simulate(case, "case1", "paper", method=method,
+                         options=SimOptions(max_output_values=tr.t.size * per))
+    np.testing.assert_array_equal(ok.delta, tr.delta)
+
+
+@pytest.mark.parametrize("method", ["rodas4", "dopri5"])
 def test_a_stage_too_short_to_step_is_passed_over(case, method):
     """A run ending 1e-14 s after a stage starts (as a float sum of event times can) stalled
     the adaptive integrators until the attempt limit, 1,000,000 attempts, then a SolverError; a

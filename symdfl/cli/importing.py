@@ -48,21 +48,11 @@ def cmd_import(args) -> int:
     if args.design:
         section, design = generated_design(text, f"{args.source} (as imported)")
         text += "\n" + section
-        if design["unsolvable"]:
-            bad = list(design["unsolvable"])
-            warnings.warn(f"{args.source}: --design: {len(bad)} machine(s) have no stabilizing "
-                          f"Riccati solution for any v in (0, 1]: {', '.join(bad[:12])}"
-                          f"{' ...' if len(bad) > 12 else ''}; the robust controller cannot run "
-                          f"(symdfl design says why)", RuntimeWarning, stacklevel=1)
     case = loads_case(text, f"{args.source} (as imported)")
     out.write_text(text)
     op = solve_power_flow(case, case.operating_points[0])
-    if args.design:
-        try:
-            check_law_defined(case, op)
-        except DataError as exc:          # condensers: the DFL controllers cannot run
-            warnings.warn(f"{args.source}: --design: {str(exc).removeprefix('controller: ')}",
-                          RuntimeWarning, stacklevel=1)
+    if design is not None:
+        _design_warnings(args.source, design, case, op)
     stored = {bus_id(b[0]): (b[7], b[8]) for b in mp.bus}
     cmp = compare_stored(case, op, stored)
     if not cmp["within"]:
@@ -100,3 +90,19 @@ def cmd_import(args) -> int:
         print(f"power flow against the stored voltages: worst {cmp['vm_pu']:.2e} p.u. "
               f"(bus {cmp['vm_bus']}), {cmp['va_deg']:.2e} deg (bus {cmp['va_bus']})")
     return 0
+
+
+def _design_warnings(source: str, design: dict, case, op) -> None:
+    """--design's warnings: machines without a stabilizing Riccati solution (the robust
+    controller cannot run), machines where the DFL law is singular (condensers)."""
+    if design["unsolvable"]:
+        bad = list(design["unsolvable"])
+        warnings.warn(f"{source}: --design: {len(bad)} machine(s) have no stabilizing "
+                      f"Riccati solution for any v in (0, 1]: {', '.join(bad[:12])}"
+                      f"{' ...' if len(bad) > 12 else ''}; the robust controller cannot run "
+                      f"(symdfl design says why)", RuntimeWarning, stacklevel=2)
+    try:
+        check_law_defined(case, op)
+    except DataError as exc:              # condensers: the DFL controllers cannot run
+        warnings.warn(f"{source}: --design: {str(exc).removeprefix('controller: ')}",
+                      RuntimeWarning, stacklevel=2)

@@ -120,7 +120,7 @@ def run_adaptive(integ: AdaptiveIntegrator, x0, bounds, packed, n: int, e_inf, o
     nx, K = x0.size, integ.stages
     pieces = []
     x, h = x0.copy(), opt.rodas_h0
-    run = {"stable": True, "reason": "stable to t_end", "guard": 0, "attempts": 0}
+    run = {"stable": True, "reason": "stable to t_end", "guard": 0, "attempts": 0, "samples": 0}
     tol = getattr(opt, tol_field)
     for w in range(0, len(packed), K):
         ks = list(range(w, min(w + K, len(packed))))
@@ -156,11 +156,13 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
         rows.append(accepted_rows(S, Y, s, nx, integ.ndense, DENSE_MIN * opt.rodas_dt_out,
                                   thin=GUARD_THIN))
         run["guard"] += guard_steps(Y, nx, integ.ndense)
+        run["samples"] += rows[-1][0].size
         s = S[:, -1]
         bad = _lost(_with_column(rows[-1][1], s[:nx]), n, e_inf, opt.los_deg)
         if bad:
             run["stable"], run["reason"] = False, bad
             break
+        _check_size(run, rows[-1][2].shape[0] + nx, opt, name, s[nx], lambda: stage(s))
         # a step below h_min while the window has not ended; not after an accepted step that
         # short (the last of a stage shorter than h_min: its successor starts from it)
         last_ok_short = Y[-3, -1] > 0.5 and Y[-1, -1] < opt.rodas_h_min
@@ -172,6 +174,18 @@ def _window(integ: AdaptiveIntegrator, s, p, c, bounds, ks, nx: int, n: int, e_i
     # the dense columns' positions among the accepted, counted over the whole window
     at = _positions([r[6] for r in rows], [r[0].size for r in rows])
     return [np.concatenate(v, axis=-1) for v in list(zip(*rows))[:6]] + [at], s
+
+
+def _check_size(run: dict, per_sample: int, opt: SimOptions, name: str, t: float, where) -> None:
+    """Refuse an adaptive run whose accepted steps so far hold more than
+    ``opt.max_output_values`` numbers (the fill adds at most t_end / rodas_dt_out samples to
+    them; RK4's runs are refused before they start); ``where()`` names the stage."""
+    if run["samples"] * per_sample > opt.max_output_values:
+        raise SolverError(f"{name}: {run['samples']:,} steps by t = {t:.6f} s ({where()}), "
+                          f"{per_sample} numbers each: the run's output would exceed the limit "
+                          f"of {opt.max_output_values:,} numbers (steps of "
+                          f"{t / max(run['samples'], 1):.3g} s on average); use a shorter run or "
+                          f"a larger max_output_values")
 
 
 def _positions(parts, sizes):
