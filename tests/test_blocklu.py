@@ -111,3 +111,34 @@ def test_sparse_runs_from_four_threads_equal_serial_ones():
     for s in jobs:
         np.testing.assert_array_equal(out[s].t, serial[s].t)
         np.testing.assert_array_equal(out[s].delta, serial[s].delta)
+
+
+def _block_pattern(m: int, edges) -> ca.Sparsity:
+    """H's pattern for m buses: every bus's 2 x 2 diagonal block and each edge's two blocks."""
+    pairs = {(i, i) for i in range(m)} | {(i, j) for i, j in edges} | {(j, i) for i, j in edges}
+    cells = sorted({(i + di, j + dj) for i, j in pairs for di in (0, m) for dj in (0, m)},
+                   key=lambda rc: (rc[1], rc[0]))
+    return ca.Sparsity.triplet(2 * m, 2 * m, [a for a, _ in cells], [b for _, b in cells])
+
+
+def test_random_topologies_solve_as_numpy():
+    """On random bus graphs (trees, rings with chords, dense clusters, isolated buses; 12
+    seeded ones) with random diagonally dominant block values, factor and solve agree with
+    numpy to 1e-12 (relative): the elimination's fill, slots and update lists are right
+    whatever the pattern."""
+    rng = np.random.default_rng(8)
+    for trial in range(12):
+        m = int(rng.integers(2, 40))
+        edges = {(i, int(rng.integers(0, i))) for i in range(1, m) if rng.random() < 0.9}
+        edges |= {tuple(sorted(map(int, rng.choice(m, 2, replace=False))))
+                  for _ in range(int(rng.integers(0, 2 * m)))}
+        sp = _block_pattern(m, edges)
+        kernel = blocklu.block_lu(m, (tuple(sp.row()), tuple(sp.colind())))
+        r, c = (np.asarray(v) for v in sp.get_triplet())
+        vals = rng.standard_normal(sp.nnz()) + (4.0 + 2 * len(edges) / m) * (r == c)
+        H = np.zeros((2 * m, 2 * m))
+        H[r, c] = vals
+        b = rng.standard_normal(2 * m)
+        x = np.asarray(kernel.solve(kernel.factor(ca.DM(vals)), ca.DM(b))).ravel()
+        ref = np.linalg.solve(H, b)
+        assert np.abs(x - ref).max() <= 1e-12 * np.abs(ref).max() * np.linalg.cond(H), trial
