@@ -54,7 +54,7 @@ KINK_PAST = 0.25
 #: method takes it, and no shorter step is proposed: the right-hand side is discontinuous there,
 #: so the error test could fail at every step size, and the run crawled (MATPOWER's 118-bus
 #: case, typical machines, robust design: after 1,000,000 attempts and 258 s the run had reached
-#: 1.03 s of 5 s, h ~3e-7 s, and was refused; RK4 at its 5.3e-5 s steps had the guard acting in
+#: 1.03 s of 10 s, h ~3e-7 s, and was refused; RK4 at its 5.3e-5 s steps had the guard acting in
 #: 60 % of them).  The guard's events are counted in the result.
 H_GUARD = 5e-5
 
