@@ -244,3 +244,29 @@ def test_pack_stages_is_pack_per_stage():
         vals["exc"].shape == (n, len(EXC_FIELDS))
     for (G, B), p in zip(nets, packed):
         np.testing.assert_array_equal(p, lay.pack(G=G, B=B, **vals))
+
+
+def test_pack_stages_refuses_a_network_of_the_wrong_shape():
+    """A stage's G or B of the wrong shape: one line naming the stage and the block, not a
+    reshape error from numpy (nor a flat vector taken as a matrix)."""
+    lay = Layout(2)
+    vals = {name: np.zeros(shp) for name, shp in lay.parts if name not in ("G", "B")}
+    good = np.zeros((3, 3))
+    for G, B, name in ((np.zeros((2, 2)), good, "G"), (good, np.zeros(9), "B")):
+        with pytest.raises(DataError, match=rf"layout: stage 1: {name} must be 3 x 3 \(the machines "
+                                            r"and the infinite bus\), got shape"):
+            lay.pack_stages([(good, good), (G, B)], **vals)
+
+
+def test_compile_source_errors_are_one_message(tmp_path, monkeypatch):
+    """Hand-written C (the block LU's kernels) that does not compile: a CodegenError with the
+    compiler's message; no compiler: a CodegenError saying so; good C: a library in the cache."""
+    from symdfl.errors import CodegenError
+    monkeypatch.setenv("SYMDFL_CACHE", str(tmp_path))
+    lib = codegen.compile_source("okc", "int okc_f(void) { return 3; }\n")
+    assert lib.is_file() and lib.parent == tmp_path
+    with pytest.raises(CodegenError, match=r"compiling badc with .* failed:\n.*error"):
+        codegen.compile_source("badc", "int badc_f(void) { return 3 }\n")
+    monkeypatch.setattr(codegen, "compiler", lambda: None)
+    with pytest.raises(CodegenError, match="compiling okc: no C compiler found"):
+        codegen.compile_source("okc", "int okc_f(void) { return 3; }\n")

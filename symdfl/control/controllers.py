@@ -15,6 +15,7 @@ import numpy as np
 
 from ..data.types import Case
 from ..errors import DataError
+from ..options import DEFAULT_OPTIONS
 from .exciter import exciter_table
 from .loop import design_point, linearize_loop, loop_parameters
 from .lqr import lqr_gains
@@ -157,7 +158,7 @@ def applicable_controllers(case: Case) -> list[str]:
 
 def closed_loop_parameters(case: Case, op, prefault, controller: str, *, K=None,
                            saturation: bool = True, Td0_scale=1.0, sx_max_n: int = 12,
-                           iq_guard: float = 1e-3):
+                           iq_guard: float = DEFAULT_OPTIONS.iq_guard):
     """(K, the Layout fields but the network, x0, v0) of a controller's loop at an operating
     point (:func:`symdfl.control.loop.loop_parameters` with the controller's gains and table).
 

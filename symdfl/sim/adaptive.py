@@ -204,7 +204,8 @@ def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, nden
     kink, tau = _kink([sw_all[j * nsw:(j + 1) * nsw] for j in range(m)], alpha, h_use, nsw)
     bad = 1 - (bad < 0.5)                      # NaN counts as bad
     # where the law's guard acts at the start, a step of at most H_GUARD is taken as it is
-    short = (y_x[ny - 1] > 0.5) * (h_use <= H_GUARD * (1 + 1e-9)) if guard else 0
+    band = y_x[ny - 1] > 0.5 if guard else 0
+    short = band * (h_use <= H_GUARD * (1 + 1e-9))
     kink = kink * (1 - short)
     ok = live * ca.logic_or(err <= 1, short) * (1 - kink) * (1 - bad)
     # the error control's next step; no growth right after an error rejection (Hairer's
@@ -218,7 +219,7 @@ def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, nden
     mem_next = ca.if_else(kink, ca.fmax(h_mem, ca.fmin(h_use * fac, h_max)), ca.if_else(ok, 0, h_mem))
     h_next = ca.if_else(bad, h_use * FAC_MIN, h_next)
     if guard:                                  # and no shorter step is proposed there
-        h_next = ca.if_else((y_x[ny - 1] > 0.5) * (1 - bad), ca.fmax(h_next, H_GUARD), h_next)
+        h_next = ca.if_else(band * (1 - bad), ca.fmax(h_next, H_GUARD), h_next)
     h_next = ca.if_else(live, ca.fmin(h_next, h_max), h)
     # a remainder of the stage too short to step (at most 1e-13 s) is passed over: the state
     # cannot move in it (it had stalled the run until the attempt limit)

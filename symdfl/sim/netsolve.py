@@ -31,7 +31,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..concurrency import BUILD_LOCK, locked_cache
+from ..concurrency import locked_cache
 from .blocklu import BlockLU, block_lu
 
 
@@ -133,6 +133,7 @@ def network_apply(Jx, JI, De, G, B, c):
     return apply
 
 
+@locked_cache(maxsize=16)
 def _real_pattern(pattern) -> tuple[ca.Sparsity, ca.DM, ca.DM, ca.DM]:
     """The real form H = [[G, -B], [B, G]] of the bus pattern, with a 2 x 2 block at every
     bus: (sparsity, T_g, T_b, T_u) such that H's nonzeros are T_g g + T_b b + T_u u for the
@@ -247,9 +248,8 @@ def sparse_kernel(pattern) -> BlockLU | None:
     pattern : tuple
         The network's pattern.
     """
-    with BUILD_LOCK:                           # CasADi builds are not thread-safe
-        sp = matrix_pattern(pattern)
-        return block_lu(pattern[0], (tuple(sp.row()), tuple(sp.colind())))
+    sp = matrix_pattern(pattern)
+    return block_lu(pattern[0], (tuple(sp.row()), tuple(sp.colind())))
 
 
 def matrix_pattern(pattern) -> ca.Sparsity:
@@ -261,5 +261,4 @@ def matrix_pattern(pattern) -> ca.Sparsity:
     pattern : tuple
         The network's pattern (:attr:`symdfl.grid.busnetwork.BusNetworks.pattern`).
     """
-    with BUILD_LOCK:
-        return _real_pattern(pattern)[0]
+    return _real_pattern(pattern)[0]

@@ -122,10 +122,14 @@ class Layout:
         n1 = self.n + 1
         base = self.pack(G=np.zeros((n1, n1)), B=np.zeros((n1, n1)), **vals)
         kG, kB, out = self.offset("G"), self.offset("B"), []
-        for G, B in networks:
+        for j, (G, B) in enumerate(networks):
             q = base.copy()
-            for k, M in ((kG, G), (kB, B)):
-                q[k:k + n1 * n1] = np.asarray(M, dtype=float).reshape(n1, n1).reshape(-1, order="F")
+            for k, name, M in ((kG, "G", G), (kB, "B", B)):
+                M = np.asarray(M, dtype=float)
+                if M.shape != (n1, n1):
+                    raise DataError(f"layout: stage {j}: {name} must be {n1} x {n1} (the machines "
+                                    f"and the infinite bus), got shape {M.shape}")
+                q[k:k + n1 * n1] = M.reshape(-1, order="F")
             out.append(q)
         return out
 
