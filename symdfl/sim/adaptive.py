@@ -28,7 +28,11 @@ before the step's end (piecewise-linear interpolation between stage points, so a
 in and out again inside the step is seen too), the step is rejected and retried to just past
 the crossing, and the step the error control wanted is remembered and restored after the
 kink (no regrowth from a tiny step).  The stage points are accurate to the tolerance, so a
-step can end a hair past a crossing undetected.
+step can end a hair past a crossing undetected.  After an accepted step, a switching function
+heading for 0 is extrapolated from its last two stage points, and a next step that would
+cross it ends just past the predicted crossing instead: most kinks are then passed without a
+rejected attempt (the 39-bus robust run: 108 kink rejections in 456 attempts before, for 26
+limiter switchings).
 """
 
 from __future__ import annotations
@@ -42,12 +46,17 @@ FLAT_MAX_STATES = 100
 #: How far a step may reach past a kink (s).  A straddle of eps costs an error of about
 #: |d(Ef_raw)/dt| eps^2 / (2 T'd0) in E'_q: ~5e-9 at 1e-5 s for the 39-bus loops (~1000 p.u./s);
 #: measured on the 39-bus run with Rodas4 (delta error, attempts): 1e-5 -> 1.7e-7, 451;
-#: 3e-6 -> 1.5e-7, 467.
-H_KINK = 3e-6
+#: 3e-6 -> 1.5e-7, 467.  With the crossings predicted (below) few steps are retried, so a
+#: tighter rule costs little: on the synthetic ring's robust 5 s run against Radau at 1e-10,
+#: 3e-6 -> 1e-6 took the error from 2.0e-7 to 1.0e-7 (n = 13), 3.5e-7 to 2.7e-7 (n = 39) and
+#: 8.1e-7 to 7.2e-7 (n = 100), for 8 % more attempts at n = 39 and the same time.
+H_KINK = 1e-6
 #: A retry after a kink ends this many H_KINK past the interpolated crossing (always
 #: shorter than the rejected step: a retry of the same length was rejected again, forever,
 #: on the 39-bus case).
 KINK_PAST = 0.25
+#: A step aimed at a predicted crossing ends this far past it (s), as a retry does.
+PREDICT_PAST = KINK_PAST * H_KINK
 #: Where the law's singularity guard acts at a step's start (the law's divisor below
 #: ``iq_guard`` in size, its sign kept: the law, and E_f, jump where the divisor crosses 0), a
 #: step of up to this length (s) is taken without the error and kink tests, as a fixed-step
@@ -99,6 +108,17 @@ def _kink(sw, alpha, h_use, nsw: int):
         crossed = crossed + here
     tau = ca.mmin(tau)
     return ca.mmax(crossed) * (h_use - tau > H_KINK), tau
+
+
+def _next_crossing(sw_all, alpha, h_use, nsw: int):
+    """The step that ends PREDICT_PAST past the first predicted crossing of a switching
+    function after the step (linear extrapolation of its last two stage points; inf if none
+    heads for 0)."""
+    m = len(alpha)
+    last, prev = sw_all[(m - 1) * nsw:m * nsw], sw_all[(m - 2) * nsw:(m - 1) * nsw]
+    rate = (last - prev) / ((alpha[m - 1] - alpha[m - 2]) * h_use)
+    dist = ca.if_else(last * rate < 0, -last / (rate + 1e-300), np.inf * type(h_use).ones(nsw))
+    return ca.fmax(H_KINK, ca.mmin(dist) + PREDICT_PAST)
 
 
 def attempt(core: ca.Function, *, nx: int, ny: int, nsw: int, alpha, order: float,
@@ -217,6 +237,12 @@ def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, nden
     h_next = ca.if_else(kink, ca.fmax(H_KINK, ca.fmin(h_err, tau + KINK_PAST * H_KINK)), h_err)
     h_next = ca.if_else(ok * (h_mem > 0), ca.fmax(h_next, h_mem), h_next)
     mem_next = ca.if_else(kink, ca.fmax(h_mem, ca.fmin(h_use * fac, h_max)), ca.if_else(ok, 0, h_mem))
+    # after an accepted step: a switching function heading for 0 at the rate of its last two
+    # stage points, and predicted to reach it within the next step, ends that step just past
+    # the crossing (an early guess: a short accepted step, whose guess is closer; a late one:
+    # the kink rejection above)
+    h_next = ca.if_else(ok * (1 - band), ca.fmin(h_next, _next_crossing(sw_all, alpha, h_use, nsw)),
+                        h_next)
     h_next = ca.if_else(bad, h_use * FAC_MIN, h_next)
     if guard:                                  # and no shorter step is proposed there
         h_next = ca.if_else(band * (1 - bad), ca.fmax(h_next, H_GUARD), h_next)
