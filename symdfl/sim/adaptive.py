@@ -110,13 +110,12 @@ def _kink(sw, alpha, h_use, nsw: int):
     return ca.mmax(crossed) * (h_use - tau > H_KINK), tau
 
 
-def _next_crossing(sw_all, alpha, h_use, nsw: int):
+def _next_crossing(sw, alpha, h_use, nsw: int):
     """The step that ends PREDICT_PAST past the first predicted crossing of a switching
-    function after the step (linear extrapolation of its last two stage points; inf if none
-    heads for 0)."""
-    m = len(alpha)
-    last, prev = sw_all[(m - 1) * nsw:m * nsw], sw_all[(m - 2) * nsw:(m - 1) * nsw]
-    rate = (last - prev) / ((alpha[m - 1] - alpha[m - 2]) * h_use)
+    function after the step (linear extrapolation of its last two stage points, ``sw`` as in
+    :func:`_kink`; inf if none heads for 0)."""
+    last, prev = sw[-1], sw[-2]
+    rate = (last - prev) / ((alpha[-1] - alpha[-2]) * h_use)
     dist = ca.if_else(last * rate < 0, -last / (rate + 1e-300), np.inf * type(h_use).ones(nsw))
     return ca.fmax(H_KINK, ca.mmin(dist) + PREDICT_PAST)
 
@@ -221,7 +220,8 @@ def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, nden
     scale = atol + rtol * ca.fmax(ca.fabs(x), ca.fabs(x_new))
     err = ca.sqrt(ca.sumsqr(err_v / scale) / nx)
     fac = ca.fmin(FAC_MAX, ca.fmax(FAC_MIN, SAFETY * err ** (-1 / order)))
-    kink, tau = _kink([sw_all[j * nsw:(j + 1) * nsw] for j in range(m)], alpha, h_use, nsw)
+    sw = [sw_all[j * nsw:(j + 1) * nsw] for j in range(m)]     # per stage point, in time order
+    kink, tau = _kink(sw, alpha, h_use, nsw)
     bad = 1 - (bad < 0.5)                      # NaN counts as bad
     # where the law's guard acts at the start, a step of at most H_GUARD is taken as it is
     band = y_x[ny - 1] > 0.5 if guard else 0
@@ -241,7 +241,7 @@ def _control(*, nx: int, ny: int, nsw: int, alpha, order: float, name: str, nden
     # stage points, and predicted to reach it within the next step, ends that step just past
     # the crossing (an early guess: a short accepted step, whose guess is closer; a late one:
     # the kink rejection above)
-    h_next = ca.if_else(ok * (1 - band), ca.fmin(h_next, _next_crossing(sw_all, alpha, h_use, nsw)),
+    h_next = ca.if_else(ok * (1 - band), ca.fmin(h_next, _next_crossing(sw, alpha, h_use, nsw)),
                         h_next)
     h_next = ca.if_else(bad, h_use * FAC_MIN, h_next)
     if guard:                                  # and no shorter step is proposed there
