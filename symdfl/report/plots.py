@@ -26,6 +26,21 @@ def _pyplot():
     return plt
 
 
+#: Margins of the stacked-panel figures (inches; ``hspace``: the gap as a fraction of a panel's
+#: height): room for 7-character tick labels and the y label on the left, the title on top.
+#: Fixed instead of ``tight_layout``, which draws the figure once more to measure it: 0.47 ->
+#: 0.30 s per five-panel figure (a third of the main job's plotting).
+MARGINS_IN = {"left": 0.9, "right": 0.2, "top": 0.42, "bottom": 0.5, "hspace": 0.12}
+
+
+def _stacked_layout(fig) -> None:
+    """Fixed margins (:data:`MARGINS_IN`) for a figure of panels stacked on a shared x axis."""
+    w, h = fig.get_size_inches()
+    m = MARGINS_IN
+    fig.subplots_adjust(left=m["left"] / w, right=1 - m["right"] / w, top=1 - m["top"] / h,
+                        bottom=m["bottom"] / h, hspace=m["hspace"])
+
+
 def _series(tr: Trajectory, key: str) -> np.ndarray:
     if key == "delta":
         return np.degrees(tr.delta - tr.angle_ref)
@@ -117,7 +132,7 @@ def plot_trajectory(tr: Trajectory, path: Path, *, title: str | None = None,
     name = tr.case if len(tr.case) <= 40 else tr.case[:37] + "..."
     fig.suptitle(title or f"{name}: {tr.scenario}, controller {tr.controller} ({status})",
                  fontsize=10)
-    fig.tight_layout()
+    _stacked_layout(fig)
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -185,7 +200,7 @@ def plot_overlay(trs: list[Trajectory], key: str, path: Path, *, title: str,
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    _stacked_layout(fig)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
@@ -224,7 +239,7 @@ def plot_comparison(case: Case, scenario: str, runs: dict, path: Path) -> Path:
     axes[0].legend(fontsize=8, loc="best")
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(f"{case.name}: {scenario}, machine {m} (largest swing)", fontsize=10)
-    fig.tight_layout()
+    _stacked_layout(fig)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
