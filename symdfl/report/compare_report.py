@@ -11,6 +11,7 @@ from ..analysis.compare import VT_BAND, Comparison
 from ..data.types import Case
 from ..control.exciter import pss_tuning
 from ..outputs import json_text, make_output_dir
+from ..parallel import parallel_map
 from .plots import plot_comparison
 from .tables import fmt, md_table
 
@@ -92,9 +93,9 @@ def write_outputs(case: Case, cmp: Comparison, out: Path) -> None:
         for r in rows:
             w.writerow(["" if r[k] is None else r[k] for k in keys])
     (out / "compare.json").write_text(json_text({"rows": rows}))
-    figs = {nm: plot_comparison(case, nm, {c: thin[(nm, c)] for c in controllers},
-                                out / "figures" / f"compare_{nm.replace('@', '_at_')}.png")
-            for nm in names}
+    jobs = [(nm, {c: thin[(nm, c)] for c in controllers},
+             out / "figures" / f"compare_{nm.replace('@', '_at_')}.png") for nm in names]
+    figs = dict(zip(names, parallel_map(_plotted, case, jobs), strict=True))   # worker processes
     table = [[r["scenario"], r["controller"], "yes" if r["stable"] else "**no**", fmt(r["cct_s"]),
               fmt(r["peak_swing_deg"], "{:.1f}"), fmt(r["settling_time_s"], "{:.2f}"),
               fmt(r["Ef_peak_pu"], "{:.2f}"), fmt(r["Ef_time_at_limit_s"], "{:.2f}"),
@@ -106,6 +107,11 @@ def write_outputs(case: Case, cmp: Comparison, out: Path) -> None:
                        "settling (s)", "peak abs(E_f)", "E_f at limit (s)", "V_t recovery (s)",
                        "abs(V_t(end) - V_t(0))", "plot"], table)]
     (out / "compare.md").write_text("\n".join(text) + "\n")
+
+
+def _plotted(case: Case, job) -> Path:
+    """One scenario's comparison figure (a worker's job)."""
+    return plot_comparison(case, *job)
 
 
 def exciter_lines(case: Case, controllers: list[str]) -> list[str]:

@@ -27,6 +27,7 @@ from ..control.robust import DesignResult, design_case, with_design_v
 from ..grid.powerflow import OperatingPoint, solve_power_flow
 from ..errors import DataError, SolverError
 from ..outputs import make_output_dir
+from ..parallel import parallel_map
 from ..sim.simulate import simulate
 from . import render
 from .audit_report import write_report
@@ -164,7 +165,8 @@ def stage_certification(case: Case, out: Path, solved: bool) -> Certification:
 
 
 def stage_simulations(case: Case, controllers: list[str], K_robust, out: Path) -> Simulations:
-    """Simulate every scenario with every controller and plot each run.
+    """Simulate every scenario with every controller and plot each run, one run and its figure
+    per job on local worker processes (a figure costs ~100 x its 5 s run).
 
     Parameters
     ----------
@@ -181,14 +183,23 @@ def stage_simulations(case: Case, controllers: list[str], K_robust, out: Path) -
     -------
     Simulations
     """
-    runs = []
-    for k, sc in enumerate(case.scenarios):
-        for ctl in controllers:
-            tr = simulate(case, sc.name, ctl, K=K_robust if ctl == "robust" else None)
-            fig = plot_trajectory(tr, out / "figures" / f"{sc.name}_{ctl}.png")
-            runs.append((sc.name, ctl, tr.summary(case), fig.name))
-        _progress(f"      {k + 1}/{len(case.scenarios)} {sc.name}")
+    jobs = [(sc.name, ctl, K_robust if ctl == "robust" else None,
+             out / "figures" / f"{sc.name}_{ctl}.png")
+            for sc in case.scenarios for ctl in controllers]
+
+    def progress(k: int, total: int, res) -> None:
+        if k % len(controllers) == 0:
+            j = k // len(controllers)
+            _progress(f"      {j}/{len(case.scenarios)} {res[0]}")
+    runs = parallel_map(_simulated_and_plotted, case, jobs, progress=progress)
     return Simulations(tuple(runs), tuple(controllers))
+
+
+def _simulated_and_plotted(case: Case, job) -> tuple:
+    """(scenario, controller, summary, figure's file name) of one run (a worker's job)."""
+    sc, ctl, K, path = job
+    tr = simulate(case, sc, ctl, K=K)
+    return sc, ctl, tr.summary(case), plot_trajectory(tr, path).name
 
 
 def stage_paper_claims(case: Case) -> PaperClaims:
@@ -239,16 +250,21 @@ def stage_certified(case: Case, controllers: list[str], K_robust, cmp: Compariso
         skipped = (f"Not computed by the main job for this case ({len(jobs)} scenario x controller "
                    f"pairs): `symdfl cct CASE --certified --all` computes them.")
         jobs = []
-    rows = []
-    for sc, c in jobs:
-        try:
-            rows.append(region_row(case, sc, c, K=K_robust if c == "robust" else None))
-        except (DataError, SolverError) as exc:
-            rows.append({"scenario": sc, "controller": c, "certified_cct_s": None,
-                         "method": f"failed: {exc}", "c": None, "delta_half_width_rad": None,
-                         "fast_estimate_s": None, "reason": str(exc)})
+    rows = parallel_map(_region, case, [(sc, c, K_robust if c == "robust" else None)
+                                        for sc, c in jobs])      # worker processes
     cct = {(r["scenario"], r["controller"]): r["cct_s"] for r in cmp.rows}
     return certified_section(rows, cct, skipped)
+
+
+def _region(case: Case, job) -> dict:
+    """One row of the certified-CCT section (a worker's job); a failure is a row saying why."""
+    sc, c, K = job
+    try:
+        return region_row(case, sc, c, K=K)
+    except (DataError, SolverError) as exc:
+        return {"scenario": sc, "controller": c, "certified_cct_s": None,
+                "method": f"failed: {exc}", "c": None, "delta_half_width_rad": None,
+                "fast_estimate_s": None, "reason": str(exc)}
 
 
 def _compare_progress(k: int, total: int, res) -> None:
