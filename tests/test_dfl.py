@@ -76,6 +76,17 @@ def test_audit_fails_when_network_changes_after_derivation(case):
     assert rel["Pe_dot (Lie derivative of (6))"] > 1e-6
 
 
+def test_audit_is_the_same_in_worker_processes_and_in_one(case, monkeypatch):
+    """The stages are audited on worker processes (one per core); the points are drawn in the
+    parent, so the result must not depend on how many workers there are."""
+    from symdfl import parallel
+    spread = run_audit(case, points=300).to_json()
+    monkeypatch.setattr(parallel, "default_workers", lambda jobs: 1)
+    alone = run_audit(case, points=300).to_json()
+    assert len(spread["stages"]) > 1 and spread["identities"]
+    assert spread == alone
+
+
 def test_audit_fails_with_a_wrong_sign_in_a_hand_form(case, monkeypatch):
     original = handforms.law
 

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ..parallel import parallel_map
 from ..symbolic import handforms as hf
 from ..data.types import Case
 from ..symbolic.dfl import derive
@@ -217,29 +218,46 @@ def run_audit(case: Case, *, points: int | None = None, seed: int = 1997,
     result.input_coupling = deriv.input_coupling.tolist()
     result.singular_set = ("b_i = dPe_dot_i/du_i = k_ci I_qi / T'd0i (checked below), so the law "
                            "is singular exactly where I_qi = 0")
-    stages = _stage_list(case)
-    affine_max = 0.0
-    for label, op, net in stages:
-        result.stages.append(label)
+    # the points are drawn here, stage after stage from one generator (the same points
+    # whatever the workers); each stage's identities are evaluated in a worker process
+    jobs = []
+    for label, op, net in _stage_list(case):
         S, extra = sample_points(case, op, net, points, rng)
+        result.stages.append(label)
         result.resampled += extra
-        if net.lossless:
-            identities = evaluate_stage(case, deriv, op, net, S, K)
-        else:
-            identities, info = evaluate_lossy_stage(case, deriv, op, net, S)
+        jobs.append((label, op, net, S, K))
+    derive(case.n)                              # built once, before the workers fork
+    affine_max = 0.0
+    for (label, *_), (rows, info, affine, sat) in zip(jobs, parallel_map(_stage_audit, case, jobs),
+                                                     strict=True):
+        if info is not None:
             result.lossy.append(dict(info, stage=label))
-        fd = [i for i, m in enumerate(case.machines) if not m.classical]   # classical: no law
-        for name, (dv, hv) in identities.items():
-            if not fd:                          # every machine classical: no law to audit
-                break
-            mabs, mrel = residual(dv[:, fd], hv[:, fd])
-            for k, i in enumerate(fd):
-                result.identities.append(Identity(name, case.machines[i].name, label, float(mabs[k]),
-                                                  float(mrel[k]), bool(mrel[k] < AUDIT_RTOL), points))
-        affine_max = max(affine_max, _affinity_sampled(case, deriv, op, net, S))
-        result.saturation.append(_saturation_residual(case, deriv, op, net, S, label))
+        result.identities += [Identity(name, case.machines[i].name, label, mabs, mrel,
+                                       mrel < AUDIT_RTOL, points) for name, i, mabs, mrel in rows]
+        affine_max = max(affine_max, affine)
+        result.saturation.append(sat)
     result.affine_sampled_max = affine_max
     return result
+
+
+def _stage_audit(case: Case, job) -> tuple:
+    """One stage's audit (a worker's job): the identities' residuals per machine as (name,
+    machine index, max_abs, max_rel), the lossy split's info (None on a lossless stage), the
+    sampled affinity and the saturation residual."""
+    label, op, net, S, K = job
+    deriv = derive(case.n)
+    info = None
+    if net.lossless:
+        identities = evaluate_stage(case, deriv, op, net, S, K)
+    else:
+        identities, info = evaluate_lossy_stage(case, deriv, op, net, S)
+    fd = [i for i, m in enumerate(case.machines) if not m.classical]   # classical: no law
+    rows = []
+    for name, (dv, hv) in identities.items() if fd else ():   # every machine classical: no law
+        mabs, mrel = residual(dv[:, fd], hv[:, fd])
+        rows += [(name, i, float(mabs[k]), float(mrel[k])) for k, i in enumerate(fd)]
+    return (rows, info, _affinity_sampled(case, deriv, op, net, S),
+            _saturation_residual(case, deriv, op, net, S, label))
 
 
 def _affinity_sampled(case, deriv, op, net, S) -> float:
