@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..concurrency import BUILD_LOCK
+from ..concurrency import BUILD_LOCK, locked_cache
 from ..control.loop import CLASSICAL_EF_LIMIT
 from ..data.types import Case
 from ..grid.network import ReducedNetwork
@@ -42,7 +42,10 @@ EXPAND_MAX_N = 60
 
 
 def mapped(fun, N: int):
-    """``fun`` mapped over N points (expanded to SX first up to EXPAND_MAX_N machines).
+    """``fun`` mapped over N points (expanded to SX first up to EXPAND_MAX_N machines), called
+    with its inputs by name: an input given with N times its columns is one per point, any
+    other is shared by the points (passed once: CasADi no longer copies it N times, which had
+    made a call 3x slower).
 
     Parameters
     ----------
@@ -51,14 +54,22 @@ def mapped(fun, N: int):
     N : int
         Points.
     """
-    with BUILD_LOCK:
-        f = (fun.expand() if fun.is_a("MXFunction") and fun.size1_in(0) <= 3 * EXPAND_MAX_N
-             else fun).map(N)
-
-    def call(*args, **kwargs):
+    def call(**kwargs):
+        shared = tuple(np.shape(kwargs[nm])[-1] != N * fun.size2_in(i) if nm in kwargs and
+                       np.ndim(kwargs[nm]) == 2 else True for i, nm in enumerate(fun.name_in()))
+        f = _mapped_function(fun, N, shared)
         with BUILD_LOCK:
-            return f(*args, **kwargs)
+            return f(**kwargs)
     return call
+
+
+@locked_cache(maxsize=64)
+def _mapped_function(fun, N: int, shared: tuple[bool, ...]):
+    """The mapped (and expanded) copy of ``fun`` with these inputs shared, built once (19 ms
+    each; every stage of the audit asks for the same ones)."""
+    base = (fun.expand() if fun.is_a("MXFunction") and fun.size1_in(0) <= 3 * EXPAND_MAX_N
+            else fun)
+    return base.map(N, list(shared), [False] * fun.n_out())
 
 
 def evaluate(fun, N: int, **kw) -> dict[str, np.ndarray]:
