@@ -284,7 +284,8 @@ def run(case: Case, out: Path, *, audit_points: int | None = None, scheduler: st
         Sampled points per identity in the derivation audit (default
         :func:`symdfl.analysis.audit.default_points`).
     scheduler : str, optional
-        A Dask scheduler's address: the comparison (the main job's batch) runs on its workers.
+        A Dask scheduler's address: the comparison runs on its workers (the audit, the runs
+        with their figures and the certified-CCT rows on local processes).
 
     Returns
     -------
