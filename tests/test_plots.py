@@ -44,3 +44,27 @@ def test_a_run_s_jumps_are_not_drawn_as_slants(method, tmp_path):
             assert not _segments_across(tb, yb, te), (key, te)
     png = plot_trajectory(tr, tmp_path / "run.png")
     assert png.stat().st_size > 10_000
+
+
+def test_the_main_job_s_runs_and_figures_are_the_same_on_workers_and_in_one_process(
+        tmp_path, monkeypatch):
+    """The main job simulates and plots each run as a job on worker processes: the runs'
+    summaries, in order, and the figures' names must be those of one process."""
+    from dataclasses import replace
+    from symdfl import parallel
+    from symdfl.report.mainjob import stage_simulations
+    case = symdfl.load_case()
+    case = replace(case, scenarios=case.scenarios[:2])
+    (tmp_path / "a" / "figures").mkdir(parents=True)
+    (tmp_path / "b" / "figures").mkdir(parents=True)
+    spread = stage_simulations(case, ["paper", "avr"], None, tmp_path / "a")
+    monkeypatch.setattr(parallel, "default_workers", lambda jobs: 1)
+    alone = stage_simulations(case, ["paper", "avr"], None, tmp_path / "b")
+    assert [r[:2] for r in spread.runs] == [(s.name, c) for s in case.scenarios
+                                             for c in ("paper", "avr")]
+    def timeless(sims):                     # a run's summary holds its own wall time
+        return [(sc, c, {k: v for k, v in s.items() if k != "wall_time_s"}, fig)
+                for sc, c, s, fig in sims.runs]
+    assert timeless(spread) == timeless(alone) and spread.controllers == alone.controllers
+    for r in spread.runs:
+        assert (tmp_path / "a" / "figures" / r[3]).stat().st_size > 10_000
