@@ -28,7 +28,7 @@ def main() -> None:
     times, rows = {}, {}
     for w in (1, 2):
         with distributed.LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
-                                      dashboard_address=None) as c:
+                                      dashboard_address=":0") as c:   # a free port (None meant 8787)
             t = time.perf_counter()
             rows[w] = batch(case, ctls, scenarios=names, scheduler=c.scheduler_address)
             times[f"dask, {w} worker(s)"] = time.perf_counter() - t

@@ -20,7 +20,7 @@ PLACE = {"backend", "worker"}
 @pytest.fixture(scope="module")
 def cluster():
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as c:
+                                  dashboard_address=":0") as c:   # a free port (None meant 8787)
         yield c
 
 
