@@ -87,6 +87,21 @@ def test_audit_is_the_same_in_worker_processes_and_in_one(case, monkeypatch):
     assert spread == alone
 
 
+def test_compiled_audit_equals_the_virtual_machine_s_to_the_bit(monkeypatch):
+    """Up to COMPILE_MAX_N machines the mapped Functions run as generated C in blocks of CHUNK
+    points; the residuals must be those of CasADi's virtual machine, bit for bit (a lossy
+    stage of the 39-bus case: its einsum sums had differed in the last bits when the C
+    outputs came in column-major order)."""
+    from dataclasses import replace
+    import symdfl
+    c39 = symdfl.load_case("ieee39")
+    c39 = replace(c39, scenarios=(c39.scenario("L1-2@1"),))
+    compiled = run_audit(c39, points=1500).to_json()          # 1500: two blocks, one padded
+    monkeypatch.setattr(identities, "COMPILE_MAX_N", 0)
+    vm = run_audit(c39, points=1500).to_json()
+    assert compiled["lossy"] and compiled == vm
+
+
 def test_audit_fails_with_a_wrong_sign_in_a_hand_form(case, monkeypatch):
     original = handforms.law
 

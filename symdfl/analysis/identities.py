@@ -11,6 +11,7 @@ from ..data.types import Case
 from ..grid.network import ReducedNetwork
 from ..grid.powerflow import OperatingPoint
 from ..symbolic import handforms as hf
+from ..symbolic.codegen import compile_function
 from ..symbolic.dfl import DFLDerivation
 from ..symbolic.model import MACHINE_FIELDS, infinite_bus_phasor, machine_params
 
@@ -39,13 +40,20 @@ def residual(d: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 #: derived Functions (the MX virtual machine is ~10x slower per point; on the 45-machine NPCC
 #: grid the expanded copies took 400 MB and made the audit 3.6x faster).
 EXPAND_MAX_N = 60
+#: Up to this many machines (where the audit samples 10,000 points per identity) the mapped
+#: Functions are generated to C and compiled (through the code cache) for blocks of
+#: :data:`CHUNK` points: at 9 machines a call of the compensated model 0.49 s in the VM (with
+#: the conversion of its outputs) against 0.054 s, to the bit; each compiles in 0.2-1.1 s.
+COMPILE_MAX_N = 12
+#: Points per call of a compiled mapped Function (the last block is padded with its last point).
+CHUNK = 1000
 
 
 def mapped(fun, N: int):
-    """``fun`` mapped over N points (expanded to SX first up to EXPAND_MAX_N machines), called
-    with its inputs by name: an input given with N times its columns is one per point, any
-    other is shared by the points (passed once: CasADi no longer copies it N times, which had
-    made a call 3x slower).
+    """``fun`` mapped over N points (expanded to SX first up to EXPAND_MAX_N machines; compiled
+    up to COMPILE_MAX_N), called with its inputs by name: an input given with N times its
+    columns is one per point, any other is shared by the points (passed once: CasADi no longer
+    copies it N times, which had made a call 3x slower).  Returns its outputs by name.
 
     Parameters
     ----------
@@ -57,19 +65,55 @@ def mapped(fun, N: int):
     def call(**kwargs):
         shared = tuple(np.shape(kwargs[nm])[-1] != N * fun.size2_in(i) if nm in kwargs and
                        np.ndim(kwargs[nm]) == 2 else True for i, nm in enumerate(fun.name_in()))
+        native = _compiled_map(fun, shared) if fun.size1_in(0) <= 3 * COMPILE_MAX_N else None
+        if native is not None:
+            return _in_chunks(native, fun, N, shared, kwargs)
         f = _mapped_function(fun, N, shared)
         with BUILD_LOCK:
             return f(**kwargs)
     return call
 
 
+def _expanded(fun):
+    return fun.expand() if fun.is_a("MXFunction") and fun.size1_in(0) <= 3 * EXPAND_MAX_N else fun
+
+
 @locked_cache(maxsize=64)
 def _mapped_function(fun, N: int, shared: tuple[bool, ...]):
     """The mapped (and expanded) copy of ``fun`` with these inputs shared, built once (19 ms
     each; every stage of the audit asks for the same ones)."""
-    base = (fun.expand() if fun.is_a("MXFunction") and fun.size1_in(0) <= 3 * EXPAND_MAX_N
-            else fun)
-    return base.map(N, list(shared), [False] * fun.n_out())
+    return _expanded(fun).map(N, list(shared), [False] * fun.n_out())
+
+
+@locked_cache(maxsize=64)
+def _compiled_map(fun, shared: tuple[bool, ...]):
+    """The C call of ``fun`` mapped over :data:`CHUNK` points, or None (no compiler: then the
+    virtual machine, with the code cache's warning)."""
+    F = _expanded(fun).map(CHUNK, list(shared), [False] * fun.n_out())
+    return compile_function(F, key_extra="audit").native()
+
+
+def _in_chunks(native, fun, N: int, shared, kwargs) -> dict[str, np.ndarray]:
+    """``native`` (a map over CHUNK points) over N points, block by block, outputs by name."""
+    args = []
+    for i, nm in enumerate(fun.name_in()):
+        r, c = fun.size_in(i)
+        a = np.asarray(kwargs[nm], dtype=float) if nm in kwargs else \
+            np.zeros((r, c) if shared[i] else (r, c * N))
+        if not shared[i]:                       # pad to whole blocks with the last point
+            a = np.asarray(a).reshape(r, c * N)
+            a = np.concatenate([a, np.repeat(a[:, -c:], (-N) % CHUNK, axis=1)], axis=1)
+        args.append(a)
+    outs = [[] for _ in range(fun.n_out())]
+    for b in range(0, N, CHUNK):
+        block = [a if shared[i] else np.asfortranarray(
+            a[:, b * fun.size2_in(i):(b + CHUNK) * fun.size2_in(i)]) for i, a in enumerate(args)]
+        for j, v in enumerate(native(*block)):
+            outs[j].append(v)
+    # C order, as the virtual machine's outputs come: the einsum sums of the lossy identities
+    # ran in another order on other strides (last-bit differences on the 39-bus case)
+    return {nm: np.ascontiguousarray(np.concatenate(outs[j], axis=1)[:, :N * fun.size2_out(j)])
+            for j, nm in enumerate(fun.name_out())}
 
 
 def evaluate(fun, N: int, **kw) -> dict[str, np.ndarray]:
