@@ -189,7 +189,7 @@ def _add_run(sub, case_help: str) -> None:
     s.add_argument("--points", type=int, help="audit points per identity (default 10,000 up "
                                                "to 12 machines, then falling like 1/n^2)")
     s.add_argument("--scenarios", help="comma-separated subset of the scenarios (default: all; the "
-                                       "39-bus case's 66 took 5.1 min on 2 cores)")
+                                       "39-bus case's 66 took 3.2 min on 2 cores)")
     s.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the comparison on a Dask cluster (default $DASK_SCHEDULER_ADDRESS)")
     s.set_defaults(func=cmd_run)
