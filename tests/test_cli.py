@@ -66,6 +66,16 @@ def test_run_writes_report(tmp_path):
     assert (tmp_path / "figures" / "case1_paper.png").is_file()
 
 
+def test_run_on_a_subset_of_the_scenarios_skips_the_other_claims(tmp_path):
+    """`run --scenarios case1,case2` ran everything and then failed (exit 2) at the paper's
+    claims, which name scenarios outside the subset; now they are skipped and named."""
+    p = run("run", "--out", str(tmp_path), "--points", "200", "--scenarios", "case1,case2")
+    assert p.returncode == 0, p.stderr
+    rep = (tmp_path / "report.md").read_text()
+    assert "| case2 | paper | yes" in rep and "case3_l005" not in rep.split("## Against")[0]
+    assert "Not run here (their scenarios are not among this run's): Figs. 10-11 (case3_l005)" in rep
+
+
 @pytest.mark.parametrize("args, message", [
     (["modes", "--operating-point", "nope"], "no operating point named 'nope'"),
     (["cct"], "--scenario: required unless --all"),

@@ -88,9 +88,11 @@ class Simulations:
 @dataclass(frozen=True)
 class PaperClaims:
     """Each ``[paper]`` claim with what symdfl measures: (claim, stable, reason, t_last,
-    peak delta per machine (deg), settling per machine)."""
+    peak delta per machine (deg), settling per machine); ``skipped`` the claims whose scenario
+    is not in the run (``symdfl run --scenarios``)."""
 
     rows: tuple[tuple, ...]
+    skipped: tuple = ()
 
 
 def stage_operating_points(case: Case) -> OperatingPoints:
@@ -203,7 +205,8 @@ def _simulated_and_plotted(case: Case, job) -> tuple:
 
 
 def stage_paper_claims(case: Case) -> PaperClaims:
-    """Run each claim of the case's ``[paper]`` section.
+    """Run each claim of the case's ``[paper]`` section whose scenario the case holds (a
+    ``symdfl run --scenarios`` subset skips the others, and the report says which).
 
     Parameters
     ----------
@@ -214,14 +217,15 @@ def stage_paper_claims(case: Case) -> PaperClaims:
     -------
     PaperClaims
     """
-    rows = []
-    for cl in case.paper.claims:
+    rows, names = [], {sc.name for sc in case.scenarios}
+    skipped = tuple(cl for cl in case.paper.claims if cl.scenario not in names)
+    for cl in (cl for cl in case.paper.claims if cl.scenario in names):
         tr = simulate(case, cl.scenario, cl.controller, t_end=cl.t_end)
         s = tr.summary(case)
         peak = np.degrees(tr.delta - tr.angle_ref).max(axis=0)
         rows.append((cl, tr.stable, tr.reason, float(tr.t[-1]), tuple(float(p) for p in peak),
                      tuple(s["settling_time_s"].values())))
-    return PaperClaims(tuple(rows))
+    return PaperClaims(tuple(rows), skipped)
 
 
 def stage_certified(case: Case, controllers: list[str], K_robust, cmp: Comparison) -> list[str]:

@@ -302,4 +302,7 @@ def paper_claims(case: Case, stage) -> list[str]:
                          "stable" if stable else f"loses synchronism at {t_last:.2f} s", "-", "-"])
     out = ["", "## Against the paper's figures (printed gains)", "", case.paper.claims_note, ""]
     out += md_table(["figure", "scenario", "paper", "symdfl", "peak delta (deg)", "settling (s)"], rows)
+    if stage.skipped:
+        out += ["", "Not run here (their scenarios are not among this run's): " + ", ".join(
+            f"{cl.figure} ({cl.scenario})" for cl in stage.skipped) + "."]
     return out
