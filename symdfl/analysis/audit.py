@@ -226,10 +226,11 @@ def run_audit(case: Case, *, points: int | None = None, seed: int = 1997,
         result.stages.append(label)
         result.resampled += extra
         jobs.append((label, op, net, S, K))
-    derive(case.n)                              # built once, before the workers fork
+    # the first stage here, the rest on the workers: what it builds and compiles (or the
+    # warning that there is no compiler) happens once, before the workers fork
+    done = [_stage_audit(case, jobs[0])] + parallel_map(_stage_audit, case, jobs[1:]) if jobs else []
     affine_max = 0.0
-    for (label, *_), (rows, info, affine, sat) in zip(jobs, parallel_map(_stage_audit, case, jobs),
-                                                     strict=True):
+    for (label, *_), (rows, info, affine, sat) in zip(jobs, done, strict=True):
         if info is not None:
             result.lossy.append(dict(info, stage=label))
         result.identities += [Identity(name, case.machines[i].name, label, mabs, mrel,
