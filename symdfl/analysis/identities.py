@@ -101,8 +101,8 @@ def _in_chunks(native, fun, N: int, shared, kwargs) -> dict[str, np.ndarray]:
         a = np.asarray(kwargs[nm], dtype=float) if nm in kwargs else \
             np.zeros((r, c) if shared[i] else (r, c * N))
         if not shared[i]:                       # pad to whole blocks with the last point
-            a = np.asarray(a).reshape(r, c * N)
-            a = np.concatenate([a, np.repeat(a[:, -c:], (-N) % CHUNK, axis=1)], axis=1)
+            a = a.reshape(r, c * N)
+            a = np.concatenate([a, np.tile(a[:, -c:], (1, (-N) % CHUNK))], axis=1)
         args.append(a)
     outs = [[] for _ in range(fun.n_out())]
     for b in range(0, N, CHUNK):
